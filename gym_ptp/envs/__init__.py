@@ -1,0 +1,1 @@
+"""Environment implementations; import ids through ``gym.make("ptp/...")``."""

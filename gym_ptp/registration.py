@@ -1,0 +1,36 @@
+"""Every gym_ptp environment id, registered in one place (called on ``import gym_ptp``)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+EPISODE_STEPS = 100
+
+# id -> (entry point, constructor kwargs). Each suite has a training and a test variant.
+ENV_SPECS: dict[str, tuple[str, dict]] = {
+    # Pointmass in a U-shaped wall (paper A.1).
+    "ptp/PointmassUWall-v0": ("gym_ptp.envs.pointmass:PointmassUWallEnv", {"task": "train"}),
+    "ptp/PointmassUWall-Test-v0": ("gym_ptp.envs.pointmass:PointmassUWallEnv", {"task": "test"}),
+    "ptp/PointmassUWall-Image-v0": (
+        "gym_ptp.envs.pointmass:PointmassUWallImageEnv",
+        {"task": "train"},
+    ),
+    "ptp/PointmassUWall-Image-Test-v0": (
+        "gym_ptp.envs.pointmass:PointmassUWallImageEnv",
+        {"task": "test"},
+    ),
+    # --- Sawyer push and reach (paper A.2): entries below this line. ---
+}
+
+
+def register_envs() -> None:
+    """Register every id of ``ENV_SPECS`` with Gymnasium (idempotent)."""
+    for env_id, (entry_point, kwargs) in ENV_SPECS.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(
+            id=env_id,
+            entry_point=entry_point,
+            kwargs=kwargs,
+            max_episode_steps=EPISODE_STEPS,
+        )
