@@ -26,7 +26,8 @@ LOOSE_SUCCESS_DISTANCE = 1.5
 # Test task boxes (SPEC.md); the goal box [-4, 4] x [2, 4] is clipped to where the
 # disc's centre can be.
 TEST_START_LOW, TEST_START_HIGH = (-1.0, -0.5), (1.0, 0.0)
-TEST_GOAL_LOW, TEST_GOAL_HIGH = (geometry.ARENA_LOW, 2.0), (geometry.ARENA_HIGH, geometry.ARENA_HIGH)
+TEST_GOAL_LOW = (geometry.ARENA_LOW, 2.0)
+TEST_GOAL_HIGH = (geometry.ARENA_HIGH, geometry.ARENA_HIGH)
 VIEW_SIZE = 480
 
 
@@ -186,7 +187,9 @@ class PointmassUWallEnv(gym.Env):
         self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None
     ) -> np.ndarray:
         """Rewards for any batch of goals (as SB3's HER calls it); ``info`` is unused."""
-        distance = goal_distance(self.goal_positions(achieved_goal), self.goal_positions(desired_goal))
+        distance = goal_distance(
+            self.goal_positions(achieved_goal), self.goal_positions(desired_goal)
+        )
         if self.reward_type == "dense":
             return -distance
         return -(distance >= SUCCESS_DISTANCE).astype(np.float64)
@@ -247,7 +250,9 @@ class PointmassUWallEnv(gym.Env):
         try:
             values = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as error:
-            raise ValueError(f"action must be a numeric array of shape (2,), got {action!r}") from error
+            raise ValueError(
+                f"action must be a numeric array of shape (2,), got {action!r}"
+            ) from error
         if values.shape != (2,):
             raise ValueError(f"action must have shape (2,), got shape {values.shape}: {action!r}")
         ax, ay = values.tolist()
@@ -259,7 +264,9 @@ class PointmassUWallEnv(gym.Env):
     def _check_point(name: str, point: Any) -> np.ndarray:
         values = np.asarray(point, dtype=np.float64)
         if values.shape != (2,):
-            raise ValueError(f"options[{name!r}] must have shape (2,), got {values.shape}: {point!r}")
+            raise ValueError(
+                f"options[{name!r}] must have shape (2,), got {values.shape}: {point!r}"
+            )
         if not geometry.is_valid_state(values):
             raise ValueError(
                 f"options[{name!r}] = {values.tolist()} is inside a wall or outside the arena "
