@@ -243,3 +243,14 @@ def shortest_path(start: np.ndarray, goal: np.ndarray) -> ShortestPath:
 def min_steps(start: np.ndarray, goal: np.ndarray, max_step: float = MAX_STEP) -> int:
     """Minimum number of env steps between two centres (see ``ShortestPath.min_steps``)."""
     return shortest_path(start, goal).min_steps(max_step)
+
+
+def oracle_action(position: np.ndarray, goal: np.ndarray, max_step: float = MAX_STEP) -> np.ndarray:
+    """Expert action of the pointmass: head for the next waypoint of the shortest path,
+    arriving exactly when it is within one step. Returns an action in ``[-1, 1]^2``."""
+    path = shortest_path(position, goal)
+    offset = path.waypoints[1] - path.waypoints[0]
+    distance = float(np.linalg.norm(offset))
+    if distance <= max_step:
+        return (offset / max_step).astype(np.float32)
+    return (offset / distance).astype(np.float32)
