@@ -1,0 +1,134 @@
+"""Environment throughput: env steps/s through ``gym.make`` for every registered ``ptp/`` id,
+the observation renderer's frames/s, and for MuJoCo physics envs the bare ``mj_step``
+rate, so env steps/s can be read as a fraction of what the physics allows.
+
+    python benchmarks/env_throughput.py [--seconds 2] [--out benchmarks/results/env_throughput.json]
+
+Runs pinned to one core (when the OS allows) so figures compare across machines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import gym_ptp  # noqa: E402
+from gym_ptp.envs.rendering import OffscreenRenderer  # noqa: E402
+
+
+def _timed_rate(step, seconds: float) -> float:
+    """Calls per second of ``step`` over about ``seconds`` (after a short warm-up)."""
+    for _ in range(20):
+        step()
+    calls, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        for _ in range(100):
+            step()
+        calls += 100
+    return calls / elapsed
+
+
+def env_steps_per_second(env_id: str, seconds: float) -> float:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, (4096, *env.action_space.shape))
+    actions = actions.astype(np.float32)
+    counter = [0]
+
+    def step() -> None:
+        counter[0] += 1
+        _, _, terminated, truncated, _ = env.step(actions[counter[0] % len(actions)])
+        if terminated or truncated:
+            env.reset()
+
+    rate = _timed_rate(step, seconds)
+    env.close()
+    return rate
+
+
+def _scene_of(env: gym.Env) -> tuple[mujoco.MjModel, mujoco.MjData] | None:
+    base = env.unwrapped
+    holder = getattr(base, "scene", base)
+    model, data = getattr(holder, "model", None), getattr(holder, "data", None)
+    return (model, data) if isinstance(model, mujoco.MjModel) else None
+
+
+def renderer_frames_per_second(env_id: str, seconds: float, size: int = 48) -> float | None:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    scene = _scene_of(env)
+    if scene is None:
+        return None
+    model, data = scene
+    camera = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, 0)
+    renderer = OffscreenRenderer(model, size, size, camera=camera)
+    rate = _timed_rate(lambda: renderer.render(data), seconds)
+    renderer.close()
+    env.close()
+    return rate
+
+
+def physics_limit(env_id: str, seconds: float) -> dict | None:
+    """Bare ``mj_step`` rate of the env's model and the env steps/s it allows."""
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    base = env.unwrapped
+    frame_skip = getattr(base, "frame_skip", 0)
+    if not frame_skip or _scene_of(env) is None:
+        return None
+    model, data = base.model, mujoco.MjData(base.model)
+    data.qpos[:] = base.data.qpos
+    data.mocap_pos[:] = base.data.mocap_pos
+    rate = _timed_rate(lambda: mujoco.mj_step(model, data), seconds)
+    env.close()
+    return {
+        "mj_step_per_s": rate,
+        "frame_skip": frame_skip,
+        "env_steps_per_s_limit": rate / frame_skip,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=2.0)
+    parser.add_argument("--out", default="benchmarks/results/env_throughput.json")
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+    results = {
+        "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
+                    "mujoco": mujoco.__version__, "pinned_to_one_core": True},
+        "envs": {},
+    }
+    for env_id in sorted(gym_ptp.ENV_SPECS):
+        entry = {"env_steps_per_s": env_steps_per_second(env_id, args.seconds)}
+        fps = renderer_frames_per_second(env_id, args.seconds)
+        if fps is not None:
+            entry["renderer_48x48_frames_per_s"] = fps
+        physics = physics_limit(env_id, args.seconds)
+        if physics is not None:
+            entry.update(physics)
+            entry["fraction_of_physics_limit"] = (
+                entry["env_steps_per_s"] / physics["env_steps_per_s_limit"]
+            )
+        results["envs"][env_id] = entry
+        print(env_id, json.dumps({k: round(v, 3) if isinstance(v, float) else v
+                                  for k, v in entry.items()}))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
