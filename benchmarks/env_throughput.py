@@ -2,7 +2,7 @@
 the observation renderer's frames/s, and for MuJoCo physics envs the bare ``mj_step``
 rate, so env steps/s can be read as a fraction of what the physics allows.
 
-    python benchmarks/env_throughput.py [--seconds 2] [--out benchmarks/results/env_throughput.json]
+    python benchmarks/env_throughput.py [--seconds 3] [--out benchmarks/results/env_throughput.json]
 
 Runs pinned to one core (when the OS allows) so figures compare across machines.
 """
@@ -78,18 +78,32 @@ def renderer_frames_per_second(env_id: str, seconds: float, size: int = 48) -> f
     return rate
 
 
-def physics_limit(env_id: str, seconds: float) -> dict | None:
-    """Bare ``mj_step`` rate of the env's model and the env steps/s it allows."""
+def physics_limit(env_id: str, snapshots: int = 200) -> dict | None:
+    """Bare ``mj_step`` rate of the env's model on the states a random rollout visits
+    (so the contact solver works as hard as in the env) and the env steps/s it allows."""
     env = gym.make(env_id)
     env.reset(seed=0)
     base = env.unwrapped
     frame_skip = getattr(base, "frame_skip", 0)
     if not frame_skip or _scene_of(env) is None:
         return None
-    model, data = base.model, mujoco.MjData(base.model)
-    data.qpos[:] = base.data.qpos
-    data.mocap_pos[:] = base.data.mocap_pos
-    rate = _timed_rate(lambda: mujoco.mj_step(model, data), seconds)
+    model, data = base.model, base.data
+    kind = mujoco.mjtState.mjSTATE_INTEGRATION
+    states = []
+    for _ in range(snapshots):
+        state = np.empty(mujoco.mj_stateSize(model, kind))
+        mujoco.mj_getState(model, data, state, kind)
+        states.append(state)
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    replay = mujoco.MjData(model)
+    start = time.perf_counter()
+    for state in states:
+        mujoco.mj_setState(model, replay, state, kind)
+        for _ in range(frame_skip):
+            mujoco.mj_step(model, replay)
+    rate = snapshots * frame_skip / (time.perf_counter() - start)
     env.close()
     return {
         "mj_step_per_s": rate,
@@ -98,9 +112,14 @@ def physics_limit(env_id: str, seconds: float) -> dict | None:
     }
 
 
+def _median(values: list[float]) -> float:
+    return float(np.median(values))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=2.0)
+    parser.add_argument("--seconds", type=float, default=3.0, help="per env and measure")
+    parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", default="benchmarks/results/env_throughput.json")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
@@ -112,16 +131,24 @@ def main() -> None:
         "envs": {},
     }
     for env_id in sorted(gym_ptp.ENV_SPECS):
-        entry = {"env_steps_per_s": env_steps_per_second(env_id, args.seconds)}
+        # Env and physics are measured interleaved, three rounds, medians reported, so
+        # that load from other processes hits both alike.
+        env_rates, physics_runs = [], []
+        for _ in range(args.rounds):
+            env_rates.append(env_steps_per_second(env_id, args.seconds / args.rounds))
+            physics = physics_limit(env_id)
+            if physics is not None:
+                physics_runs.append(physics)
+        entry = {"env_steps_per_s": _median(env_rates)}
         fps = renderer_frames_per_second(env_id, args.seconds)
         if fps is not None:
             entry["renderer_48x48_frames_per_s"] = fps
-        physics = physics_limit(env_id, args.seconds)
-        if physics is not None:
-            entry.update(physics)
-            entry["fraction_of_physics_limit"] = (
-                entry["env_steps_per_s"] / physics["env_steps_per_s_limit"]
-            )
+        if physics_runs:
+            rate = _median([run["mj_step_per_s"] for run in physics_runs])
+            limit = rate / physics_runs[0]["frame_skip"]
+            entry.update(mj_step_per_s=rate, frame_skip=physics_runs[0]["frame_skip"],
+                         env_steps_per_s_limit=limit)
+            entry["fraction_of_physics_limit"] = entry["env_steps_per_s"] / limit
         results["envs"][env_id] = entry
         print(env_id, json.dumps({k: round(v, 3) if isinstance(v, float) else v
                                   for k, v in entry.items()}))

@@ -20,6 +20,22 @@ ENV_SPECS: dict[str, tuple[str, dict]] = {
         {"task": "test"},
     ),
     # --- Sawyer push and reach (paper A.2): entries below this line. ---
+    "ptp/SawyerPushAndReach-v0": (
+        "gym_ptp.envs.sawyer_push:SawyerPushAndReachEnv",
+        {"task": "train"},
+    ),
+    "ptp/SawyerPushAndReach-Test-v0": (
+        "gym_ptp.envs.sawyer_push:SawyerPushAndReachEnv",
+        {"task": "test"},
+    ),
+    "ptp/SawyerPushAndReach-Image-v0": (
+        "gym_ptp.envs.sawyer_push:SawyerPushAndReachImageEnv",
+        {"task": "train"},
+    ),
+    "ptp/SawyerPushAndReach-Image-Test-v0": (
+        "gym_ptp.envs.sawyer_push:SawyerPushAndReachImageEnv",
+        {"task": "test"},
+    ),
 }
 
 

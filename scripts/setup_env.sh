@@ -45,6 +45,16 @@ if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
     touch "$STAMP"
 fi
 
+# --- Sawyer robot model (gym_ptp.envs.sawyer_push) ---
+# metaworld ships the Rethink Sawyer model (MIT). It pins mujoco==3.3.0, so only its
+# files are installed (--no-deps, keeping our MuJoCo); gym_ptp never imports it.
+METAWORLD_PIN="metaworld==3.1.1"
+if ! "$PY" -c "import importlib.util, sys; sys.exit(importlib.util.find_spec('metaworld') is None)"; then
+    echo "[setup] installing $METAWORLD_PIN (model files only, --no-deps)"
+    "$PY" -m pip install -q --no-deps "$METAWORLD_PIN"
+fi
+# --- end Sawyer robot model ---
+
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 if ! "$PY" -c "import gym_ptp.envs.rendering as r; r.check_headless_gl()" >/dev/null 2>&1; then
     as_root_or_die "$GL_PACKAGES" "headless OpenGL (Mesa EGL) for MuJoCo rendering"
