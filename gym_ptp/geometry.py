@@ -63,10 +63,14 @@ def sample_valid_states(
     """Draw ``n`` centres uniformly from the valid part of the box ``[low, high]``
     (rejection sampling), shape ``(n, 2)``."""
     samples = np.empty((0, 2))
-    while len(samples) < n:
+    for _ in range(1000):
+        if len(samples) >= n:
+            return samples[:n]
         candidates = rng.uniform(low, high, size=(2 * (n - len(samples)) + 8, 2))
         samples = np.concatenate([samples, candidates[is_valid_state(candidates)]])
-    return samples[:n]
+    if len(samples) >= n:
+        return samples[:n]
+    raise ValueError(f"the box [{low}, {high}] has (almost) no valid positions to sample")
 
 
 def _first_contact(x: float, y: float, dx: float, dy: float) -> tuple[float, int, float]:
@@ -130,7 +134,7 @@ def segments_free(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     starts, ends = np.asarray(starts, dtype=np.float64), np.asarray(ends, dtype=np.float64)
     d = ends - starts
     free = np.ones(np.broadcast_shapes(starts.shape, ends.shape)[:-1], dtype=bool)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for x_min, x_max, y_min, y_max in FORBIDDEN_BOXES:
             t_lo = np.zeros(free.shape)
             t_hi = np.ones(free.shape)

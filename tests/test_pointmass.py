@@ -58,6 +58,21 @@ def test_moves_near_walls_slide_and_never_tunnel(start, direction) -> None:
         x, y = nx, ny
 
 
+@settings(max_examples=300, deadline=None)
+@given(
+    start=st.tuples(st.floats(-3.5, 3.5), st.floats(-3.5, 3.5)),
+    delta=st.tuples(st.floats(-0.25, 0.25), st.floats(-0.25, 0.25)),
+)
+def test_unobstructed_moves_are_exact_and_no_move_overshoots(start, delta) -> None:
+    if not geometry.is_valid_state(np.array(start)):
+        return
+    end = np.add(start, delta)
+    moved = np.array(geometry.move(*start, *delta))
+    if geometry.is_valid_state(end) and geometry.segments_free(np.array(start), end):
+        np.testing.assert_allclose(moved, end, atol=1e-12)  # nothing sticks in free space
+    assert np.linalg.norm(moved - start) <= np.linalg.norm(delta) + 1e-12
+
+
 def test_disc_slides_along_a_wall_instead_of_sticking() -> None:
     # Just left of the left arm's outer face (x = -3), pushing right and up.
     x, y = geometry.move(-3.1, -1.0, 0.2, 0.1)
@@ -133,6 +148,23 @@ def test_reset_options_set_start_and_goal() -> None:
     np.testing.assert_array_equal(info["state_observation"], [0.0, -0.25])
     np.testing.assert_array_equal(info["state_desired_goal"], [3.0, 3.0])
     np.testing.assert_array_equal(env.goal_positions(obs["desired_goal"]), [3.0, 3.0])
+
+
+def test_step_before_reset_raises_clearly() -> None:
+    with pytest.raises(RuntimeError, match="reset"):
+        PointmassUWallEnv().step(np.zeros(2))
+
+
+def test_complex_actions_are_rejected() -> None:
+    env = PointmassUWallEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="real"):
+        env.step(np.array([1 + 5j, 0]))
+
+
+def test_impossible_sampling_box_raises() -> None:
+    with pytest.raises(ValueError, match="no valid positions"):
+        geometry.sample_valid_states(np.random.default_rng(0), 5, (-0.5, 0.5), (0.5, 1.5))
 
 
 def test_sparse_and_dense_rewards() -> None:
@@ -225,3 +257,25 @@ def test_her_relabelled_image_rewards_equal_true_position_rewards() -> None:
     np.testing.assert_allclose(samples.rewards.numpy()[:, 0], expected, rtol=1e-6, atol=1e-6)
     # Relabelled goals really were drawn: far more distinct goals than the 3 episode goals.
     assert len({d.tobytes() for d in desired}) > 10
+
+
+def test_sb3_her_learns_on_image_goals_through_vec_transpose() -> None:
+    """SB3 transposes image observations to channel-first before its HER buffer calls
+    compute_reward; the stamped true positions must survive that."""
+    from stable_baselines3 import SAC
+
+    model = SAC(
+        "MultiInputPolicy", gym.make("ptp/PointmassUWall-Image-v0"),
+        replay_buffer_class=HerReplayBuffer, learning_starts=110, buffer_size=400,
+        batch_size=8, policy_kwargs={"net_arch": [16]}, seed=0,
+    )
+    assert type(model.get_env()).__name__ == "VecTransposeImage"
+    model.learn(120)
+    buffer = model.replay_buffer
+    samples = buffer.sample(32)
+    achieved = samples.next_observations["achieved_goal"].numpy().astype(np.uint8)
+    desired = samples.observations["desired_goal"].numpy().astype(np.uint8)
+    assert achieved.shape[1:] == (3, 48, 48)
+    env = PointmassUWallImageEnv()
+    expected = env.compute_reward(achieved.transpose(0, 2, 3, 1), desired.transpose(0, 2, 3, 1))
+    np.testing.assert_allclose(samples.rewards.numpy()[:, 0], expected, rtol=1e-6)

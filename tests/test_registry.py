@@ -100,15 +100,17 @@ def test_out_of_range_actions_are_clipped(env_id: str) -> None:
     clipped, huge = gym.make(env_id), gym.make(env_id)
     clipped.reset(seed=5)
     huge.reset(seed=5)
-    direction = np.ones(clipped.action_space.shape, dtype=np.float32)
-    a = clipped.step(direction)
-    b = huge.step(100.0 * direction)
+    # Not a diagonal: unclipped, (100, 0.5) would point almost straight along x.
+    a = clipped.step(np.array([1.0, 0.5], dtype=np.float32))
+    b = huge.step(np.array([100.0, 0.5], dtype=np.float32))
     assert _equal(a[0], b[0])
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
-def test_batched_compute_reward_equals_per_sample(env_id: str) -> None:
-    env = gym.make(env_id)
+@pytest.mark.parametrize("reward_type", ["dense", "sparse"])
+def test_batched_compute_reward_equals_per_sample(env_id: str, reward_type: str) -> None:
+    env = gym.make(env_id, reward_type=reward_type)
+    env.action_space.seed(2)
     base = env.unwrapped
     achieved, desired, step_rewards, infos = [], [], [], []
     env.reset(seed=2)

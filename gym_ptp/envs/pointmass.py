@@ -17,6 +17,13 @@ import numpy as np
 from gymnasium import spaces
 
 from gym_ptp import geometry
+from gym_ptp.envs.common import (
+    GOAL_KEYS,
+    check_action,
+    goal_distance,
+    image_goal_space,
+    point_distance,
+)
 from gym_ptp.envs.state_stamp import read_state, stamp_state
 
 TASKS = ("train", "test")
@@ -29,12 +36,6 @@ TEST_START_LOW, TEST_START_HIGH = (-1.0, -0.5), (1.0, 0.0)
 TEST_GOAL_LOW = (geometry.ARENA_LOW, 2.0)
 TEST_GOAL_HIGH = (geometry.ARENA_HIGH, geometry.ARENA_HIGH)
 VIEW_SIZE = 480
-
-
-def goal_distance(achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
-    """Euclidean distance over the last axis, in float64, for any batch shape."""
-    diff = np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, np.float64)
-    return np.sqrt(np.sum(diff * diff, axis=-1))
 
 
 class PointmassScene:
@@ -95,6 +96,7 @@ class PointmassUWallEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    image_size = 48  # of the scene's observation renderer (images in the image env)
 
     def __init__(
         self, task: str = "train", reward_type: str = "dense", render_mode: str | None = None
@@ -115,11 +117,12 @@ class PointmassUWallEnv(gym.Env):
         self.observation_space = self._make_observation_space()
         self._position = np.zeros(2, dtype=np.float32)
         self._goal = np.zeros(2, dtype=np.float32)
+        self._goal_observation: np.ndarray | None = None
         self._scene: PointmassScene | None = None
 
     def _make_observation_space(self) -> spaces.Dict:
         return spaces.Dict(
-            {key: self.goal_space for key in ("observation", "achieved_goal", "desired_goal")}
+            {key: self.goal_space for key in GOAL_KEYS}
         )
 
     # ----------------------------------------------------------------- distributions
@@ -169,7 +172,9 @@ class PointmassUWallEnv(gym.Env):
     def step(
         self, action: np.ndarray
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        ax, ay = self._check_action(action)
+        if self._goal_observation is None:
+            raise RuntimeError("call reset() before step()")
+        ax, ay = check_action(action)
         dx, dy = ax * geometry.MAX_STEP, ay * geometry.MAX_STEP
         norm = math.sqrt(dx * dx + dy * dy)
         if norm > geometry.MAX_STEP:
@@ -216,11 +221,8 @@ class PointmassUWallEnv(gym.Env):
     def scene(self) -> PointmassScene:
         """The MuJoCo scene, created on first use (state envs that never render skip it)."""
         if self._scene is None:
-            self._scene = PointmassScene(self._image_size())
+            self._scene = PointmassScene(self.image_size)
         return self._scene
-
-    def _image_size(self) -> int:
-        return 48
 
     def _goal_representation(self, goal: np.ndarray) -> np.ndarray:
         return goal
@@ -234,9 +236,7 @@ class PointmassUWallEnv(gym.Env):
         }
 
     def _distance(self) -> float:
-        (x, y), (gx, gy) = self._position.tolist(), self._goal.tolist()
-        dx, dy = x - gx, y - gy
-        return math.sqrt(dx * dx + dy * dy)
+        return point_distance(*self._position.tolist(), *self._goal.tolist())
 
     def _info(self, distance: float) -> dict[str, Any]:
         return {
@@ -244,21 +244,6 @@ class PointmassUWallEnv(gym.Env):
             "is_success": distance < SUCCESS_DISTANCE,
             "is_success_1.5": distance < LOOSE_SUCCESS_DISTANCE,
         }
-
-    @staticmethod
-    def _check_action(action: Any) -> tuple[float, float]:
-        try:
-            values = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as error:
-            raise ValueError(
-                f"action must be a numeric array of shape (2,), got {action!r}"
-            ) from error
-        if values.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got shape {values.shape}: {action!r}")
-        ax, ay = values.tolist()
-        if not (math.isfinite(ax) and math.isfinite(ay)):
-            raise ValueError(f"action must be finite, got {action!r}")
-        return min(max(ax, -1.0), 1.0), min(max(ay, -1.0), 1.0)
 
     @staticmethod
     def _check_point(name: str, point: Any) -> np.ndarray:
@@ -301,19 +286,11 @@ class PointmassUWallImageEnv(PointmassUWallEnv):
         render_mode: str | None = None,
         image_size: int = 48,
     ) -> None:
-        if image_size < 8:
-            raise ValueError(f"image_size must be at least 8 pixels, got {image_size}")
         self.image_size = image_size
         super().__init__(task=task, reward_type=reward_type, render_mode=render_mode)
 
     def _make_observation_space(self) -> spaces.Dict:
-        image = spaces.Box(0, 255, shape=(self.image_size, self.image_size, 3), dtype=np.uint8)
-        return spaces.Dict(
-            {key: image for key in ("observation", "achieved_goal", "desired_goal")}
-        )
-
-    def _image_size(self) -> int:
-        return self.image_size
+        return image_goal_space(self.image_size)
 
     def _goal_representation(self, goal: np.ndarray) -> np.ndarray:
         return self.scene.observation(goal)

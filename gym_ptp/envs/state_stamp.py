@@ -27,19 +27,28 @@ def stamp_state(image: np.ndarray, state: np.ndarray) -> np.ndarray:
 
 
 def read_state(images: np.ndarray, state_dim: int, image_shape: tuple[int, ...]) -> np.ndarray:
-    """Recover the float32 states stamped into a batch of images of ``image_shape``.
+    """Recover the float32 states stamped into a batch of images of ``image_shape``
+    (height, width, channels).
 
-    :param images: array of shape ``(*batch, *image_shape)``, uint8.
+    Channel-first batches ``(*batch, channels, height, width)``, as SB3 stores images
+    after ``VecTransposeImage``, are read too: the transpose moves bytes exactly.
+
+    :param images: uint8 array of shape ``(*batch, *image_shape)`` or channel-first.
     :return: array of shape ``(*batch, state_dim)``, float32.
     """
     images = np.asarray(images)
-    if images.dtype != np.uint8 or images.shape[images.ndim - len(image_shape) :] != image_shape:
+    height, width, channels = image_shape
+    tail = images.shape[-3:] if images.ndim >= 3 else ()
+    if images.dtype == np.uint8 and tail == (channels, height, width) and tail != image_shape:
+        images = np.moveaxis(images, -3, -1)
+    elif images.dtype != np.uint8 or tail != image_shape:
         raise ValueError(
-            f"expected uint8 images of shape (..., {', '.join(map(str, image_shape))}), "
-            f"got {images.dtype} array of shape {images.shape}"
+            f"expected uint8 images of shape (..., {height}, {width}, {channels}) or "
+            f"(..., {channels}, {height}, {width}), got {images.dtype} array of shape "
+            f"{images.shape}"
         )
-    batch_shape = images.shape[: images.ndim - len(image_shape)]
+    batch_shape = images.shape[:-3]
     n_bits = BITS_PER_VALUE * state_dim
-    flat = images.reshape(-1, int(np.prod(image_shape)))[:, :n_bits] & 1
+    flat = np.ascontiguousarray(images).reshape(-1, height * width * channels)[:, :n_bits] & 1
     states = np.packbits(flat, axis=-1).view(np.float32)
     return states.reshape(*batch_shape, state_dim)
