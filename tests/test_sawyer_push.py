@@ -10,14 +10,22 @@ import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import gym_ptp  # noqa: F401  (registers the ids)
+from gym_ptp.envs import sawyer_push
 from gym_ptp.envs.sawyer_push import (
     AREA_HIGH,
     AREA_LOW,
+    FINGER_HALF_LENGTH,
+    FINGER_INNER,
+    FINGER_OUTER,
     HAND_HEIGHT,
+    HAND_QUAT,
+    PENETRATION_TOLERANCE,
     PUCK_HALF_HEIGHT,
+    PUCK_WALL_TOLERANCE,
     SawyerPushAndReachEnv,
     SawyerPushAndReachImageEnv,
     overlapping,
@@ -28,6 +36,12 @@ STATE_IDS = ["ptp/SawyerPushAndReach-v0", "ptp/SawyerPushAndReach-Test-v0"]
 IMAGE_IDS = ["ptp/SawyerPushAndReach-Image-v0", "ptp/SawyerPushAndReach-Image-Test-v0"]
 ALL_IDS = STATE_IDS + IMAGE_IDS
 HAND_GEOMS = ("rightclaw_it", "rightpad_geom", "leftclaw_it", "leftpad_geom")
+
+
+def hand_tilt_degrees(env: SawyerPushAndReachEnv) -> float:
+    """Angle between the hand's orientation and pointing straight down."""
+    cosine = min(1.0, abs(float(env.data.xquat[env._hand] @ HAND_QUAT)))
+    return float(np.degrees(2.0 * np.arccos(cosine)))
 
 
 def true_state(info: dict, obs: dict) -> np.ndarray:
@@ -137,18 +151,27 @@ def test_batched_rewards_equal_per_sample(env_cls: type, reward_type: str) -> No
     assert batched[0, 0] == 0.0
 
 
+@pytest.mark.parametrize("env_cls", [SawyerPushAndReachEnv, SawyerPushAndReachImageEnv])
 @pytest.mark.parametrize("reward_type", ["dense", "sparse"])
-def test_step_reward_matches_compute_reward(reward_type: str) -> None:
-    env = SawyerPushAndReachImageEnv(reward_type=reward_type)
+def test_step_reward_matches_compute_reward(env_cls: type, reward_type: str) -> None:
+    env = env_cls(reward_type=reward_type)
     env.reset(seed=1)
-    for _ in range(5):
+    env.action_space.seed(1)
+    for _ in range(20):
         obs, reward, *_, info = env.step(env.action_space.sample())
-        assert reward == pytest.approx(
-            float(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        # Bit for bit: relabelled rewards must equal the rewards the env returned.
+        assert reward == float(
+            env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
         )
-        np.testing.assert_array_equal(
-            env.goal_positions(obs["achieved_goal"]), info["state_achieved_goal"]
-        )
+        assert -reward == info["hand_and_puck_distance"] or reward_type == "sparse"
+        if env_cls is SawyerPushAndReachImageEnv:
+            np.testing.assert_array_equal(
+                env.goal_positions(obs["achieved_goal"]), info["state_achieved_goal"]
+            )
+            # Channel-first batches, as SB3 stores images after VecTransposeImage.
+            first = np.moveaxis(np.stack([obs["achieved_goal"]] * 2), -1, -3)
+            goal = np.moveaxis(np.stack([obs["desired_goal"]] * 2), -1, -3)
+            np.testing.assert_array_equal(env.compute_reward(first, goal, None), [reward] * 2)
 
 
 def test_scripted_expert_solves_the_test_task() -> None:
@@ -183,11 +206,88 @@ def _random_rollouts(episodes: int) -> None:
             assert np.all(puck[:2] >= AREA_LOW - 1e-3) and np.all(puck[:2] <= AREA_HIGH + 1e-3)
             assert abs(puck[2] - PUCK_HALF_HEIGHT) < 0.005
             assert abs(env.data.xpos[env._hand][2] - HAND_HEIGHT) < 0.005
+            assert hand_tilt_degrees(env) < 5.0
             for contact in env.data.contact[: env.data.ncon]:
                 pair = {int(contact.geom1), int(contact.geom2)}
                 if puck_geom in pair and pair & hand_geoms:
                     assert contact.dist > -0.003  # touching the hand, never inside it
             assert env.observation_space.contains(obs)
+
+
+# Start (hand x, hand y, puck x, puck y) and action pushing the puck into each wall and
+# each corner and holding it there.
+JAM_CASES = {
+    "right wall": ([0.0, 0.6, 0.08, 0.6], (1.0, 0.0)),
+    "left wall": ([0.0, 0.6, -0.08, 0.6], (-1.0, 0.0)),
+    "far wall": ([0.0, 0.52, 0.0, 0.6], (0.0, 1.0)),
+    "near wall": ([0.0, 0.68, 0.0, 0.6], (0.0, -1.0)),
+    **{
+        f"corner {sx:+.0f} {sy:+.0f}": (
+            [0.1 * sx, 0.6, 0.15 * sx, 0.6 + 0.05 * sy],
+            (sx, sy),
+        )
+        for sx in (1.0, -1.0)
+        for sy in (1.0, -1.0)
+    },
+}
+
+
+@pytest.mark.parametrize("case", sorted(JAM_CASES))
+def test_pushing_into_walls_and_corners_keeps_hand_upright(case: str) -> None:
+    start, action = JAM_CASES[case]
+    env, checker = SawyerPushAndReachEnv(), SawyerPushAndReachEnv()
+    env.reset(options={"state": start})
+    for step in range(50):
+        obs, _, _, truncated, info = env.step(np.array(action))
+        hand, puck = env.data.xpos[env._hand], env.data.xpos[env._puck]
+        assert not truncated and not info["physics_unstable"]
+        assert hand_tilt_degrees(env) < 2.5, f"step {step}"
+        assert abs(hand[2] - HAND_HEIGHT) < 0.0025, f"step {step}"
+        assert np.all(puck[:2] >= AREA_LOW - PUCK_WALL_TOLERANCE)
+        assert np.all(puck[:2] <= AREA_HIGH + PUCK_WALL_TOLERANCE)
+        assert not overlapping(hand[:2], puck[:2], -PENETRATION_TOLERANCE)
+        assert env.observation_space.contains(obs), f"step {step}: {obs}"
+        if step >= 40:  # jammed: every reached state is a valid start and goal
+            state = obs["observation"]
+            checker.reset(options={"state": state, "goal": state})
+    # The puck did get to the wall(s) it was pushed at.
+    for axis, direction in enumerate(action):
+        if direction:
+            edge = AREA_HIGH[axis] if direction > 0 else AREA_LOW[axis]
+            assert abs(env.data.xpos[env._puck][axis] - edge) < 1e-3
+
+
+def test_finger_footprint_matches_the_model() -> None:
+    env = SawyerPushAndReachEnv()
+    env.reset(options={"state": [0.0, 0.6, 0.15, 0.6]})
+    hand = env.data.xpos[env._hand]
+    for name in HAND_GEOMS:
+        geom = env.model.geom(name).id
+        half = np.abs(env.data.geom_xmat[geom].reshape(3, 3)) @ env.model.geom_size[geom]
+        centre = env.data.geom_xpos[geom] - hand
+        assert half[0] == pytest.approx(FINGER_HALF_LENGTH, abs=1e-4)
+        assert abs(centre[1]) - half[1] >= FINGER_INNER - 1e-4
+        assert abs(centre[1]) + half[1] <= FINGER_OUTER + 1e-4
+    # The puck rim may sink into the gap between the fingers without touching them.
+    assert not overlapping(np.array([0.0, 0.6]), np.array([0.0525, 0.6]))
+    assert overlapping(np.array([0.0, 0.6]), np.array([0.05, 0.6]))
+    assert overlapping(np.array([0.0, 0.6]), np.array([0.0, 0.66]))
+    assert not overlapping(np.array([0.0, 0.6]), np.array([0.0, 0.664]))
+
+
+def test_reset_accepts_states_just_outside_the_area() -> None:
+    env = SawyerPushAndReachEnv()
+    obs, _ = env.reset(options={"state": [0.0, 0.705, 0.2005, 0.6]})
+    assert env.observation_space.contains(obs)
+    # A puck given inside the walls' give is placed on the area's edge, at rest.
+    assert obs["observation"][2] == pytest.approx(AREA_HIGH[0], abs=1e-6)
+    assert obs["observation"][1] == pytest.approx(0.705, abs=1e-5)
+    obs, _, _, truncated, _ = env.step(np.zeros(2))
+    assert not truncated and abs(obs["observation"][2] - AREA_HIGH[0]) < 1e-4
+    with pytest.raises(ValueError, match="0.203"):
+        env.reset(options={"state": [0.0, 0.6, 0.203, 0.6]})
+    with pytest.raises(ValueError, match="0.215"):
+        env.reset(options={"goal": [0.215, 0.6, 0.0, 0.6]})
 
 
 def test_puck_stays_in_area_under_random_actions() -> None:
@@ -283,6 +383,53 @@ def test_instability_truncates_with_a_flag(tmp_path: Path, monkeypatch: pytest.M
     assert truncated and info["physics_unstable"] and not terminated
     assert all(np.all(np.isfinite(value)) for value in obs.values())
     assert env.observation_space.contains(obs)
+    # The env recovers: a reset gives a clean simulation again.
+    obs, info = env.reset(seed=0)
+    assert not info["physics_unstable"] and env.observation_space.contains(obs)
+    for _ in range(3):
+        obs, _, _, truncated, info = env.step(np.array([0.5, -0.5]))
+        assert not truncated and not info["physics_unstable"]
+        assert env.observation_space.contains(obs)
+
+
+def test_hand_leaving_its_weld_is_flagged_unstable() -> None:
+    env = SawyerPushAndReachEnv()
+    env.reset(seed=0)
+    env.data.eq_active[0] = 0  # a failed weld: the arm swings freely
+    env.data.qvel[env._arm_dofs[0]] = 3.0
+    obs, _, _, truncated, info = env.step(np.zeros(2))
+    assert truncated and info["physics_unstable"]
+    assert env.observation_space.contains(obs)
+    _, info = env.reset(seed=0)
+    assert not env.step(np.zeros(2))[3]
+
+
+def test_non_finite_state_is_unstable() -> None:
+    env = SawyerPushAndReachEnv()
+    env.reset(seed=0)
+    assert not env._unstable()
+    env.data.qvel[env._arm_dofs[2]] = np.nan
+    assert env._unstable()
+
+
+def test_step_before_reset_raises() -> None:
+    with pytest.raises(RuntimeError, match="reset"):
+        SawyerPushAndReachEnv().step(np.zeros(2))
+
+
+def test_impossible_sampling_requests_raise(monkeypatch: pytest.MonkeyPatch) -> None:
+    env = SawyerPushAndReachEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="non-negative"):
+        env.sample_valid_states(-1)
+    assert env.sample_starts(0).shape == (0, 4)
+    monkeypatch.setattr(sawyer_push, "MAX_SAMPLING_ROUNDS", 20)
+    monkeypatch.setattr(sawyer_push, "TRAIN_PUCK_DISTANCE", 0.01)  # always in the hand
+    with pytest.raises(RuntimeError, match="start states"):
+        env.sample_starts(3)
+    monkeypatch.setattr(sawyer_push, "START_CLEARANCE", 1.0)  # nowhere far enough
+    with pytest.raises(RuntimeError, match="valid states"):
+        env.sample_valid_states(3)
 
 
 @pytest.mark.parametrize(
@@ -325,6 +472,35 @@ def test_bad_constructor_arguments_raise(kwargs: dict) -> None:
 def test_bad_image_size_raises() -> None:
     with pytest.raises(ValueError, match="4"):
         SawyerPushAndReachImageEnv(image_size=4)
+
+
+@pytest.mark.slow  # 9-65 s on the shared 2-core machine, mostly torch
+def test_sb3_sac_her_learns_on_image_env() -> None:
+    """SB3's HER on the image env: VecTransposeImage stores channel-first images, which
+    reach ``compute_reward`` when goals are relabelled."""
+    env = gym.make("ptp/SawyerPushAndReach-Image-v0")
+    shapes = []
+    compute_reward = env.unwrapped.compute_reward
+
+    def recording(achieved: np.ndarray, desired: np.ndarray, info: object) -> np.ndarray:
+        shapes.append(np.shape(achieved))
+        return compute_reward(achieved, desired, info)
+
+    env.unwrapped.compute_reward = recording
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=110,
+        buffer_size=500,
+        batch_size=8,
+        policy_kwargs=dict(net_arch=[16]),
+        seed=0,
+        device="cpu",
+    )
+    model.learn(130)
+    assert shapes and all(shape[-3:] == (3, 48, 48) for shape in shapes), shapes[:3]
+    env.close()
 
 
 def test_render_view_shows_goals() -> None:

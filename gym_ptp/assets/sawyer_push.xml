@@ -70,8 +70,12 @@ so the hand never scrapes the table and the invisible walls stop only the puck.
   </worldbody>
 
   <equality>
-    <!-- The mocap body carries the hand: identity relative pose. -->
+    <!-- The mocap body carries the hand: identity relative pose. torquescale 10
+         makes the weld's rotation ten times stiffer than its translation, so the hand
+         stays upright when it pushes a puck jammed against a wall (with 1 it tilted 7
+         degrees and rode up onto the puck); a stiffer solref would make the
+         translation fight the puck's stiff contacts and shoot it through a wall. -->
     <weld name="hand_to_mocap" body1="mocap" body2="hand" relpose="0 0 0 1 0 0 0"
-          solref="0.02 1"/>
+          solref="0.02 1" torquescale="10"/>
   </equality>
 </mujoco>

@@ -23,24 +23,43 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from gym_ptp.envs.common import (
+    GOAL_KEYS,
+    check_action,
+    goal_distance,
+    image_goal_space,
+    point_distance,
+)
 from gym_ptp.envs.state_stamp import read_state, stamp_state
 
 TASKS = ("train", "test")
 REWARD_TYPES = ("dense", "sparse")
 AREA_LOW = np.array([-0.2, 0.5])
 AREA_HIGH = np.array([0.2, 0.7])
-# Observations may leave the area by this much (the hand lags its mocap target, the
-# puck presses a few millimetres into a wall) before the physics counts as unstable.
-OBSERVATION_MARGIN = 0.05
-UNSTABLE_MARGIN = 0.01
+# The hand may leave the area by this much (it overshoots its clipped mocap target by
+# up to 1.5 mm in fast reversals), and hand and puck heights may be off by this much,
+# before the step counts as physically unstable. The declared observation and goal
+# spaces are the area widened by it, so every state the env reports (and relabels as
+# a goal) lies inside them.
+STATE_MARGIN = 0.01
+# The walls hold the puck centre inside the area up to their contacts' give (0.15 mm
+# measured); beyond this the step counts as unstable.
+PUCK_WALL_TOLERANCE = 0.001
+# Puck and gripper footprints may overlap by this much (contacts are soft; 0.2 mm is
+# the most measured) before the step counts as unstable; reset options accept it too.
+PENETRATION_TOLERANCE = 0.003
 HAND_HEIGHT = 0.06
 # The hand points straight down (its x axis along -z): a quarter turn about world y.
 HAND_QUAT = np.array([1.0, 0.0, 1.0, 0.0]) / math.sqrt(2.0)
 PUCK_RADIUS = 0.04
 PUCK_HALF_HEIGHT = 0.02
-# Half extents of the closed gripper's footprint in the table plane (measured from
-# the model: two 3 cm wide pads whose outer faces lie 2.3 cm either side of the hand).
-HAND_HALF_EXTENTS = np.array([0.015, 0.023])
+# The closed gripper's footprint in the table plane (measured from the model; nothing
+# else of the arm comes below 0.099 m, above the puck's top): two fingers (pad and
+# claw), each 3 cm long in x and reaching from 1.4 cm to 2.3 cm either side of the
+# hand in y. The 2.8 cm gap between them is narrower than the puck, whose rim can
+# sink 2.5 mm into it.
+FINGER_HALF_LENGTH = 0.015
+FINGER_INNER, FINGER_OUTER = 0.014, 0.023
 # How far each finger is moved in from metaworld's open position and fixed there.
 FINGER_CLOSING = 0.03
 START_CLEARANCE = 0.005
@@ -59,6 +78,9 @@ ARM_NOMINAL = np.array([math.pi / 2, -1.18, 0.0, 2.18, 0.0, 0.57, 3.3])
 IK_ITERATIONS = 50
 IK_TOLERANCE = 1e-6
 IK_DAMPING = 1e-4
+# Rejection sampling gives up after this many rounds (each redraws every rejected
+# sample); a possible request needs a handful.
+MAX_SAMPLING_ROUNDS = 1000
 _UNSTABLE_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
     mujoco.mjtWarning.mjWARN_BADQPOS,
@@ -107,19 +129,43 @@ def build_model() -> mujoco.MjModel:
     return spec.compile()
 
 
-def goal_distances(achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
-    """Hand and puck distances, shape ``(..., 2)``, for goals of shape ``(..., 4)``."""
-    diff = np.asarray(achieved_goal, dtype=np.float64) - np.asarray(desired_goal, np.float64)
-    squared = diff * diff
-    return np.sqrt(squared[..., 0::2] + squared[..., 1::2])
-
-
 def overlapping(hand: np.ndarray, puck: np.ndarray, clearance: float = 0.0) -> np.ndarray:
-    """Whether the puck (centre ``puck``) comes within ``clearance`` of the gripper's
-    footprint at ``hand``; any batch shape ``(..., 2)``."""
-    offset = np.abs(np.asarray(puck, np.float64) - np.asarray(hand, np.float64))
-    outside = np.maximum(offset - HAND_HALF_EXTENTS, 0.0)
-    return np.hypot(outside[..., 0], outside[..., 1]) < PUCK_RADIUS + clearance
+    """Whether the puck (centre ``puck``) comes within ``clearance`` of either finger of
+    the gripper at ``hand``; any batch shape ``(..., 2)``. A negative ``clearance``
+    allows that much overlap."""
+    offset = np.asarray(puck, np.float64) - np.asarray(hand, np.float64)
+    along = np.maximum(np.abs(offset[..., 0]) - FINGER_HALF_LENGTH, 0.0)
+    # Distance across, from the puck centre to the nearer finger's strip in y.
+    across = np.abs(offset[..., 1])
+    across = np.maximum(np.maximum(FINGER_INNER - across, across - FINGER_OUTER), 0.0)
+    return np.hypot(along, across) < PUCK_RADIUS + clearance
+
+
+def _check_count(n: Any) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"n must be a non-negative integer, got {n!r}")
+    return int(n)
+
+
+def _rejection_sample(samples: np.ndarray, fill: Any, invalid: Any, what: str) -> np.ndarray:
+    """Fill ``samples`` by rejection: ``fill(samples, rows)`` draws the given rows in
+    place, ``invalid(states)`` returns the indices of rejected ones, which are drawn
+    again. Raises ``RuntimeError`` if some are still rejected after
+    ``MAX_SAMPLING_ROUNDS`` rounds, so an impossible request fails instead of hanging."""
+    todo = np.arange(len(samples))
+    for _ in range(MAX_SAMPLING_ROUNDS):
+        if todo.size == 0:
+            return samples
+        fill(samples, todo)
+        todo = todo[invalid(samples[todo])]
+    if todo.size == 0:
+        return samples
+    n = len(samples)
+    raise RuntimeError(
+        f"could not sample {what}: {todo.size} of {n} samples were still rejected after "
+        f"{MAX_SAMPLING_ROUNDS} rounds (are the area, start and clearance settings "
+        "compatible?)"
+    )
 
 
 class SawyerPushAndReachEnv(gym.Env):
@@ -150,15 +196,15 @@ class SawyerPushAndReachEnv(gym.Env):
         self.render_mode = render_mode
         self.frame_skip = FRAME_SKIP
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        # States and goals: the area widened by STATE_MARGIN, where the physics may take
+        # hand and puck without being flagged unstable.
         self.goal_space = spaces.Box(
-            np.tile(AREA_LOW, 2).astype(np.float32), np.tile(AREA_HIGH, 2).astype(np.float32)
-        )
-        self.state_space = spaces.Box(
-            np.tile(AREA_LOW - OBSERVATION_MARGIN, 2).astype(np.float32),
-            np.tile(AREA_HIGH + OBSERVATION_MARGIN, 2).astype(np.float32),
+            np.tile(AREA_LOW - STATE_MARGIN, 2).astype(np.float32),
+            np.tile(AREA_HIGH + STATE_MARGIN, 2).astype(np.float32),
         )
         self.observation_space = self._make_observation_space()
         self._goal = np.zeros(4, dtype=np.float32)
+        self._goal_observation: np.ndarray | None = None
         self._build()
 
     def _build(self) -> None:
@@ -182,40 +228,38 @@ class SawyerPushAndReachEnv(gym.Env):
         self._view_renderer: Any = None
 
     def _make_observation_space(self) -> spaces.Dict:
-        return spaces.Dict(
-            {
-                "observation": self.state_space,
-                "achieved_goal": self.state_space,
-                "desired_goal": self.goal_space,
-            }
-        )
+        return spaces.Dict({key: self.goal_space for key in GOAL_KEYS})
 
     # ----------------------------------------------------------------- distributions
     def sample_starts(self, n: int) -> np.ndarray:
         """Start states (hand, puck) of this env's task distribution, shape ``(n, 4)``."""
+        n = _check_count(n)
         rng = self.np_random
         if self.task == "test":
             hand = rng.uniform(TEST_HAND_LOW, TEST_HAND_HIGH, size=(n, 2))
             puck = rng.uniform(TEST_PUCK_LOW, TEST_PUCK_HIGH, size=(n, 2))
             return np.concatenate([hand, puck], axis=1).astype(np.float32)
-        hand = rng.uniform(AREA_LOW, AREA_HIGH, size=(n, 2))
-        puck = np.empty_like(hand)
-        todo = np.arange(n)
-        while todo.size:
-            angle = rng.uniform(0.0, 2.0 * math.pi, size=todo.size)
-            radius = TRAIN_PUCK_DISTANCE * np.sqrt(rng.uniform(size=todo.size))
-            puck[todo] = hand[todo] + radius[:, None] * np.stack(
+        states = np.empty((n, 4))
+        states[:, :2] = rng.uniform(AREA_LOW, AREA_HIGH, size=(n, 2))
+
+        def fill(states: np.ndarray, rows: np.ndarray) -> None:
+            # Only the puck is redrawn, so the hand stays uniform over the area.
+            angle = rng.uniform(0.0, 2.0 * math.pi, size=rows.size)
+            radius = TRAIN_PUCK_DISTANCE * np.sqrt(rng.uniform(size=rows.size))
+            states[rows, 2:] = states[rows, :2] + radius[:, None] * np.stack(
                 [np.cos(angle), np.sin(angle)], axis=1
             )
-            todo = todo[self._invalid_pairs(hand[todo], puck[todo], START_CLEARANCE)]
-        return np.concatenate([hand, puck], axis=1).astype(np.float32)
+
+        return _rejection_sample(states, fill, self._invalid_pairs, "start states").astype(
+            np.float32
+        )
 
     def sample_goal_positions(self, n: int) -> np.ndarray:
         """Goal states of this env's task distribution, shape ``(n, 4)``, float32; for the
         test task each goal swaps the hand and puck of a freshly drawn start."""
         if self.task == "test":
             return self.sample_starts(n)[:, [2, 3, 0, 1]]
-        return self._sample_separated(n)
+        return self.sample_valid_states(n)
 
     def sample_goals(self, n: int) -> np.ndarray:
         """Goals of this env's task distribution in the observation's goal format
@@ -224,22 +268,23 @@ class SawyerPushAndReachEnv(gym.Env):
 
     def sample_valid_states(self, n: int) -> np.ndarray:
         """States with hand and puck anywhere in the area, not touching, ``(n, 4)``."""
-        return self._sample_separated(n)
+        low, high = np.tile(AREA_LOW, 2), np.tile(AREA_HIGH, 2)
 
-    def _sample_separated(self, n: int) -> np.ndarray:
-        states = np.empty((n, 4))
-        todo = np.arange(n)
-        while todo.size:
-            states[todo] = self.np_random.uniform(
-                np.tile(AREA_LOW, 2), np.tile(AREA_HIGH, 2), size=(todo.size, 4)
-            )
-            todo = todo[self._invalid_pairs(states[todo, :2], states[todo, 2:], START_CLEARANCE)]
-        return states.astype(np.float32)
+        def fill(states: np.ndarray, rows: np.ndarray) -> None:
+            states[rows] = self.np_random.uniform(low, high, size=(rows.size, 4))
+
+        states = np.empty((_check_count(n), 4))
+        return _rejection_sample(states, fill, self._invalid_pairs, "valid states").astype(
+            np.float32
+        )
 
     @staticmethod
-    def _invalid_pairs(hand: np.ndarray, puck: np.ndarray, clearance: float) -> np.ndarray:
+    def _invalid_pairs(states: np.ndarray) -> np.ndarray:
+        """Indices of sampled states whose puck leaves the area or comes within
+        ``START_CLEARANCE`` of the gripper."""
+        puck = states[:, 2:]
         outside = np.any((puck < AREA_LOW) | (puck > AREA_HIGH), axis=-1)
-        return np.flatnonzero(outside | overlapping(hand, puck, clearance))
+        return np.flatnonzero(outside | overlapping(states[:, :2], puck, START_CLEARANCE))
 
     # ----------------------------------------------------------------------- gym API
     def reset(
@@ -262,6 +307,8 @@ class SawyerPushAndReachEnv(gym.Env):
         else:
             goal = self.sample_goal_positions(1)[0]
         self._goal = goal
+        # A clean slate (warm starts, warnings, time), whatever the last episode did.
+        mujoco.mj_resetData(self.model, self.data)
         self._place(self.data, start)
         self.data.mocap_pos[self._hand_marker, :2] = goal[:2]
         self.data.mocap_pos[self._puck_marker, :2] = goal[2:]
@@ -272,7 +319,9 @@ class SawyerPushAndReachEnv(gym.Env):
         return self._observation(state), self._info(state, unstable=False)
 
     def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
-        ax, ay = self._check_action(action)
+        if self._goal_observation is None:
+            raise RuntimeError("call reset() before step()")
+        ax, ay = check_action(action)
         hand, target = self.data.xpos[self._hand], self.data.mocap_pos[self._mocap]
         x, y = target[0] + ax * ACTION_SCALE, target[1] + ay * ACTION_SCALE
         # A hand held back by the puck may trail its target by at most MAX_LEAD, so the
@@ -285,8 +334,8 @@ class SawyerPushAndReachEnv(gym.Env):
         target[1] = min(max(y, AREA_LOW[1]), AREA_HIGH[1])
         mujoco.mj_step(self.model, self.data, nstep=self.frame_skip)
         mujoco.mj_kinematics(self.model, self.data)
+        unstable = self._unstable()
         state = self._state()
-        unstable = self._unstable(state)
         info = self._info(state, unstable)
         if self.reward_type == "dense":
             reward = -info["hand_and_puck_distance"]
@@ -298,12 +347,16 @@ class SawyerPushAndReachEnv(gym.Env):
         self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None
     ) -> np.ndarray:
         """Rewards for any batch of goals (as SB3's HER calls it); ``info`` is unused."""
-        distances = goal_distances(
-            self.goal_positions(achieved_goal), self.goal_positions(desired_goal)
-        )
+        achieved = self.goal_positions(achieved_goal)
+        desired = self.goal_positions(desired_goal)
+        # Exactly the operations of the step reward (point_distance, then hand + puck),
+        # so relabelled rewards equal the returned ones bit for bit.
+        hand = goal_distance(achieved[..., 0:2], desired[..., 0:2])
+        puck = goal_distance(achieved[..., 2:4], desired[..., 2:4])
         if self.reward_type == "dense":
-            return -distances.sum(axis=-1)
-        return -np.any(distances >= SUCCESS_THRESHOLDS[0], axis=-1).astype(np.float64)
+            return -(hand + puck)
+        threshold = SUCCESS_THRESHOLDS[0]
+        return -((hand >= threshold) | (puck >= threshold)).astype(np.float64)
 
     def goal_positions(self, goals: np.ndarray) -> np.ndarray:
         """True states of a batch of goals in this env's goal representation."""
@@ -331,13 +384,18 @@ class SawyerPushAndReachEnv(gym.Env):
 
     # ---------------------------------------------------------------------- helpers
     def _place(self, data: mujoco.MjData, state: np.ndarray) -> None:
-        """Set ``data`` to rest with the hand (and its mocap) and the puck at ``state``."""
+        """Set ``data`` to rest with the hand (and its mocap) and the puck at ``state``.
+
+        A puck centre outside the area (by at most ``PUCK_WALL_TOLERANCE``, as the walls'
+        give allows) is placed on the area's edge: placed inside a wall, the stiff
+        contact would shoot it out."""
         hand = np.array([state[0], state[1], HAND_HEIGHT])
+        puck = np.clip(np.asarray(state[2:4], np.float64), AREA_LOW, AREA_HIGH)
         data.qvel[:] = 0.0
         data.qpos[self._arm_qpos] = self._solve_arm(data, hand)
         data.qpos[self._puck_qpos : self._puck_qpos + 7] = (
-            state[2],
-            state[3],
+            puck[0],
+            puck[1],
             PUCK_HALF_HEIGHT,
             1.0,
             0.0,
@@ -371,28 +429,44 @@ class SawyerPushAndReachEnv(gym.Env):
         return data.qpos[self._arm_qpos].copy()
 
     def _state(self) -> np.ndarray:
+        """Hand and puck positions, float32. Only after a step flagged unstable can they
+        leave the observation space (or be NaN); they are then moved into it."""
         xpos = self.data.xpos
         state = np.array(
             (xpos[self._hand, 0], xpos[self._hand, 1], xpos[self._puck, 0], xpos[self._puck, 1]),
             dtype=np.float32,
         )
-        return np.clip(state, self.state_space.low, self.state_space.high)
+        if not np.all(np.isfinite(state)):
+            state = np.where(np.isfinite(state), state, np.tile((AREA_LOW + AREA_HIGH) / 2, 2))
+        return np.clip(state, self.goal_space.low, self.goal_space.high)
 
     def _warning_count(self) -> int:
         return sum(int(self.data.warning[w].number) for w in _UNSTABLE_WARNINGS)
 
-    def _unstable(self, state: np.ndarray) -> bool:
-        """Whether the simulator reported instability or the puck left the table area."""
+    def _unstable(self) -> bool:
+        """Whether the simulator reported instability, the state is not finite, hand or
+        puck left the area or their height by more than ``STATE_MARGIN``, or the puck
+        got into the gripper by more than ``PENETRATION_TOLERANCE``."""
         warnings = self._warning_count()
         if warnings != self._warnings:
             self._warnings = warnings
             return True
-        puck = self.data.xpos[self._puck]
-        return not (
-            AREA_LOW[0] - UNSTABLE_MARGIN <= puck[0] <= AREA_HIGH[0] + UNSTABLE_MARGIN
-            and AREA_LOW[1] - UNSTABLE_MARGIN <= puck[1] <= AREA_HIGH[1] + UNSTABLE_MARGIN
-            and abs(puck[2] - PUCK_HALF_HEIGHT) <= UNSTABLE_MARGIN
-        )
+        data = self.data
+        if not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
+            return True
+        hand, puck = data.xpos[self._hand], data.xpos[self._puck]
+        for body, margin, height in (
+            (hand, STATE_MARGIN, HAND_HEIGHT),
+            (puck, PUCK_WALL_TOLERANCE, PUCK_HALF_HEIGHT),
+        ):
+            inside = (
+                AREA_LOW[0] - margin <= body[0] <= AREA_HIGH[0] + margin
+                and AREA_LOW[1] - margin <= body[1] <= AREA_HIGH[1] + margin
+                and abs(body[2] - height) <= STATE_MARGIN
+            )
+            if not inside:
+                return True
+        return bool(overlapping(hand[:2], puck[:2], -PENETRATION_TOLERANCE))
 
     def _goal_representation(self, goal: np.ndarray) -> np.ndarray:
         return goal
@@ -407,8 +481,8 @@ class SawyerPushAndReachEnv(gym.Env):
     def _info(self, state: np.ndarray, unstable: bool) -> dict[str, Any]:
         hx, hy, px, py = state.tolist()
         gx, gy, gpx, gpy = self._goal.tolist()
-        hand = math.hypot(hx - gx, hy - gy)
-        puck = math.hypot(px - gpx, py - gpy)
+        hand = point_distance(hx, hy, gx, gy)
+        puck = point_distance(px, py, gpx, gpy)
         info: dict[str, Any] = {
             "hand_distance": hand,
             "puck_distance": puck,
@@ -421,21 +495,6 @@ class SawyerPushAndReachEnv(gym.Env):
         return info
 
     @staticmethod
-    def _check_action(action: Any) -> tuple[float, float]:
-        try:
-            values = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as error:
-            raise ValueError(
-                f"action must be a numeric array of shape (2,), got {action!r}"
-            ) from error
-        if values.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got shape {values.shape}: {action!r}")
-        ax, ay = values.tolist()
-        if not (math.isfinite(ax) and math.isfinite(ay)):
-            raise ValueError(f"action must be finite, got {action!r}")
-        return min(max(ax, -1.0), 1.0), min(max(ay, -1.0), 1.0)
-
-    @staticmethod
     def _check_state(name: str, value: Any) -> np.ndarray:
         try:
             state = np.asarray(value, dtype=np.float64)
@@ -446,13 +505,19 @@ class SawyerPushAndReachEnv(gym.Env):
                 f"options[{name!r}] must be 4 finite numbers (hand x, hand y, puck x, "
                 f"puck y), got {value!r}"
             )
-        low, high = np.tile(AREA_LOW, 2), np.tile(AREA_HIGH, 2)
+        # Every state a stable step can report is accepted (hand up to STATE_MARGIN
+        # outside the area, puck up to PUCK_WALL_TOLERANCE, overlap up to
+        # PENETRATION_TOLERANCE), so reached states can be reset to.
+        margin = np.array([STATE_MARGIN] * 2 + [PUCK_WALL_TOLERANCE] * 2)
+        low, high = np.tile(AREA_LOW, 2) - margin, np.tile(AREA_HIGH, 2) + margin
         if np.any(state < low) or np.any(state > high):
             raise ValueError(
                 f"options[{name!r}] = {state.tolist()} leaves the area x in "
-                f"[{AREA_LOW[0]}, {AREA_HIGH[0]}], y in [{AREA_LOW[1]}, {AREA_HIGH[1]}]"
+                f"[{AREA_LOW[0]}, {AREA_HIGH[0]}], y in [{AREA_LOW[1]}, {AREA_HIGH[1]}] "
+                f"(by more than {STATE_MARGIN} m for the hand, {PUCK_WALL_TOLERANCE} m "
+                "for the puck)"
             )
-        if overlapping(state[:2], state[2:]):
+        if overlapping(state[:2], state[2:], -PENETRATION_TOLERANCE):
             raise ValueError(f"options[{name!r}] = {state.tolist()} puts the puck into the hand")
         return state.astype(np.float32)
 
@@ -498,14 +563,11 @@ class SawyerPushAndReachImageEnv(SawyerPushAndReachEnv):
         render_mode: str | None = None,
         image_size: int = 48,
     ) -> None:
-        if image_size < 8:
-            raise ValueError(f"image_size must be at least 8 pixels, got {image_size}")
         self.image_size = image_size
         super().__init__(task=task, reward_type=reward_type, render_mode=render_mode)
 
     def _make_observation_space(self) -> spaces.Dict:
-        image = spaces.Box(0, 255, shape=(self.image_size, self.image_size, 3), dtype=np.uint8)
-        return spaces.Dict({key: image for key in ("observation", "achieved_goal", "desired_goal")})
+        return image_goal_space(self.image_size)
 
     def _image(self, data: mujoco.MjData, state: np.ndarray) -> np.ndarray:
         if self._observation_renderer is None:
@@ -542,7 +604,8 @@ class SawyerPushAndReachImageEnv(SawyerPushAndReachEnv):
         return info
 
     def goal_positions(self, goals: np.ndarray) -> np.ndarray:
-        """True states read back exactly from a batch of goal images."""
+        """True states read back exactly from a batch of goal images, channel-last
+        ``(..., H, W, 3)`` or channel-first ``(..., 3, H, W)`` (SB3's VecTransposeImage)."""
         return read_state(goals, 4, (self.image_size, self.image_size, 3))
 
     def sample_goals(self, n: int) -> np.ndarray:
