@@ -1,0 +1,124 @@
+"""Env+gradient steps per second of TDM against SB3's TD3 + HerReplayBuffer, in one process.
+
+Both learn on ``ptp/PointmassUWall-v0`` with [400, 300] networks, batch 128 and one
+gradient step per env step. After the random warm-up, the methods take turns learning
+``--steps`` env steps (TDM, TD3+HER, TDM, ...) for ``--rounds`` rounds, so that load from
+other processes hits both alike; the median over rounds is reported. Prints a table and
+writes JSON.
+
+    .venv/bin/python benchmarks/tdm_throughput.py --steps 500 --rounds 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import stable_baselines3
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import make_vec_env
+
+import gym_ptp  # noqa: F401  (registers the ids)
+from sb3_ptp.common.baselines import make_td3_her
+from sb3_ptp.tdm import TDM
+
+ENV_ID = "ptp/PointmassUWall-v0"
+
+
+def builders(
+    buffer_size: int, n_envs: int, threads: int
+) -> dict[str, Callable[[int], BaseAlgorithm]]:
+    """Method name -> ``seed -> model``, all with the same networks, batch and UTD ratio."""
+    common = dict(buffer_size=buffer_size, batch_size=128, learning_starts=1000, gradient_steps=-1)
+    arch = dict(net_arch=[400, 300])
+
+    def env() -> gym.Env:
+        return make_vec_env(ENV_ID, n_envs=n_envs)
+
+    return {
+        "TDM": lambda seed: TDM(
+            "MultiInputPolicy",
+            env(),
+            max_tau=25,
+            policy_kwargs=arch,
+            seed=seed,
+            n_threads=threads,
+            **common,
+        ),
+        "TD3+HER": lambda seed: make_td3_her(env(), policy_kwargs=arch, seed=seed, **common),
+    }
+
+
+def measure(model: BaseAlgorithm, steps: int) -> float:
+    """Steps/s of ``learn`` over ``steps`` more env steps."""
+    start = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=500, help="env steps per method and round")
+    parser.add_argument("--rounds", type=int, default=10)
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads of TDM (its n_threads)"
+    )
+    parser.add_argument(
+        "--td3-threads",
+        type=int,
+        default=1,
+        help="torch threads of the process, used by TD3+HER (-1: leave torch's default)",
+    )
+    parser.add_argument(
+        "--td3-flush-denormal",
+        action="store_true",
+        help="give TD3+HER TDM's flush-denormal setting too (torch.set_flush_denormal)",
+    )
+    parser.add_argument("--buffer-size", type=int, default=1_000_000)
+    parser.add_argument("--n-envs", type=int, default=1)
+    parser.add_argument("--out", default="benchmarks/results/tdm_throughput.json")
+    args = parser.parse_args()
+    args.td3_threads = None if args.td3_threads == -1 else args.td3_threads
+    if args.td3_threads is not None:
+        th.set_num_threads(args.td3_threads)
+    models = {
+        name: build(0)
+        for name, build in builders(args.buffer_size, args.n_envs, args.threads).items()
+    }
+    for name, model in models.items():
+        th.set_flush_denormal(args.td3_flush_denormal and name != "TDM")
+        model.learn(model.learning_starts + 200)  # warm-up: random steps, then some updates
+    rates: dict[str, list[float]] = {name: [] for name in models}
+    for round_index in range(args.rounds):
+        for name, model in models.items():
+            if name != "TDM":  # TDM.learn sets its own flag and switches it off afterwards
+                th.set_flush_denormal(args.td3_flush_denormal)
+            rates[name].append(measure(model, args.steps))
+        print(f"round {round_index}: " + ", ".join(f"{n} {r[-1]:.1f}" for n, r in rates.items()))
+    summary = {name: float(np.median(values)) for name, values in rates.items()}
+    speedup = summary["TDM"] / summary["TD3+HER"]
+    print(f"median steps/s: {summary}; TDM / TD3+HER = {speedup:.2f}x")
+    result = dict(
+        env_id=ENV_ID,
+        settings=vars(args),
+        steps_per_s=rates,
+        median_steps_per_s=summary,
+        speedup=speedup,
+        torch=th.__version__,
+        sb3=stable_baselines3.__version__,
+        machine=platform.processor() or platform.machine(),
+        td3_her_torch_threads=th.get_num_threads(),
+    )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,104 @@
+"""Success-rate evaluation of goal-conditioned models, with the MF TDM horizon modes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
+
+#: How the remaining horizon given to a TDM policy evolves during an episode (paper
+#: Section 3, "MF TDM"): ``"remaining"``: the steps left in the episode (long horizon,
+#: capped at the model's ``max_tau``); ``"fixed"``: a short ``tau`` counting down to 0 and
+#: restarting (short horizon); ``None``: no horizon (e.g. TD3+HER).
+TAU_MODES = (None, "remaining", "fixed")
+
+
+def horizon_for_step(
+    mode: str | None, step: np.ndarray, episode_steps: int, tau: int | None, max_tau: int
+) -> np.ndarray | None:
+    """Remaining horizon given to the policy at 0-based ``step`` of the episode.
+
+    ``"remaining"``: ``min(episode_steps - 1 - step, max_tau)``; ``"fixed"``:
+    ``tau - step mod (tau + 1)`` (``tau`` .. 0, then again ``tau``).
+    """
+    if mode is None:
+        return None
+    if mode == "remaining":
+        return np.minimum(episode_steps - 1 - step, max_tau)
+    if mode == "fixed":
+        if tau is None or tau < 0:
+            raise ValueError("The 'fixed' horizon mode needs tau >= 0.")
+        return tau - step % (tau + 1)
+    raise ValueError(f"Unknown horizon mode {mode!r}; use one of {TAU_MODES}.")
+
+
+def evaluate_goal_policy(
+    model: BaseAlgorithm,
+    env: VecEnv,
+    n_episodes: int = 100,
+    tau_mode: str | None = None,
+    tau: int | None = None,
+    episode_steps: int | None = None,
+    deterministic: bool = True,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """Run ``n_episodes`` episodes and measure where they end.
+
+    :param model: a TDM (give ``tau_mode``) or any SB3 goal-conditioned model
+    :param env: VecEnv of the evaluation task (episodes are spread over its envs)
+    :param n_episodes: number of episodes
+    :param tau_mode: one of :data:`TAU_MODES`
+    :param tau: the short horizon of the ``"fixed"`` mode
+    :param episode_steps: episode length for ``"remaining"`` (default: the env's time limit)
+    :param deterministic: deterministic actions
+    :param seed: seed of the evaluation env
+    :return: ``success_rate`` (final ``info["is_success"]``), ``success_rate_1.5`` (final
+        distance < 1.5, when ``info["distance"]`` exists), ``final_distance`` (mean) and the
+        per-episode lists
+    """
+    if tau_mode not in TAU_MODES:
+        raise ValueError(f"Unknown horizon mode {tau_mode!r}; use one of {TAU_MODES}.")
+    if episode_steps is None:
+        spec = env.get_attr("spec", indices=[0])[0]
+        episode_steps = spec.max_episode_steps if spec is not None else None
+        if tau_mode == "remaining" and episode_steps is None:
+            raise ValueError(
+                "The 'remaining' mode needs episode_steps (the env has no time limit)."
+            )
+    max_tau = int(getattr(model, "max_tau", 0))
+    n_envs = env.num_envs
+    targets = np.array([(n_episodes + i) // n_envs for i in range(n_envs)])
+    counts = np.zeros(n_envs, dtype=int)
+    steps = np.zeros(n_envs, dtype=int)
+    successes: list[float] = []
+    distances: list[float] = []
+    if seed is not None:
+        env.seed(seed)
+    obs = env.reset()
+    while (counts < targets).any():
+        horizon = horizon_for_step(tau_mode, steps, episode_steps or 0, tau, max_tau)
+        if horizon is None:
+            actions, _ = model.predict(obs, deterministic=deterministic)
+        else:
+            actions, _ = model.predict(obs, deterministic=deterministic, tau=horizon)
+        obs, _, dones, infos = env.step(actions)
+        steps += 1
+        for i in np.flatnonzero(dones):
+            if counts[i] < targets[i]:
+                successes.append(float(infos[i].get("is_success", False)))
+                if "distance" in infos[i]:
+                    distances.append(float(infos[i]["distance"]))
+                counts[i] += 1
+            steps[i] = 0
+    result: dict[str, Any] = {
+        "n_episodes": len(successes),
+        "success_rate": float(np.mean(successes)),
+        "successes": successes,
+    }
+    if distances:
+        result["success_rate_1.5"] = float(np.mean(np.asarray(distances) < 1.5))
+        result["final_distance"] = float(np.mean(distances))
+        result["distances"] = distances
+    return result

@@ -1,0 +1,400 @@
+"""Actor and fused twin critics of TDM, conditioned on the goal and the remaining horizon tau.
+
+Training computes the gradients of these ReLU networks with explicit matrix products
+into preallocated tensors (:class:`Workspace`) instead of autograd: the same gradients
+(tests compare them), without building a graph or allocating fresh memory at each step.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+TAU_KEY = "tau"
+
+
+def as_tau_column(tau: th.Tensor | float | int, batch_size: int, device: th.device) -> th.Tensor:
+    """Turn a scalar, (batch,) or (batch, 1) tau into a float (batch, 1) tensor."""
+    tau = th.as_tensor(tau, dtype=th.float32, device=device).reshape(-1, 1)
+    return tau.expand(batch_size, 1) if tau.shape[0] == 1 else tau
+
+
+class Workspace:
+    """Named output tensors reused from one training step to the next."""
+
+    def __init__(self) -> None:
+        self._tensors: dict[str, th.Tensor] = {}
+
+    def get(self, name: str, like: th.Tensor, *shape: int) -> th.Tensor:
+        """The tensor ``name`` of ``shape`` (dtype and device of ``like``), made on first use."""
+        tensor = self._tensors.get(name)
+        if tensor is None or tensor.shape != shape:
+            tensor = self._tensors[name] = like.new_empty(shape)
+        return tensor
+
+
+def relu_backward_(grad: th.Tensor, output: th.Tensor) -> th.Tensor:
+    """Zero ``grad`` in place where the ReLU ``output`` is 0 (the ReLU derivative)."""
+    return th.ops.aten.threshold_backward.grad_input(grad, output, 0.0, grad_input=grad)
+
+
+def init_grads(module: nn.Module) -> None:
+    """Give every parameter a zero ``.grad`` that the explicit backward passes write into."""
+    for param in module.parameters():
+        param.grad = th.zeros_like(param)
+
+
+class BatchedMLP(nn.Module):
+    """``n_nets`` ReLU MLPs of the same shape run as one network with batched matmuls.
+
+    Each layer is ``x @ W_k + b_k`` for every net ``k`` at once (``torch.baddbmm``);
+    weights and biases are initialised like ``nn.Linear``, so the nets learn what
+    ``n_nets`` separate networks would.
+
+    :param n_nets: number of networks
+    :param in_dim: input size
+    :param out_dim: output size (linear output)
+    :param net_arch: hidden layer sizes
+    """
+
+    def __init__(self, n_nets: int, in_dim: int, out_dim: int, net_arch: list[int]) -> None:
+        super().__init__()
+        dims = [in_dim, *net_arch, out_dim]
+        self.n_nets = n_nets
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(dims[:-1], dims[1:], strict=True):
+            bound = 1.0 / math.sqrt(fan_in)
+            weight = th.empty(n_nets, fan_in, fan_out).uniform_(-bound, bound)
+            self.weights.append(nn.Parameter(weight))
+            self.biases.append(nn.Parameter(th.empty(n_nets, 1, fan_out).uniform_(-bound, bound)))
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """All nets on the same ``x`` (batch, in_dim); returns (n_nets, batch, out_dim)."""
+        return self.activations(x)[-1]
+
+    def forward_one(self, x: th.Tensor, index: int = 0) -> th.Tensor:
+        """Net ``index`` alone on ``x`` (batch, in_dim); returns (batch, out_dim)."""
+        return self.activations_one(x, index)[-1]
+
+    def activations(
+        self, x: th.Tensor, workspace: Workspace | None = None, name: str = ""
+    ) -> list[th.Tensor]:
+        """Input and every layer's output (after ReLU) of all nets."""
+        outputs = [x.expand(self.n_nets, *x.shape)]
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if workspace is None:  # autograd-friendly
+                out = th.baddbmm(bias, outputs[-1], weight)
+                out = th.relu(out) if i < last else out
+            else:
+                out = workspace.get(f"{name}{i}", x, self.n_nets, x.shape[0], weight.shape[2])
+                th.baddbmm(bias, outputs[-1], weight, out=out)
+                if i < last:
+                    out.clamp_(min=0.0)
+            outputs.append(out)
+        return outputs
+
+    def activations_one(
+        self, x: th.Tensor, index: int, workspace: Workspace | None = None, name: str = ""
+    ) -> list[th.Tensor]:
+        """Input and every layer's output (after ReLU) of net ``index``."""
+        outputs = [x]
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            if workspace is None:  # autograd-friendly
+                out = th.addmm(bias[index], outputs[-1], weight[index])
+                out = th.relu(out) if i < last else out
+            else:
+                out = workspace.get(f"{name}{i}", x, x.shape[0], weight.shape[2])
+                th.addmm(bias[index], outputs[-1], weight[index], out=out)
+                if i < last:
+                    out.clamp_(min=0.0)
+            outputs.append(out)
+        return outputs
+
+    def backward(self, outputs: list[th.Tensor], grad: th.Tensor, workspace: Workspace) -> None:
+        """Write d loss / d parameters into ``.grad``, given ``grad`` = d loss / d output."""
+        for i in reversed(range(len(self.weights))):
+            weight = self.weights[i]
+            th.bmm(outputs[i].transpose(1, 2), grad, out=weight.grad)
+            th.sum(grad, dim=1, keepdim=True, out=self.biases[i].grad)
+            if i > 0:
+                below = workspace.get(f"grad{i}", grad, *outputs[i].shape)
+                th.bmm(grad, weight.transpose(1, 2), out=below)
+                grad = relu_backward_(below, outputs[i])
+
+    def input_grad_one(
+        self, outputs: list[th.Tensor], grad: th.Tensor, index: int, workspace: Workspace
+    ) -> th.Tensor:
+        """d loss / d input of net ``index`` (parameters untouched), given d loss / d output."""
+        for i in reversed(range(len(self.weights))):
+            below = workspace.get(f"input_grad{i}", grad, *outputs[i].shape)
+            th.mm(grad, self.weights[i][index].t(), out=below)
+            grad = relu_backward_(below, outputs[i]) if i > 0 else below
+        return grad
+
+
+class TDMActor(nn.Module):
+    """Deterministic policy ``pi(s, g, tau)``: a ReLU MLP with a tanh output."""
+
+    def __init__(self, in_dim: int, action_dim: int, net_arch: list[int]) -> None:
+        super().__init__()
+        dims = [in_dim, *net_arch, action_dim]
+        self.layers = nn.ModuleList(
+            nn.Linear(fan_in, fan_out) for fan_in, fan_out in zip(dims[:-1], dims[1:], strict=True)
+        )
+
+    def forward(self, features: th.Tensor) -> th.Tensor:
+        return self.activations(features)[-1]
+
+    def activations(
+        self, x: th.Tensor, workspace: Workspace | None = None, name: str = ""
+    ) -> list[th.Tensor]:
+        """Input and every layer's output (ReLU, then tanh for the action)."""
+        outputs = [x]
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            if workspace is None:  # autograd-friendly
+                out = th.addmm(layer.bias, outputs[-1], layer.weight.t())
+                out = th.relu(out) if i < last else th.tanh(out)
+            else:
+                out = workspace.get(f"{name}{i}", x, x.shape[0], layer.out_features)
+                th.addmm(layer.bias, outputs[-1], layer.weight.t(), out=out)
+                if i < last:
+                    out.clamp_(min=0.0)
+                else:
+                    out.tanh_()
+            outputs.append(out)
+        return outputs
+
+    def backward(self, outputs: list[th.Tensor], grad: th.Tensor, workspace: Workspace) -> None:
+        """Write d loss / d parameters into ``.grad``, given d loss / d action."""
+        action = outputs[-1]
+        grad = grad * (1.0 - action * action)
+        for i in reversed(range(len(self.layers))):
+            layer = self.layers[i]
+            th.mm(grad.t(), outputs[i], out=layer.weight.grad)
+            th.sum(grad, dim=0, out=layer.bias.grad)
+            if i > 0:
+                below = workspace.get(f"actor_grad{i}", grad, *outputs[i].shape)
+                th.mm(grad, layer.weight, out=below)
+                grad = relu_backward_(below, outputs[i])
+
+
+class TDMCritic(nn.Module):
+    """Twin Q functions ``Q_k(s, a, g, tau)`` fused into one :class:`BatchedMLP`.
+
+    Vectorized TDM outputs one value per goal dimension (paper Eq. 2 per dimension),
+    the scalar variant one value.
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, net_arch: list[int], n_critics: int = 2) -> None:
+        super().__init__()
+        self.q_nets = BatchedMLP(n_critics, in_dim, out_dim, net_arch)
+
+    def forward(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """All critics; returns (n_critics, batch, out_dim)."""
+        return self.q_nets(th.cat([features, actions], dim=1))
+
+    def q1_forward(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """First critic only; returns (batch, out_dim)."""
+        return self.q_nets.forward_one(th.cat([features, actions], dim=1), 0)
+
+
+class TDMPolicy(BasePolicy):
+    """Actor, twin critics and their targets for TDM (ReLU networks).
+
+    The networks see ``concat(observation, desired_goal, tau / max_tau)``. The policy's
+    observation space is the env's Dict space plus a ``"tau"`` Box entry, so
+    ``policy.predict`` takes dicts that carry the remaining horizon.
+
+    :param observation_space: the goal env's Dict observation space
+    :param action_space: Box action space
+    :param lr_schedule: learning-rate schedule
+    :param max_tau: largest remaining horizon (scales the tau input)
+    :param vectorized: one Q output per goal dimension (else one scalar)
+    :param net_arch: hidden layers of actor and critics, a list or ``dict(pi=..., qf=...)``
+    :param optimizer_class: optimizer of actor and critics
+    :param optimizer_kwargs: its keyword arguments besides the learning rate (Adam
+        defaults to its fused implementation, the same update in fewer kernels)
+    :param n_critics: number of critics (2 for TD3)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        max_tau: int = 25,
+        vectorized: bool = True,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+    ) -> None:
+        if TAU_KEY not in observation_space.spaces:
+            tau_space = spaces.Box(0.0, float(max_tau), (1,), dtype=np.float32)
+            observation_space = spaces.Dict({**observation_space.spaces, TAU_KEY: tau_space})
+        optimizer_kwargs = dict(optimizer_kwargs or {})
+        if issubclass(optimizer_class, th.optim.Adam) and not {"fused", "foreach"} & set(
+            optimizer_kwargs
+        ):
+            optimizer_kwargs["fused"] = True
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=True,
+        )
+        if net_arch is None:
+            net_arch = [400, 300]
+        if isinstance(net_arch, dict):
+            actor_arch, critic_arch = net_arch["pi"], net_arch["qf"]
+        else:
+            actor_arch = critic_arch = net_arch
+        self.net_arch = net_arch
+        self.max_tau = max_tau
+        self.vectorized = vectorized
+        self.n_critics = n_critics
+        obs_dim = observation_space["observation"].shape[0]
+        goal_dim = observation_space["desired_goal"].shape[0]
+        features_dim = obs_dim + goal_dim + 1
+        action_dim = get_action_dim(action_space)
+        q_dim = goal_dim if vectorized else 1
+
+        self.actor = TDMActor(features_dim, action_dim, actor_arch)
+        self.actor_target = TDMActor(features_dim, action_dim, actor_arch)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic = TDMCritic(features_dim + action_dim, q_dim, critic_arch, n_critics)
+        self.critic_target = TDMCritic(features_dim + action_dim, q_dim, critic_arch, n_critics)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        for module in (self.actor_target, self.critic_target):
+            module.requires_grad_(False)
+            module.train(False)
+        init_grads(self.actor)
+        init_grads(self.critic)
+        self.actor.optimizer = self.optimizer_class(  # type: ignore[assignment]
+            self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+        self.critic.optimizer = self.optimizer_class(  # type: ignore[assignment]
+            self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+        self.workspace = Workspace()
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                lr_schedule=self._dummy_schedule,
+                max_tau=self.max_tau,
+                vectorized=self.vectorized,
+                net_arch=self.net_arch,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                n_critics=self.n_critics,
+            )
+        )
+        return data
+
+    def features(self, obs: PyTorchObs) -> th.Tensor:
+        """Network input ``concat(observation, desired_goal, tau / max_tau)``."""
+        assert isinstance(obs, dict)
+        tau = obs[TAU_KEY] * (1.0 / self.max_tau)
+        return th.cat([obs["observation"], obs["desired_goal"], tau], dim=1).float()
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self._predict(obs, deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        # TD3-style policies are deterministic; exploration noise is added by the algorithm.
+        return self.actor(self.features(observation))
+
+    @th.no_grad()
+    def critic_gradients(
+        self, features: th.Tensor, actions: th.Tensor, target_q: th.Tensor
+    ) -> float:
+        """Critic loss ``sum_k mean (Q_k(s, a) - y)^2`` (TD3's); its gradient goes to ``.grad``.
+
+        :param features: network inputs of the observations, (batch, features_dim)
+        :param actions: actions taken, (batch, action_dim)
+        :param target_q: targets ``y``, (batch, q_dim)
+        """
+        outputs = self.critic.q_nets.activations(
+            th.cat([features, actions], dim=1), self.workspace, "q"
+        )
+        error = outputs[-1] - target_q
+        loss = self.n_critics * error.square().mean()
+        error.mul_(2.0 / (target_q.shape[0] * target_q.shape[1]))
+        self.critic.q_nets.backward(outputs, error, self.workspace)
+        return float(loss)
+
+    @th.no_grad()
+    def actor_gradients(self, features: th.Tensor) -> float:
+        """Actor loss ``-mean sum_j Q_1(s, pi(s))_j``; its gradient goes to the actor's ``.grad``
+        (the critic's gradients are left alone)."""
+        actor_outputs = self.actor.activations(features, self.workspace, "pi")
+        q_outputs = self.critic.q_nets.activations_one(
+            th.cat([features, actor_outputs[-1]], dim=1), 0, self.workspace, "q1"
+        )
+        q_values = q_outputs[-1]
+        grad = th.full_like(q_values, -1.0 / q_values.shape[0])
+        input_grad = self.critic.q_nets.input_grad_one(q_outputs, grad, 0, self.workspace)
+        self.actor.backward(actor_outputs, input_grad[:, features.shape[1] :], self.workspace)
+        return -float(q_values.sum(dim=1).mean())
+
+    @th.no_grad()
+    def target_q_values(self, next_features: th.Tensor, noise: th.Tensor) -> th.Tensor:
+        """``min_k Q_k'(s', pi'(s') + noise)`` of the target networks, (batch, q_dim)."""
+        next_actions = self.actor_target.activations(next_features, self.workspace, "pi'")[-1]
+        next_actions = (next_actions + noise).clamp_(-1.0, 1.0)
+        q_input = th.cat([next_features, next_actions], dim=1)
+        return self.critic_target.q_nets.activations(q_input, self.workspace, "q'")[-1].amin(0)
+
+    @th.no_grad()
+    def value(
+        self,
+        obs: th.Tensor,
+        goal: th.Tensor,
+        tau: th.Tensor | float | int,
+        reduction: str = "sum",
+    ) -> th.Tensor:
+        """``V(s, g, tau) = min_k Q_k(s, pi(s, g, tau), g, tau)`` (paper Eq. 1), batched.
+
+        :param obs: observations, shape (batch, obs_dim)
+        :param goal: goals, shape (batch, goal_dim)
+        :param tau: remaining horizons: a scalar, (batch,) or (batch, 1)
+        :param reduction: for vectorized TDM, ``"sum"`` of the per-dimension values
+            (minus the L1 distance the policy expects to remain), ``"norm"`` (minus the
+            Euclidean norm of that vector) or ``"none"`` (the vector itself)
+        :return: values, shape (batch,) (or (batch, goal_dim) with ``"none"``)
+        """
+        obs = obs.to(self.device, th.float32)
+        goal = goal.to(self.device, th.float32)
+        tau_column = as_tau_column(tau, obs.shape[0], self.device)
+        features = th.cat([obs, goal, tau_column * (1.0 / self.max_tau)], dim=1)
+        q_values = self.critic(features, self.actor(features)).amin(0)
+        if reduction == "sum":
+            return q_values.sum(dim=1)
+        if reduction == "norm":
+            return -q_values.norm(dim=1)
+        if reduction == "none":
+            return q_values
+        raise ValueError(f"reduction must be 'sum', 'norm' or 'none', not {reduction!r}.")
+
+    def set_training_mode(self, mode: bool) -> None:
+        """Store the mode flag only: the networks have no batch norm or dropout, so train
+        and eval mode compute the same (and SB3 switches modes twice per env step)."""
+        self.training = mode
+
+
+MultiInputPolicy = TDMPolicy

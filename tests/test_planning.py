@@ -1,0 +1,343 @@
+"""PlanningWrapper: sub-goals from an oracle value, per-env state, SB3 interface, bad input."""
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from stable_baselines3 import SAC, TD3
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from gym_ptp import geometry
+from sb3_ptp.planning import (
+    FunctionValue,
+    HerValue,
+    PlanningWrapper,
+    TDMValue,
+    make_value_adapter,
+    planning_objective,
+)
+from sb3_ptp.tdm import TDM
+
+TEST_ID = "ptp/PointmassUWall-Test-v0"
+TRAIN_ID = "ptp/PointmassUWall-v0"
+SMALL_CEM = dict(population_size=100, n_iterations=3)
+
+
+class GreedyController:
+    """Scripted goal-reaching controller: full speed straight at ``desired_goal``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self.observation_space = env.observation_space
+        self.action_space = env.action_space
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        delta = obs["desired_goal"] - obs["achieved_goal"]
+        norm = np.linalg.norm(delta, axis=-1, keepdims=True)
+        return (delta / np.maximum(norm, geometry.MAX_STEP)).astype(np.float32), state
+
+
+def oracle_value(observation, achieved_goal, desired_goal, horizon):
+    """The greedy controller's value from the shortest-path oracle: minus the distance it
+    cannot cover in ``horizon`` steps, minus twice the detour the walls force on it."""
+    values = np.full(len(achieved_goal), -100.0)
+    valid = geometry.is_valid_state(achieved_goal) & geometry.is_valid_state(desired_goal)
+    start, goal = achieved_goal[valid], desired_goal[valid]
+    distance = geometry.geodesic_distance(start, goal)
+    detour = distance - np.linalg.norm(start - goal, axis=-1)
+    values[valid] = -np.maximum(0.0, distance - geometry.MAX_STEP * horizon) - 2.0 * detour
+    return values
+
+
+def run_episode(policy, env: gym.Env, seed: int, planner: PlanningWrapper | None = None):
+    obs, _ = env.reset(seed=seed)
+    path = [obs["achieved_goal"]]
+    for step in range(100):
+        if planner is None:
+            action, _ = policy.predict(obs)
+        else:
+            action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
+        obs, _, _, _, info = env.step(action)
+        path.append(obs["achieved_goal"])
+    return bool(info["is_success"]), np.array(path)
+
+
+@pytest.fixture(scope="module")
+def test_env():
+    env = gym.make(TEST_ID)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def tdm():
+    env = gym.make(TRAIN_ID)
+    return TDM("MultiInputPolicy", env, policy_kwargs=dict(net_arch=[32, 32]), seed=0)
+
+
+def test_planning_objective() -> None:
+    values = np.array([[-1.0, -2.0, 0.0], [-0.5, -0.5, -0.5]])
+    np.testing.assert_allclose(planning_objective(values), [-3.0, -1.5])
+    np.testing.assert_allclose(planning_objective(values, "min"), [-2.0, -0.5])
+    subgoals = np.array([[[1.0, 0.0], [0.0, 2.0]], [[0.0, 0.0], [0.0, 0.0]]])
+    np.testing.assert_allclose(
+        planning_objective(values, subgoals=subgoals, prior_weight=0.1), [-3.25, -1.5]
+    )
+    with pytest.raises(ValueError, match="aggregate"):
+        planning_objective(values, "max")
+
+
+def test_subgoals_go_round_the_wall_and_solve_the_test_task(test_env, tmp_path: Path) -> None:
+    controller = GreedyController(test_env)
+    planner = PlanningWrapper(
+        controller, value_fn=oracle_value, is_valid=geometry.is_valid_state, seed=0
+    )
+    for seed in range(3):
+        solved_alone, _ = run_episode(controller, test_env, seed)
+        assert not solved_alone, "the test task should need planning"
+        solved, path = run_episode(controller, test_env, seed, planner)
+        assert solved
+        plans = planner.episode_plans[0]
+        assert [plan.step for plan in plans] == [0, 25, 50, 75]
+        assert [len(plan.subgoals) for plan in plans] == [3, 2, 1, 0]
+        first = plans[0]
+        chain = np.vstack([first.start, first.subgoals, first.goal])
+        # Every leg is free of walls, so the chain leaves the U and goes round an arm.
+        assert geometry.segments_free(chain[:-1], chain[1:]).all()
+        assert first.subgoals[:, 1].min() < -3.0
+        assert (first.segment_values > -0.5).all()
+    from sb3_ptp.planning.plotting import plot_pointmass_plan
+
+    picture = tmp_path / "plan.png"
+    plot_pointmass_plan(path, plans, filename=picture, title="oracle")
+    assert picture.stat().st_size > 1000
+
+
+def test_worst_segment_variant_solves(test_env) -> None:
+    controller = GreedyController(test_env)
+    planner = PlanningWrapper(
+        controller,
+        value_fn=oracle_value,
+        aggregate="min",
+        is_valid=geometry.is_valid_state,
+        seed=1,
+    )
+    assert run_episode(controller, test_env, 0, planner)[0]
+
+
+def test_replanning_is_warm_started(test_env) -> None:
+    """With one CEM iteration of one candidate, a replan returns the warm start."""
+    controller = GreedyController(test_env)
+    planner = PlanningWrapper(
+        controller,
+        value_fn=oracle_value,
+        population_size=2,
+        n_iterations=1,
+        init_std=1e-9,
+        seed=0,
+    )
+    obs, _ = test_env.reset(seed=0)
+    for step in range(26):
+        action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
+        obs = test_env.step(action)[0]
+    first, second = planner.episode_plans[0]
+    np.testing.assert_allclose(second.subgoals, first.subgoals[1:], atol=1e-6)
+
+
+def test_validity_rejection_never_returns_invalid_subgoals(test_env) -> None:
+    """A value that pulls sub-goals into the wall still yields valid sub-goals."""
+    inside_wall = np.array([0.0, 1.0])
+
+    def into_the_wall(observation, achieved_goal, desired_goal, horizon):
+        return -np.linalg.norm(desired_goal - inside_wall, axis=-1)
+
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=into_the_wall,
+        is_valid=geometry.is_valid_state,
+        seed=0,
+        **SMALL_CEM,
+    )
+    for seed in range(5):
+        obs, _ = test_env.reset(seed=seed)
+        plan = planner.plan(obs, 3)
+        assert geometry.is_valid_state(plan.subgoals).all()
+        assert np.linalg.norm(plan.subgoals - inside_wall, axis=-1).min() < 1.5
+
+
+def test_projection_is_applied(test_env) -> None:
+    def to_grid(points):
+        return np.round(points)
+
+    planner = PlanningWrapper(
+        GreedyController(test_env), value_fn=oracle_value, project=to_grid, seed=0, **SMALL_CEM
+    )
+    plan = planner.plan(test_env.reset(seed=0)[0], 3)
+    np.testing.assert_array_equal(plan.subgoals, np.round(plan.subgoals))
+
+
+def test_per_env_state_is_independent() -> None:
+    venv = make_vec_env(TEST_ID, n_envs=3, seed=0)
+    controller = GreedyController(venv)
+    planner = PlanningWrapper(controller, value_fn=oracle_value, segment_steps=5, **SMALL_CEM)
+    obs = venv.reset()
+    starts = np.ones(3, dtype=bool)
+    for step in range(12):
+        if step == 3:
+            starts[1] = True  # env 1 starts an episode late
+        planner.predict(obs, episode_start=starts)
+        starts[:] = False
+        obs = venv.step(controller.predict(obs)[0])[0]
+    steps = [[plan.step for plan in plans] for plans in planner.episode_plans]
+    assert steps == [[0, 5, 10], [0, 5], [0, 5, 10]]
+    assert len(planner.last_episode_plans[1]) == 1
+    for i, plans in enumerate(planner.episode_plans):
+        np.testing.assert_allclose(plans[-1].goal, obs["desired_goal"][i])
+
+
+def test_evaluate_policy_runs(tdm) -> None:
+    venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
+    planner = PlanningWrapper(tdm, **SMALL_CEM)
+    rewards, lengths = evaluate_policy(
+        planner, venv, n_eval_episodes=2, return_episode_rewards=True
+    )
+    assert lengths == [100, 100]
+    assert all(len(plans) == 4 for plans in planner.episode_plans)
+
+
+def test_single_observation_is_accepted(test_env) -> None:
+    planner = PlanningWrapper(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
+    action, state = planner.predict(test_env.reset(seed=0)[0])
+    assert action.shape == (2,) and state is None
+
+
+def test_tdm_adapter_gives_tau(tdm) -> None:
+    adapter = make_value_adapter(tdm)
+    assert isinstance(adapter, TDMValue)
+    keys = ("observation", "achieved_goal", "desired_goal")
+    obs = {key: np.zeros((2, 2), np.float32) for key in keys}
+    policy_obs = adapter.policy_observation(obs, np.ones((2, 2)), np.array([25, 1]))
+    np.testing.assert_array_equal(policy_obs["tau"], [[24.0], [0.0]])
+    np.testing.assert_array_equal(policy_obs["desired_goal"], np.ones((2, 2)))
+    values = adapter.values(np.zeros((5, 2)), np.zeros((5, 2)), np.ones((5, 2)), 25)
+    assert values.shape == (5,) and np.isfinite(values).all()
+    with pytest.raises(ValueError, match="max_tau"):
+        PlanningWrapper(tdm, segment_steps=27)
+
+
+@pytest.mark.parametrize("algo", [TD3, SAC])
+def test_her_adapter(algo) -> None:
+    env = gym.make(TRAIN_ID)
+    model = algo("MultiInputPolicy", env, policy_kwargs=dict(net_arch=[16]), seed=0)
+    adapter = make_value_adapter(model)
+    assert isinstance(adapter, HerValue)
+    values = adapter.values(np.zeros((4, 2)), np.zeros((4, 2)), np.ones((4, 2)), 25)
+    assert values.shape == (4,) and np.isfinite(values).all()
+    plan = PlanningWrapper(model, **SMALL_CEM).plan(env.reset(seed=0)[0], 3)
+    assert plan.subgoals.shape == (3, 2)
+
+
+def test_unsupported_model_raises(test_env) -> None:
+    with pytest.raises(TypeError, match="TDM"):
+        make_value_adapter(GreedyController(test_env))
+    with pytest.raises(TypeError, match="TDM"):
+        PlanningWrapper(GreedyController(test_env))
+
+
+def test_model_without_goal_space_raises(test_env) -> None:
+    controller = GreedyController(test_env)
+    controller.observation_space = spaces.Box(-1, 1, (2,))
+    with pytest.raises(TypeError, match="goal-conditioned"):
+        PlanningWrapper(controller, value_fn=oracle_value)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(n_segments=0), "n_segments"),
+        (dict(segment_steps=0), "segment_steps"),
+        (dict(aggregate="mean"), "aggregate"),
+        (dict(value_fn=3), "value_fn"),
+    ],
+)
+def test_bad_parameters(test_env, kwargs: dict, match: str) -> None:
+    kwargs.setdefault("value_fn", oracle_value)
+    with pytest.raises((ValueError, TypeError), match=match):
+        PlanningWrapper(GreedyController(test_env), **kwargs)
+
+
+def test_goal_of_wrong_shape_raises(test_env) -> None:
+    planner = PlanningWrapper(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
+    obs = test_env.reset(seed=0)[0]
+    with pytest.raises(ValueError, match="desired_goal must have shape"):
+        planner.predict({**obs, "desired_goal": np.zeros(3)})
+    with pytest.raises(ValueError, match="dict with keys"):
+        planner.predict(obs["observation"])
+
+
+def test_projection_of_wrong_shape_raises(test_env) -> None:
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=oracle_value,
+        project=lambda x: x[:, :1],
+        **SMALL_CEM,
+    )
+    with pytest.raises(ValueError, match="project must map"):
+        planner.plan(test_env.reset(seed=0)[0], 3)
+
+
+def test_nan_value_raises(test_env) -> None:
+    def broken(observation, achieved_goal, desired_goal, horizon):
+        return np.full(len(observation), np.nan)
+
+    planner = PlanningWrapper(GreedyController(test_env), value_fn=broken, **SMALL_CEM)
+    with pytest.raises(FloatingPointError, match="NaN"):
+        planner.predict(test_env.reset(seed=0)[0])
+    # A projection producing NaN is caught before the policy sees it.
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=FunctionValue(lambda o, a, d, h: np.zeros(len(o)), test_env.observation_space),
+        project=lambda x: np.full_like(x, np.nan),
+        **SMALL_CEM,
+    )
+    with pytest.raises(FloatingPointError, match="NaN"):
+        planner.predict(test_env.reset(seed=0)[0])
+
+
+def test_advance_distance_ends_segments_early(test_env) -> None:
+    controller = GreedyController(test_env)
+    planner = PlanningWrapper(
+        controller,
+        value_fn=oracle_value,
+        is_valid=geometry.is_valid_state,
+        advance_distance=0.5,
+        seed=0,
+    )
+    solved, path = run_episode(controller, test_env, 0, planner)
+    assert solved
+    steps = [plan.step for plan in planner.episode_plans[0]]
+    assert len(steps) == 4 and steps != [0, 25, 50, 75]
+    for plan, next_plan in zip(planner.episode_plans[0], planner.episode_plans[0][1:]):
+        if next_plan.step - plan.step < 25:
+            assert np.linalg.norm(next_plan.start - plan.subgoals[0]) < 0.5
+
+
+def test_new_goal_starts_a_new_plan_without_episode_start() -> None:
+    """Loops that never pass ``episode_start`` (``evaluate_goal_policy``) still replan
+    from scratch for every episode, detected by the new goal."""
+    from sb3_ptp.common.evaluation import evaluate_goal_policy
+
+    venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
+    planner = PlanningWrapper(
+        GreedyController(venv),
+        value_fn=oracle_value,
+        is_valid=geometry.is_valid_state,
+        population_size=500,
+        seed=0,
+    )
+    result = evaluate_goal_policy(planner, venv, n_episodes=4, seed=0)
+    assert result["success_rate"] == 1.0
+    for plans in planner.last_episode_plans:
+        assert [plan.step for plan in plans] == [0, 25, 50, 75]

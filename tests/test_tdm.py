@@ -1,0 +1,392 @@
+"""TDM: relabelling, targets, save/load, bad input and a short pointmass training run."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.her import HerReplayBuffer
+
+import gym_ptp  # noqa: F401  (registers the ids)
+from sb3_ptp.common.baselines import make_td3_her
+from sb3_ptp.common.evaluation import evaluate_goal_policy, horizon_for_step
+from sb3_ptp.common.goal_env import tdm_reward
+from sb3_ptp.tdm import RELABEL_STRATEGIES, TDM
+from sb3_ptp.tdm.buffers import TDMReplayBufferSamples
+from sb3_ptp.tdm.policies import BatchedMLP
+
+ENV_ID = "ptp/PointmassUWall-v0"
+SMALL = dict(net_arch=[32, 32])
+MAX_TAU = 5
+
+
+class TinyGoalEnv(gym.Env):
+    """A 3-D goal env (other spaces than the pointmass), optionally broken on purpose."""
+
+    def __init__(self, batched_reward: bool = True, has_reward: bool = True) -> None:
+        box = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": box, "achieved_goal": box, "desired_goal": box}
+        )
+        self.action_space = box
+        self.batched_reward = batched_reward
+        if not has_reward:
+            self.compute_reward = None  # type: ignore[assignment]
+
+    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> np.ndarray:
+        if not self.batched_reward:
+            return -float(np.linalg.norm(achieved - desired))  # scalar only
+        return -np.linalg.norm(achieved - desired, axis=-1)
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[dict, dict]:
+        super().reset(seed=seed)
+        return self._obs(), {}
+
+    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        return self._obs(), 0.0, False, False, {}
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        point = self.np_random.uniform(-1, 1, 3).astype(np.float32)
+        return {"observation": point, "achieved_goal": point, "desired_goal": point}
+
+
+def make_model(**kwargs: Any) -> TDM:
+    settings: dict[str, Any] = dict(
+        max_tau=MAX_TAU, policy_kwargs=SMALL, buffer_size=5000, learning_starts=100, seed=0
+    )
+    settings.update(kwargs)
+    return TDM("MultiInputPolicy", gym.make(ENV_ID), **settings)
+
+
+@pytest.fixture(scope="module")
+def filled() -> TDM:
+    """A TDM whose buffer holds 8 random-action episodes of the pointmass (no training)."""
+    model = make_model(learning_starts=10_000, vectorized=False)
+    model.learn(800)
+    return model
+
+
+def test_bad_input_is_refused_at_construction() -> None:
+    with pytest.raises(ValueError, match="Dict observation"):
+        TDM("MultiInputPolicy", "Pendulum-v1")
+    with pytest.raises(ValueError, match="compute_reward"):
+        TDM("MultiInputPolicy", TinyGoalEnv(has_reward=False))
+    with pytest.raises(ValueError, match="batch"):
+        TDM("MultiInputPolicy", TinyGoalEnv(batched_reward=False))
+    with pytest.raises(ValueError, match="max_tau"):
+        make_model(max_tau=0)
+    with pytest.raises(ValueError, match="sum to 1"):
+        make_model(relabel_ratios={"rollout": 0.5, "future": 0.4})
+    with pytest.raises(ValueError, match="Unknown"):
+        make_model(relabel_ratios={"her": 1.0})
+
+
+def test_tdm_reward_matches_equation_2() -> None:
+    achieved = np.array([[0.0, 0.0], [1.0, 2.0]], np.float32)
+    desired = np.array([[1.0, -1.0], [0.0, 0.0]], np.float32)
+    rewards, terminals = tdm_reward(achieved, desired, np.array([0, 3]))
+    np.testing.assert_allclose(rewards, [[-1.0, -1.0], [0.0, 0.0]])
+    np.testing.assert_array_equal(terminals, [[1.0], [0.0]])
+    rewards, _ = tdm_reward(
+        achieved,
+        desired,
+        np.array([0, 0]),
+        vectorized=False,
+        compute_reward=lambda a, d, i: -np.linalg.norm(a - d, axis=-1),
+    )
+    np.testing.assert_allclose(rewards[:, 0], [-np.sqrt(2), -np.sqrt(5)], rtol=1e-6)
+
+
+def test_relabelled_rewards_and_terminals_agree_with_tau(filled: TDM) -> None:
+    buffer = filled.replay_buffer
+    env = filled.get_env()
+    for vectorized in (False, True):
+        buffer.vectorized = vectorized
+        data = buffer.sample(4000)
+        tau = data.observations["tau"].numpy()[:, 0]
+        assert set(np.unique(tau)) == set(range(MAX_TAU + 1))
+        np.testing.assert_array_equal(
+            data.next_observations["tau"].numpy()[:, 0], np.maximum(tau - 1, 0)
+        )
+        np.testing.assert_array_equal(data.dones.numpy()[:, 0], tau == 0)
+        achieved = data.next_observations["achieved_goal"].numpy()
+        goal = data.observations["desired_goal"].numpy()
+        np.testing.assert_array_equal(goal, data.next_observations["desired_goal"].numpy())
+        rewards = data.rewards.numpy()
+        if vectorized:
+            expected = -np.abs(achieved - goal) * (tau == 0)[:, None]
+        else:
+            env_reward = env.env_method("compute_reward", achieved, goal, None, indices=[0])[0]
+            expected = (env_reward * (tau == 0))[:, None]
+        np.testing.assert_allclose(rewards, expected, rtol=1e-5, atol=1e-6)
+    buffer.vectorized = False
+
+
+def test_each_strategy_takes_its_goals_from_where_it_says(filled: TDM) -> None:
+    buffer = filled.replay_buffer
+    size = buffer.pos
+    achieved = buffer.next_observations["achieved_goal"][:size, 0]
+    rows = np.random.randint(0, size, 20_000)
+    envs = np.zeros_like(rows)
+    goals, strategy = buffer.relabel_goals(rows, envs)
+    fractions = np.bincount(strategy, minlength=4) / len(rows)
+    expected = np.array([0.2, 0.2, 0.2, 0.4])
+    assert np.all(np.abs(fractions - expected) < 4 * np.sqrt(expected * (1 - expected) / len(rows)))
+
+    def hits(goal: np.ndarray) -> np.ndarray:
+        return np.flatnonzero((achieved == goal).all(axis=1))
+
+    code = {name: i for i, name in enumerate(RELABEL_STRATEGIES)}
+    rollout = strategy == code["rollout"]
+    np.testing.assert_array_equal(
+        goals[rollout], buffer.observations["desired_goal"][rows[rollout], 0]
+    )
+    for row, goal in zip(
+        rows[strategy == code["future"]][:500], goals[strategy == code["future"]], strict=False
+    ):
+        where = hits(goal)
+        start = buffer.ep_start[row, 0]
+        assert ((row <= where) & (where < start + buffer.ep_length[row, 0])).any(), (
+            "future goal outside [t, episode end)"
+        )
+    assert all(len(hits(goal)) > 0 for goal in goals[strategy == code["buffer"]][:500])
+    env_goals = goals[strategy == code["env"]]
+    assert all(len(hits(goal)) == 0 for goal in env_goals[:500])  # fresh, not from the buffer
+    assert np.all(np.abs(env_goals) <= 3.5)
+
+
+def test_env_strategy_falls_back_to_stored_goals(
+    filled: TDM, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    buffer = filled.replay_buffer
+    monkeypatch.setattr(buffer.env, "has_attr", lambda name: False)
+    stored = buffer.observations["desired_goal"][: buffer.pos, 0]
+    for goal in buffer._env_goals(50):
+        assert (stored == goal).all(axis=1).any()
+
+
+def test_batched_mlp_equals_separate_networks() -> None:
+    net = BatchedMLP(2, 5, 3, [8, 6])
+    x = th.randn(4, 5)
+    out = net(x)
+    for k in range(2):
+        h = x
+        for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
+            h = h @ w[k] + b[k, 0]
+            h = th.relu(h) if i < 2 else h
+        th.testing.assert_close(out[k], h)
+        th.testing.assert_close(net.forward_one(x, k), h)
+
+
+def test_critic_target_on_a_hand_made_batch_equals_the_formula() -> None:
+    model = make_model(target_policy_noise=0.0, learning_rate=0.0)
+    model.set_logger(configure(None, []))
+    n = 6
+    obs = {
+        "observation": th.randn(n, 2),
+        "achieved_goal": th.randn(n, 2),
+        "desired_goal": th.randn(n, 2),
+        "tau": th.tensor([[0.0], [1.0], [2.0], [0.0], [5.0], [3.0]]),
+    }
+    next_obs = {**obs, "observation": th.randn(n, 2), "tau": (obs["tau"] - 1).clamp(min=0)}
+    dones = (obs["tau"] == 0).float()
+    rewards = th.randn(n, 2) * dones
+    batch = TDMReplayBufferSamples(obs, th.rand(n, 2) * 2 - 1, next_obs, dones, rewards)
+    model.replay_buffer.sample = lambda *args, **kwargs: batch  # type: ignore[method-assign]
+    policy = model.policy
+
+    def mlp(net: BatchedMLP, k: int, x: th.Tensor) -> th.Tensor:
+        return net.forward_one(x, k)
+
+    with th.no_grad():
+        feats = th.cat(
+            [next_obs["observation"], next_obs["desired_goal"], next_obs["tau"] / MAX_TAU], 1
+        )
+        next_action = policy.actor_target(feats)
+        q_in = th.cat([feats, next_action], 1)
+        q_next = th.minimum(
+            mlp(policy.critic_target.q_nets, 0, q_in), mlp(policy.critic_target.q_nets, 1, q_in)
+        )
+        target = rewards + (1 - dones) * 1.0 * q_next
+        cur_feats = th.cat([obs["observation"], obs["desired_goal"], obs["tau"] / MAX_TAU], 1)
+        cur_in = th.cat([cur_feats, batch.actions], 1)
+        expected = sum(
+            ((mlp(policy.critic.q_nets, k, cur_in) - target) ** 2).mean() for k in range(2)
+        )
+    model.train(gradient_steps=1, batch_size=n)
+    assert model.logger.name_to_value["train/critic_loss"] == pytest.approx(
+        float(expected), rel=1e-5
+    )
+
+
+def test_predict_and_value_take_tau(filled: TDM) -> None:
+    obs = filled.get_env().reset()
+    with pytest.raises(ValueError, match="tau"):
+        filled.predict(obs)
+    batched, _ = filled.predict(obs, tau=3, deterministic=True)
+    single, _ = filled.predict({k: v[0] for k, v in obs.items()}, tau=3, deterministic=True)
+    with_key, _ = filled.predict({**obs, "tau": np.array([[3.0]])}, deterministic=True)
+    np.testing.assert_allclose(batched[0], single, rtol=1e-6)
+    np.testing.assert_allclose(batched, with_key, rtol=1e-6)
+    values = filled.value(th.zeros(7, 2), th.ones(7, 2), th.arange(7))
+    assert values.shape == (7,) and not values.requires_grad
+    assert filled.value(th.zeros(7, 2), th.ones(7, 2), 2, reduction="none").shape == (7, 1)
+
+
+def test_save_load_round_trip_and_learn_continues(tmp_path: Any) -> None:
+    model = make_model()
+    threads = th.get_num_threads()
+    model.learn(300)
+    assert th.get_num_threads() == threads  # learn's single thread is restored
+    model.save(tmp_path / "tdm")
+    model.save_replay_buffer(tmp_path / "buffer")
+    env = DummyVecEnv([lambda: gym.make(ENV_ID)])
+    loaded = TDM.load(tmp_path / "tdm", env=env)
+    loaded.load_replay_buffer(tmp_path / "buffer")
+    obs = env.reset()
+    obs = {k: np.repeat(v, 4, axis=0) for k, v in obs.items()}
+    tau = np.arange(4)
+    np.testing.assert_array_equal(
+        model.predict(obs, tau=tau, deterministic=True)[0],
+        loaded.predict(obs, tau=tau, deterministic=True)[0],
+    )
+    s, g = th.randn(9, 2), th.randn(9, 2)
+    th.testing.assert_close(model.value(s, g, 4), loaded.value(s, g, 4), rtol=0, atol=0)
+    assert loaded.max_tau == MAX_TAU and loaded.replay_buffer.max_tau == MAX_TAU
+    loaded.learn(200, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 500
+    with pytest.raises(ValueError, match="spaces do not match"):
+        TDM.load(tmp_path / "tdm", env=TinyGoalEnv())
+
+
+def test_rollout_tau_counts_down_and_restarts() -> None:
+    model = make_model(learning_starts=10_000)
+    seen: list[int] = []
+    original = model._store_transition
+
+    def spy(*args: Any) -> None:
+        seen.append(int(model._rollout_tau[0]))
+        original(*args)
+
+    model._store_transition = spy  # type: ignore[method-assign]
+    model.learn(203)
+    expected = [MAX_TAU - (t % 100) % (MAX_TAU + 1) for t in range(203)]
+    assert seen == expected
+
+
+def test_horizon_modes() -> None:
+    steps = np.arange(100)
+    np.testing.assert_array_equal(horizon_for_step("remaining", steps, 100, None, 99), 99 - steps)
+    np.testing.assert_array_equal(horizon_for_step("remaining", steps, 100, None, 25)[:75], 25)
+    fixed = horizon_for_step("fixed", steps, 100, 25, 25)
+    np.testing.assert_array_equal(fixed[:28], [*range(25, -1, -1), 25, 24])
+
+
+NEARBY = [  # (start, goal) pairs 2-2.5 apart with a free straight path
+    ((-3.0, 3.0), (-0.5, 3.0)),
+    ((0.5, 3.0), (2.5, 2.5)),
+    ((3.2, 0.0), (3.2, 2.2)),
+    ((-3.2, -1.0), (-3.2, 1.2)),
+    ((0.0, -2.8), (0.0, -0.6)),
+    ((-2.5, -3.3), (0.0, -3.3)),
+    ((3.2, -3.2), (1.0, -3.3)),
+    ((-0.6, -0.5), (0.6, -2.5)),
+]
+
+
+def nearby_success(model: TDM, horizon: int = 30) -> float:
+    """Success rate of reaching the :data:`NEARBY` goals within ``horizon`` steps."""
+    env = gym.make(ENV_ID, max_episode_steps=horizon)
+    successes = []
+    for start, goal in NEARBY:
+        obs, _ = env.reset(seed=0, options={"state": np.array(start), "goal": np.array(goal)})
+        for t in range(horizon):
+            tau = horizon_for_step("fixed", np.array(t), horizon, model.max_tau, model.max_tau)
+            action, _ = model.predict(obs, tau=tau, deterministic=True)
+            obs, _, _, _, info = env.step(action)
+        successes.append(info["is_success"])
+    return float(np.mean(successes))
+
+
+def test_short_training_reaches_nearby_goals() -> None:
+    model = make_model(max_tau=10, policy_kwargs=dict(net_arch=[64, 64]), learning_starts=500)
+    before = nearby_success(model)
+    model.learn(3000)
+    after = nearby_success(model)
+    assert after >= before + 0.5, (before, after)
+
+
+@pytest.mark.slow
+def test_training_with_paper_networks_reaches_nearby_goals() -> None:
+    model = make_model(max_tau=10, policy_kwargs=None, learning_starts=1000, buffer_size=20_000)
+    before = nearby_success(model)
+    model.learn(8000)
+    after = nearby_success(model)
+    assert after >= max(0.85, before + 0.5), (before, after)
+
+
+def test_evaluation_runs_the_test_task(filled: TDM) -> None:
+    env = DummyVecEnv([lambda: gym.make("ptp/PointmassUWall-Test-v0") for _ in range(2)])
+    result = evaluate_goal_policy(filled, env, n_episodes=3, tau_mode="fixed", tau=MAX_TAU, seed=0)
+    assert result["n_episodes"] == 3 and 0.0 <= result["success_rate"] <= 1.0
+    assert "final_distance" in result
+
+
+def test_explicit_gradients_equal_autograd() -> None:
+    policy = make_model().policy
+    features, actions, target = th.randn(16, 5), th.rand(16, 2) * 2 - 1, th.randn(16, 2)
+    critic_params = list(policy.critic.parameters())
+    actor_params = list(policy.actor.parameters())
+    loss = policy.critic_gradients(features, actions, target)
+    q_values = policy.critic(features, actions)
+    expected_loss = sum(((q_values[k] - target) ** 2).mean() for k in range(2))
+    assert loss == pytest.approx(expected_loss.item(), rel=1e-5)
+    for param, grad in zip(
+        critic_params, th.autograd.grad(expected_loss, critic_params), strict=True
+    ):
+        th.testing.assert_close(param.grad, grad, rtol=1e-4, atol=1e-6)
+    critic_grads = [param.grad.clone() for param in critic_params]
+    loss = policy.actor_gradients(features)
+    actor_loss = -policy.critic.q1_forward(features, policy.actor(features)).sum(dim=1).mean()
+    assert loss == pytest.approx(actor_loss.item(), rel=1e-5)
+    for param, grad in zip(actor_params, th.autograd.grad(actor_loss, actor_params), strict=True):
+        th.testing.assert_close(param.grad, grad, rtol=1e-4, atol=1e-6)
+    for param, grad in zip(critic_params, critic_grads, strict=True):
+        th.testing.assert_close(param.grad, grad, rtol=0, atol=0)
+
+
+@pytest.mark.filterwarnings("ignore:rich is experimental")
+def test_several_envs_progress_bar_and_tensorboard(tmp_path: Any) -> None:
+    env = make_vec_env(ENV_ID, n_envs=3, seed=0)
+    model = TDM(
+        "MultiInputPolicy",
+        env,
+        max_tau=MAX_TAU,
+        policy_kwargs=SMALL,
+        buffer_size=1000,
+        learning_starts=300,
+        tensorboard_log=str(tmp_path),
+        seed=0,
+    )
+    model.learn(450, progress_bar=True)
+    assert model.num_timesteps == 450 and model._n_updates == 150
+    assert model.replay_buffer.pos == 150 and model._rollout_tau.shape == (3,)
+    assert any(tmp_path.iterdir())
+    data = model.replay_buffer.sample(64)
+    assert data.rewards.shape == (64, 2) and data.observations["tau"].shape == (64, 1)
+
+
+def test_td3_her_baseline_runs_through_the_same_evaluation() -> None:
+    baseline = make_td3_her(gym.make(ENV_ID), policy_kwargs=SMALL, buffer_size=1000, seed=0)
+    assert isinstance(baseline.replay_buffer, HerReplayBuffer) and baseline.batch_size == 128
+    assert baseline.action_noise is not None
+    env = DummyVecEnv([lambda: gym.make("ptp/PointmassUWall-Test-v0")])
+    result = evaluate_goal_policy(baseline, env, n_episodes=2, seed=0)
+    assert result["n_episodes"] == 2
