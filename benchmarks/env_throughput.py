@@ -126,8 +126,12 @@ def main() -> None:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
     results = {
-        "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
-                    "mujoco": mujoco.__version__, "pinned_to_one_core": True},
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "python": platform.python_version(),
+            "mujoco": mujoco.__version__,
+            "pinned_to_one_core": True,
+        },
         "envs": {},
     }
     for env_id in sorted(gym_ptp.ENV_SPECS):
@@ -146,12 +150,17 @@ def main() -> None:
         if physics_runs:
             rate = _median([run["mj_step_per_s"] for run in physics_runs])
             limit = rate / physics_runs[0]["frame_skip"]
-            entry.update(mj_step_per_s=rate, frame_skip=physics_runs[0]["frame_skip"],
-                         env_steps_per_s_limit=limit)
+            entry.update(
+                mj_step_per_s=rate,
+                frame_skip=physics_runs[0]["frame_skip"],
+                env_steps_per_s_limit=limit,
+            )
             entry["fraction_of_physics_limit"] = entry["env_steps_per_s"] / limit
         results["envs"][env_id] = entry
-        print(env_id, json.dumps({k: round(v, 3) if isinstance(v, float) else v
-                                  for k, v in entry.items()}))
+        print(
+            env_id,
+            json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in entry.items()}),
+        )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -1,65 +1,110 @@
-"""The main job on a small default (README's first command).
+"""The main job on a small default (README's first command): Planning TDM on the pointmass.
 
-For now: roll the shortest-path oracle out on the pointmass long-horizon test task,
-save a PNG of the map with walls, start, goal and path, and a GIF of the image
-observations the agent would see.
+1. Train a TDM (``max_tau=25``) on the pointmass training distribution
+   (``ptp/PointmassUWall-v0``), with a progress bar and TensorBoard logs.
+2. Evaluate it on the long-horizon test task (``ptp/PointmassUWall-Test-v0``) without
+   planning (model-free TDM, tau counting 25..0) and with CEM sub-goal planning
+   (``PlanningWrapper``, K=4 segments of T=25 steps, sub-goals checked for validity).
+3. Save a picture of one planned episode with its sub-goals and the oracle's path.
+
+    python examples/main_job.py [--steps 20000] [--episodes 20] [--out outputs/main_job]
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
-import gymnasium as gym
-import imageio.v3 as iio
 import numpy as np
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
 
 import gym_ptp  # noqa: F401  (registers the envs)
 from gym_ptp import geometry
-from gym_ptp.plotting import plot_pointmass_episode
+from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.planning.plotting import plot_pointmass_plan
+
+TRAIN_ID = "ptp/PointmassUWall-v0"
+TEST_ID = "ptp/PointmassUWall-Test-v0"
+SEGMENT_STEPS = 25
 
 
-def run_oracle_episode(seed: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], dict]:
-    """One test-task episode of the oracle in the image env; returns positions, goal,
-    observation images and the last info."""
-    env = gym.make("ptp/PointmassUWall-Image-Test-v0")
-    obs, info = env.reset(seed=seed)
-    goal = info["state_desired_goal"]
-    positions, frames = [info["state_observation"]], [obs["observation"]]
-    done = False
-    while not done:
-        action = geometry.oracle_action(positions[-1], goal)
-        obs, _, terminated, truncated, info = env.step(action)
-        positions.append(info["state_observation"])
-        frames.append(obs["observation"])
-        reached = np.allclose(positions[-1], goal, atol=1e-5)
-        done = terminated or truncated or reached
-    env.close()
-    return np.array(positions), goal, frames, info
+def train(steps: int, seed: int, out: Path) -> TDM:
+    """Train a TDM on the training distribution and save it under ``out``."""
+    env = make_vec_env(TRAIN_ID, n_envs=1, seed=seed)
+    model = TDM(
+        "MultiInputPolicy", env, max_tau=SEGMENT_STEPS, seed=seed,
+        tensorboard_log=str(out / "tensorboard"),
+    )
+    model.learn(steps, progress_bar=True, tb_log_name="tdm")
+    model.save(out / "tdm_pointmass")
+    return model
+
+
+def planned_episode(planner: PlanningWrapper, seed: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Run one test-task episode with the planner; return the path, goal and success."""
+    env = make_vec_env(TEST_ID, n_envs=1, seed=seed)
+    obs = env.reset()
+    goal = obs["desired_goal"][0].copy()
+    path = [obs["achieved_goal"][0].copy()]
+    episode_start = np.array([True])
+    while True:
+        action, _ = planner.predict(obs, episode_start=episode_start, deterministic=True)
+        obs, _, done, infos = env.step(action)
+        episode_start = done
+        if done[0]:
+            path.append(infos[0]["terminal_observation"]["achieved_goal"])
+            return np.array(path), goal, bool(infos[0]["is_success"])
+        path.append(obs["achieved_goal"][0].copy())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20_000, help="TDM training env steps")
+    parser.add_argument("--episodes", type=int, default=20, help="test episodes per method")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--out", default="outputs/main_job")
     args = parser.parse_args()
+    th.set_num_threads(args.threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    positions, goal, frames, info = run_oracle_episode(args.seed)
-    path = geometry.shortest_path(positions[0], goal)
-    png = plot_pointmass_episode(
-        positions, goal, str(out / "oracle_episode.png"),
-        title=f"oracle: {len(positions) - 1} steps (bound {path.min_steps()})",
-        reference_path=path.waypoints,
+    start = time.perf_counter()
+    model = train(args.steps, args.seed, out)
+    train_seconds = time.perf_counter() - start
+
+    test_env = make_vec_env(TEST_ID, n_envs=1, seed=1000 + args.seed)
+    model_free = evaluate_goal_policy(
+        model, test_env, args.episodes, tau_mode="fixed", tau=SEGMENT_STEPS,
+        seed=1000 + args.seed,
     )
-    gif = out / "oracle_observations.gif"
-    big = [np.kron(frame, np.ones((4, 4, 1), dtype=np.uint8)) for frame in frames]
-    iio.imwrite(gif, big, duration=80, loop=0)
-    print(f"oracle reached the goal: {bool(info['is_success'])} in {len(positions) - 1} steps "
-          f"(shortest path {path.length:.2f} units, at least {path.min_steps()} steps)")
-    print(f"map with path:      {png}")
-    print(f"observation GIF:    {gif}")
+    planner = PlanningWrapper(
+        model, n_segments=4, segment_steps=SEGMENT_STEPS, is_valid=geometry.is_valid_state,
+        seed=args.seed,
+    )
+    planned = evaluate_goal_policy(planner, test_env, args.episodes, seed=1000 + args.seed)
+
+    path, goal, success = planned_episode(planner, seed=2000 + args.seed)
+    oracle = geometry.shortest_path(path[0], goal)
+    picture = out / "planned_episode.png"
+    plot_pointmass_plan(
+        path, planner.last_episode_plans[0], goal=goal, filename=picture,
+        title=f"Planning TDM after {args.steps} steps: {'success' if success else 'failure'}",
+        reference_path=oracle.waypoints,
+    )
+
+    print(f"\ntrained TDM for {args.steps} env steps in {train_seconds:.0f} s")
+    print(f"test task, {args.episodes} episodes each:")
+    print(f"  without planning (MF TDM, tau 25..0): success {model_free['success_rate']:.0%}, "
+          f"mean final distance {model_free['final_distance']:.2f}")
+    print(f"  with planning (Planning TDM, K=4, T=25): success {planned['success_rate']:.0%}, "
+          f"mean final distance {planned['final_distance']:.2f}")
+    print(f"model:       {out / 'tdm_pointmass.zip'}")
+    print(f"TensorBoard: {out / 'tensorboard'}")
+    print(f"picture:     {picture}")
 
 
 if __name__ == "__main__":

@@ -55,8 +55,11 @@ def evaluate_goal_policy(
     :param deterministic: deterministic actions
     :param seed: seed of the evaluation env
     :return: ``success_rate`` (final ``info["is_success"]``), ``success_rate_1.5`` (final
-        distance < 1.5, when ``info["distance"]`` exists), ``final_distance`` (mean) and the
-        per-episode lists
+        distance < 1.5, when ``info["distance"]`` exists), ``final_distance`` (mean),
+        ``mean_steps_to_success`` (first step with ``is_success``, over the episodes that
+        had one) and the per-episode lists (``first_success_steps`` with None for
+        episodes never successful, ``starts`` and ``goals`` as achieved / desired goal at
+        the episode's first step)
     """
     if tau_mode not in TAU_MODES:
         raise ValueError(f"Unknown horizon mode {tau_mode!r}; use one of {TAU_MODES}.")
@@ -74,28 +77,49 @@ def evaluate_goal_policy(
     steps = np.zeros(n_envs, dtype=int)
     successes: list[float] = []
     distances: list[float] = []
+    first_success_steps: list[int | None] = []
+    starts: list[np.ndarray] = []
+    goals: list[np.ndarray] = []
     if seed is not None:
         env.seed(seed)
     obs = env.reset()
+    episode_starts = np.ones(n_envs, dtype=bool)
+    episode_start_obs = [(obs["achieved_goal"][i].copy(), obs["desired_goal"][i].copy())
+                         for i in range(n_envs)]
+    first_success: list[int | None] = [None] * n_envs
     while (counts < targets).any():
         horizon = horizon_for_step(tau_mode, steps, episode_steps or 0, tau, max_tau)
-        if horizon is None:
-            actions, _ = model.predict(obs, deterministic=deterministic)
-        else:
-            actions, _ = model.predict(obs, deterministic=deterministic, tau=horizon)
+        extra = {} if horizon is None else {"tau": horizon}
+        actions, _ = model.predict(
+            obs, episode_start=episode_starts, deterministic=deterministic, **extra
+        )
         obs, _, dones, infos = env.step(actions)
         steps += 1
+        episode_starts = dones
+        for i, info in enumerate(infos):
+            if first_success[i] is None and info.get("is_success", False):
+                first_success[i] = int(steps[i])
         for i in np.flatnonzero(dones):
             if counts[i] < targets[i]:
                 successes.append(float(infos[i].get("is_success", False)))
                 if "distance" in infos[i]:
                     distances.append(float(infos[i]["distance"]))
+                first_success_steps.append(first_success[i])
+                starts.append(episode_start_obs[i][0])
+                goals.append(episode_start_obs[i][1])
                 counts[i] += 1
             steps[i] = 0
+            first_success[i] = None
+            episode_start_obs[i] = (obs["achieved_goal"][i].copy(), obs["desired_goal"][i].copy())
+    reached = [step for step in first_success_steps if step is not None]
     result: dict[str, Any] = {
         "n_episodes": len(successes),
         "success_rate": float(np.mean(successes)),
+        "mean_steps_to_success": float(np.mean(reached)) if reached else None,
         "successes": successes,
+        "first_success_steps": first_success_steps,
+        "starts": starts,
+        "goals": goals,
     }
     if distances:
         result["success_rate_1.5"] = float(np.mean(np.asarray(distances) < 1.5))

@@ -23,6 +23,7 @@ def plot_pointmass_plan(
     goal: np.ndarray | None = None,
     filename: str | Path | None = None,
     title: str | None = None,
+    reference_path: np.ndarray | None = None,
 ) -> Figure:
     """Draw the pointmass arena with the disc's ``path`` ``(n, 2)`` and each plan's
     sub-goals (the chain start -> sub-goals -> goal, dashed, one colour per plan).
@@ -32,6 +33,8 @@ def plot_pointmass_plan(
     :param goal: the episode's goal (default: the first plan's goal)
     :param filename: if given, the figure is saved there as PNG (and closed)
     :param title: figure title
+    :param reference_path: waypoints of a path to compare with (e.g. the oracle's
+        ``gym_ptp.geometry.shortest_path(...).waypoints``), drawn grey and dashed
     :return: the matplotlib figure
     """
     path = np.asarray(path, dtype=float).reshape(-1, 2)
@@ -41,6 +44,8 @@ def plot_pointmass_plan(
         goal = plans[0].goal
     fig, ax = plt.subplots(figsize=(5, 5))
     draw_pointmass_map(ax)
+    if reference_path is not None:
+        ax.plot(*np.asarray(reference_path).T, ":", color="0.5", lw=1.5, label="shortest path")
     colours = plt.cm.viridis(np.linspace(0.0, 0.85, max(len(plans), 1)))
     for index, (plan, colour) in enumerate(zip(plans, colours, strict=False)):
         if not len(plan.subgoals):

@@ -1,0 +1,181 @@
+"""Success on the pointmass long-horizon test task against env steps (paper Section 5.1).
+
+Each learner (``LEARNERS``) is trained once per seed on ``ptp/PointmassUWall-v0``; at
+every checkpoint each of its evaluations (``EVALUATIONS``) runs on
+``ptp/PointmassUWall-Test-v0``. The TDM with ``max_tau=25`` serves both MF TDM (short
+horizon) and Planning TDM, TD3+HER serves both TD3+HER and TD3+HER with the planner, so
+every method at a checkpoint has had exactly the same experience. Steps to success are
+compared with the shortest-path oracle's on the same start and goal. The JSON is
+rewritten after every checkpoint, so a cut-off run keeps what it measured.
+
+    .venv/bin/python benchmarks/pointmass_learning.py --steps 20000 40000 --seeds 0 1 2 \
+        --evaluations mf_tdm_short planning_tdm_valid mf_tdm_long td3_her \
+        --final-evaluations planning_tdm planning_td3_her_valid --final-episodes 50
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv
+
+import gym_ptp  # noqa: F401  (registers the ids)
+from gym_ptp import geometry
+from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.common.baselines import make_td3_her
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+
+TRAIN_ID = "ptp/PointmassUWall-v0"
+TEST_ID = "ptp/PointmassUWall-Test-v0"
+EPISODE_STEPS = 100
+SHORT_TAU = 25
+
+Evaluation = Callable[[BaseAlgorithm, VecEnv, int, int], dict[str, Any]]
+
+
+@dataclass
+class Learner:
+    """How to build a learner (``build(env, seed)``) and the evaluations run on it."""
+
+    build: Callable[[VecEnv, int], BaseAlgorithm]
+    evaluations: tuple[str, ...]
+
+
+def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
+    planner = PlanningWrapper(model, n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs)
+    return evaluate_goal_policy(planner, env, n, seed=seed)
+
+
+EVALUATIONS: dict[str, Evaluation] = {
+    # MF TDM, long horizon: told the steps left in the episode.
+    "mf_tdm_long": lambda model, env, n, seed: evaluate_goal_policy(
+        model, env, n, tau_mode="remaining", seed=seed
+    ),
+    # MF TDM, short horizon: tau counting 25..0 and restarting, as during training.
+    "mf_tdm_short": lambda model, env, n, seed: evaluate_goal_policy(
+        model, env, n, tau_mode="fixed", tau=SHORT_TAU, seed=seed
+    ),
+    # Planning TDM (Eq. 3), without and with the state-validity check ("state penalty").
+    "planning_tdm": lambda model, env, n, seed: _planned(model, env, n, seed),
+    "planning_tdm_valid": lambda model, env, n, seed: _planned(
+        model, env, n, seed, is_valid=geometry.is_valid_state
+    ),
+    # The paper's model-free baseline, SB3's TD3 + HER, alone and with the planner.
+    "td3_her": lambda model, env, n, seed: evaluate_goal_policy(model, env, n, seed=seed),
+    "planning_td3_her_valid": lambda model, env, n, seed: _planned(
+        model, env, n, seed, is_valid=geometry.is_valid_state
+    ),
+}
+
+LEARNERS: dict[str, Learner] = {
+    "tdm_short": Learner(
+        lambda env, seed: TDM("MultiInputPolicy", env, max_tau=SHORT_TAU, seed=seed),
+        ("mf_tdm_short", "planning_tdm_valid", "planning_tdm"),
+    ),
+    "tdm_long": Learner(
+        lambda env, seed: TDM("MultiInputPolicy", env, max_tau=EPISODE_STEPS - 1, seed=seed),
+        ("mf_tdm_long",),
+    ),
+    "td3_her": Learner(
+        lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", "planning_td3_her_valid")
+    ),
+}
+
+
+def oracle_steps_to_success(start: np.ndarray, goal: np.ndarray) -> int:
+    """Steps the shortest-path oracle needs from ``start`` until the success distance."""
+    env = gym_ptp.envs.pointmass.PointmassUWallEnv()
+    obs, info = env.reset(options={"state": start, "goal": goal})
+    steps = 0
+    while not info["is_success"]:
+        obs, _, _, _, info = env.step(geometry.oracle_action(obs["observation"], goal))
+        steps += 1
+    return steps
+
+
+def steps_ratio(scores: dict[str, Any]) -> float | None:
+    """Mean over successful episodes of steps to success / the oracle's steps."""
+    ratios = [
+        steps / oracle_steps_to_success(start, goal)
+        for steps, start, goal in zip(
+            scores["first_success_steps"], scores["starts"], scores["goals"]
+        )
+        if steps is not None
+    ]
+    return float(np.mean(ratios)) if ratios else None
+
+
+def run(learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
+    """Train ``learner`` with ``seed``, run its evaluations at every checkpoint."""
+    spec = LEARNERS[learner]
+    env = make_vec_env(TRAIN_ID, n_envs=1, seed=seed, env_kwargs=args.env_kwargs)
+    eval_env = make_vec_env(TEST_ID, n_envs=1, seed=10_000 + seed, env_kwargs=args.env_kwargs)
+    model = spec.build(env, seed)
+    record: dict[str, Any] = {"learner": learner, "seed": seed, "checkpoints": []}
+    train_seconds = 0.0
+    for steps in sorted(args.steps):
+        start = time.perf_counter()
+        model.learn(steps - model.num_timesteps, reset_num_timesteps=False)
+        train_seconds += time.perf_counter() - start
+        point: dict[str, Any] = {"env_steps": model.num_timesteps,
+                                 "train_wall_s": round(train_seconds, 1)}
+        final = steps == max(args.steps)
+        for name in spec.evaluations:
+            if name in args.evaluations:
+                episodes = args.episodes
+            elif final and name in args.final_evaluations:
+                episodes = args.final_episodes
+            else:
+                continue
+            start = time.perf_counter()
+            scores = EVALUATIONS[name](model, eval_env, episodes, 10_000 + seed)
+            point[name] = {
+                "eval_wall_s": round(time.perf_counter() - start, 1),
+                "steps_to_success_over_oracle": steps_ratio(scores),
+                **{key: value for key, value in scores.items() if not isinstance(value, list)},
+            }
+        record["checkpoints"].append(point)
+        print(json.dumps({"learner": learner, "seed": seed, **point}), flush=True)
+        yield record
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, nargs="+", default=[20_000, 40_000])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--learners", nargs="+", default=list(LEARNERS), choices=list(LEARNERS))
+    parser.add_argument("--evaluations", nargs="+", default=list(EVALUATIONS),
+                        choices=list(EVALUATIONS))
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--final-evaluations", nargs="*", default=[], choices=list(EVALUATIONS),
+                        help="evaluations run only at the last checkpoint")
+    parser.add_argument("--final-episodes", type=int, default=50)
+    parser.add_argument("--reward-type", default="dense", choices=["dense", "sparse"])
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--out", default="benchmarks/results/pointmass_learning.json")
+    args = parser.parse_args()
+    args.env_kwargs = {"reward_type": args.reward_type}
+    th.set_num_threads(args.threads)
+    results: dict[str, Any] = {"settings": dict(vars(args)), "runs": []}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for seed in args.seeds:
+        for learner in args.learners:
+            results["runs"].append(None)
+            for record in run(learner, seed, args):
+                results["runs"][-1] = record
+                out.write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
