@@ -115,11 +115,28 @@ def steps_ratio(scores: dict[str, Any]) -> float | None:
     return float(np.mean(ratios)) if ratios else None
 
 
-def run(learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
+@dataclass
+class Suite:
+    """A task to learn: train and test ids, learners, evaluations and how to compare
+    steps to success with an optimum (None where no oracle exists)."""
+
+    train_id: str
+    test_id: str
+    learners: dict[str, Learner]
+    evaluations: dict[str, Evaluation]
+    steps_ratio: Callable[[dict[str, Any]], float | None] | None = None
+
+
+POINTMASS = Suite(TRAIN_ID, TEST_ID, LEARNERS, EVALUATIONS, steps_ratio)
+
+
+def run(suite: Suite, learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
     """Train ``learner`` with ``seed``, run its evaluations at every checkpoint."""
-    spec = LEARNERS[learner]
-    env = make_vec_env(TRAIN_ID, n_envs=1, seed=seed, env_kwargs=args.env_kwargs)
-    eval_env = make_vec_env(TEST_ID, n_envs=1, seed=10_000 + seed, env_kwargs=args.env_kwargs)
+    spec = suite.learners[learner]
+    env = make_vec_env(suite.train_id, n_envs=1, seed=seed, env_kwargs=args.env_kwargs)
+    eval_env = make_vec_env(
+        suite.test_id, n_envs=1, seed=10_000 + seed, env_kwargs=args.env_kwargs
+    )
     model = spec.build(env, seed)
     record: dict[str, Any] = {"learner": learner, "seed": seed, "checkpoints": []}
     train_seconds = 0.0
@@ -127,8 +144,10 @@ def run(learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
         start = time.perf_counter()
         model.learn(steps - model.num_timesteps, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - start
-        point: dict[str, Any] = {"env_steps": model.num_timesteps,
-                                 "train_wall_s": round(train_seconds, 1)}
+        point: dict[str, Any] = {
+            "env_steps": model.num_timesteps,
+            "train_wall_s": round(train_seconds, 1),
+        }
         final = steps == max(args.steps)
         for name in spec.evaluations:
             if name in args.evaluations:
@@ -138,10 +157,11 @@ def run(learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
             else:
                 continue
             start = time.perf_counter()
-            scores = EVALUATIONS[name](model, eval_env, episodes, 10_000 + seed)
+            scores = suite.evaluations[name](model, eval_env, episodes, 10_000 + seed)
+            ratio = suite.steps_ratio(scores) if suite.steps_ratio else None
             point[name] = {
                 "eval_wall_s": round(time.perf_counter() - start, 1),
-                "steps_to_success_over_oracle": steps_ratio(scores),
+                "steps_to_success_over_oracle": ratio,
                 **{key: value for key, value in scores.items() if not isinstance(value, list)},
             }
         record["checkpoints"].append(point)
@@ -149,20 +169,20 @@ def run(learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
         yield record
 
 
-def main() -> None:
+def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json") -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, nargs="+", default=[20_000, 40_000])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--learners", nargs="+", default=list(LEARNERS), choices=list(LEARNERS))
-    parser.add_argument("--evaluations", nargs="+", default=list(EVALUATIONS),
-                        choices=list(EVALUATIONS))
+    learners, evaluations = list(suite.learners), list(suite.evaluations)
+    parser.add_argument("--learners", nargs="+", default=learners, choices=learners)
+    parser.add_argument("--evaluations", nargs="+", default=evaluations, choices=evaluations)
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--final-evaluations", nargs="*", default=[], choices=list(EVALUATIONS),
+    parser.add_argument("--final-evaluations", nargs="*", default=[], choices=evaluations,
                         help="evaluations run only at the last checkpoint")
     parser.add_argument("--final-episodes", type=int, default=50)
     parser.add_argument("--reward-type", default="dense", choices=["dense", "sparse"])
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
-    parser.add_argument("--out", default="benchmarks/results/pointmass_learning.json")
+    parser.add_argument("--out", default=f"benchmarks/results/{default_out}")
     args = parser.parse_args()
     args.env_kwargs = {"reward_type": args.reward_type}
     th.set_num_threads(args.threads)
@@ -172,7 +192,7 @@ def main() -> None:
     for seed in args.seeds:
         for learner in args.learners:
             results["runs"].append(None)
-            for record in run(learner, seed, args):
+            for record in run(suite, learner, seed, args):
                 results["runs"][-1] = record
                 out.write_text(json.dumps(results, indent=2))
 

@@ -43,6 +43,7 @@ def evaluate_goal_policy(
     episode_steps: int | None = None,
     deterministic: bool = True,
     seed: int | None = None,
+    final_info_keys: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """Run ``n_episodes`` episodes and measure where they end.
 
@@ -54,6 +55,8 @@ def evaluate_goal_policy(
     :param episode_steps: episode length for ``"remaining"`` (default: the env's time limit)
     :param deterministic: deterministic actions
     :param seed: seed of the evaluation env
+    :param final_info_keys: numeric ``info`` entries averaged over the episodes' last
+        steps, reported as ``final_<key>`` (e.g. ``"puck_distance"``)
     :return: ``success_rate`` (final ``info["is_success"]``), ``success_rate_1.5`` (final
         distance < 1.5, when ``info["distance"]`` exists), ``final_distance`` (mean),
         ``mean_steps_to_success`` (first step with ``is_success``, over the episodes that
@@ -77,6 +80,7 @@ def evaluate_goal_policy(
     steps = np.zeros(n_envs, dtype=int)
     successes: list[float] = []
     distances: list[float] = []
+    final_infos: dict[str, list[float]] = {key: [] for key in final_info_keys}
     first_success_steps: list[int | None] = []
     starts: list[np.ndarray] = []
     goals: list[np.ndarray] = []
@@ -104,6 +108,8 @@ def evaluate_goal_policy(
                 successes.append(float(infos[i].get("is_success", False)))
                 if "distance" in infos[i]:
                     distances.append(float(infos[i]["distance"]))
+                for key, values in final_infos.items():
+                    values.append(float(infos[i][key]))
                 first_success_steps.append(first_success[i])
                 starts.append(episode_start_obs[i][0])
                 goals.append(episode_start_obs[i][1])
@@ -121,6 +127,8 @@ def evaluate_goal_policy(
         "starts": starts,
         "goals": goals,
     }
+    for key, values in final_infos.items():
+        result[f"final_{key}"] = float(np.mean(values))
     if distances:
         result["success_rate_1.5"] = float(np.mean(np.asarray(distances) < 1.5))
         result["final_distance"] = float(np.mean(distances))

@@ -1,0 +1,58 @@
+"""Sawyer push and reach: Planning TDM vs MF TDM vs TD3+HER on the test task (paper
+Section 5.1), success at 0.06 m and final hand and puck distances against env steps.
+
+Same machinery as ``pointmass_learning.py``; TDM uses SPEC.md's reward scale 10 for
+this task. No oracle exists here, so steps to success are reported, not compared.
+
+    .venv/bin/python benchmarks/sawyer_learning.py --steps 10000 20000 --seeds 0 \\
+        --episodes 20
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pointmass_learning import Learner, Suite, main
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.common.baselines import make_td3_her
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+
+SHORT_TAU = 25
+FINAL_INFO = ("hand_distance", "puck_distance", "is_success_0.08", "is_success_0.12")
+
+
+def _evaluate(model: Any, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
+    return evaluate_goal_policy(model, env, n, seed=seed, final_info_keys=FINAL_INFO, **kwargs)
+
+
+def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int) -> dict:
+    planner = PlanningWrapper(model, n_segments=4, segment_steps=SHORT_TAU, seed=seed)
+    return _evaluate(planner, env, n, seed)
+
+
+SAWYER = Suite(
+    train_id="ptp/SawyerPushAndReach-v0",
+    test_id="ptp/SawyerPushAndReach-Test-v0",
+    learners={
+        "tdm_short": Learner(
+            lambda env, seed: TDM(
+                "MultiInputPolicy", env, max_tau=SHORT_TAU, reward_scale=10.0, seed=seed
+            ),
+            ("mf_tdm_short", "planning_tdm"),
+        ),
+        "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her",)),
+    },
+    evaluations={
+        "mf_tdm_short": lambda model, env, n, seed: _evaluate(
+            model, env, n, seed, tau_mode="fixed", tau=SHORT_TAU
+        ),
+        "planning_tdm": _planned,
+        "td3_her": lambda model, env, n, seed: _evaluate(model, env, n, seed),
+    },
+)
+
+if __name__ == "__main__":
+    main(SAWYER, "sawyer_learning.json")
