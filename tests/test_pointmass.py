@@ -279,3 +279,13 @@ def test_sb3_her_learns_on_image_goals_through_vec_transpose() -> None:
     env = PointmassUWallImageEnv()
     expected = env.compute_reward(achieved.transpose(0, 2, 3, 1), desired.transpose(0, 2, 3, 1))
     np.testing.assert_allclose(samples.rewards.numpy()[:, 0], expected, rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [({"task": "eval"}, "task"), ({"reward_type": "l2"}, "reward_type"),
+     ({"render_mode": "human"}, "render_mode"), ({"image_size": 4}, "image_size")],
+)
+def test_bad_constructor_arguments_raise(kwargs, message) -> None:
+    with pytest.raises(ValueError, match=message):
+        PointmassUWallImageEnv(**kwargs)

@@ -9,6 +9,18 @@ import numpy as np
 from gymnasium import spaces
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
+TASKS = ("train", "test")
+REWARD_TYPES = ("dense", "sparse")
+
+
+def check_env_arguments(task: str, reward_type: str, render_mode: str | None) -> None:
+    """Raise ``ValueError`` naming the bad constructor argument of a gym_ptp env."""
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    if reward_type not in REWARD_TYPES:
+        raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
 
 
 def check_action(action: Any) -> tuple[float, float]:
@@ -19,9 +31,7 @@ def check_action(action: Any) -> tuple[float, float]:
     """
     try:
         values = np.asarray(action)
-        real = np.issubdtype(values.dtype, np.integer) or np.issubdtype(
-            values.dtype, np.floating
-        )
+        real = np.issubdtype(values.dtype, np.integer) or np.issubdtype(values.dtype, np.floating)
         if not real:
             raise TypeError(values.dtype)
         values = values.astype(np.float64)

@@ -20,14 +20,13 @@ from gym_ptp import geometry
 from gym_ptp.envs.common import (
     GOAL_KEYS,
     check_action,
+    check_env_arguments,
     goal_distance,
     image_goal_space,
     point_distance,
 )
 from gym_ptp.envs.state_stamp import read_state, stamp_state
 
-TASKS = ("train", "test")
-REWARD_TYPES = ("dense", "sparse")
 SUCCESS_DISTANCE = 1.0
 LOOSE_SUCCESS_DISTANCE = 1.5
 # Test task boxes (SPEC.md); the goal box [-4, 4] x [2, 4] is clipped to where the
@@ -101,12 +100,7 @@ class PointmassUWallEnv(gym.Env):
     def __init__(
         self, task: str = "train", reward_type: str = "dense", render_mode: str | None = None
     ) -> None:
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-        if reward_type not in REWARD_TYPES:
-            raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        check_env_arguments(task, reward_type, render_mode)
         self.task = task
         self.reward_type = reward_type
         self.render_mode = render_mode
@@ -121,9 +115,7 @@ class PointmassUWallEnv(gym.Env):
         self._scene: PointmassScene | None = None
 
     def _make_observation_space(self) -> spaces.Dict:
-        return spaces.Dict(
-            {key: self.goal_space for key in GOAL_KEYS}
-        )
+        return spaces.Dict({key: self.goal_space for key in GOAL_KEYS})
 
     # ----------------------------------------------------------------- distributions
     def sample_starts(self, n: int) -> np.ndarray:

@@ -26,14 +26,13 @@ from gymnasium import spaces
 from gym_ptp.envs.common import (
     GOAL_KEYS,
     check_action,
+    check_env_arguments,
     goal_distance,
     image_goal_space,
     point_distance,
 )
 from gym_ptp.envs.state_stamp import read_state, stamp_state
 
-TASKS = ("train", "test")
-REWARD_TYPES = ("dense", "sparse")
 AREA_LOW = np.array([-0.2, 0.5])
 AREA_HIGH = np.array([0.2, 0.7])
 # The hand may leave the area by this much (it overshoots its clipped mocap target by
@@ -185,12 +184,7 @@ class SawyerPushAndReachEnv(gym.Env):
     def __init__(
         self, task: str = "train", reward_type: str = "dense", render_mode: str | None = None
     ) -> None:
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
-        if reward_type not in REWARD_TYPES:
-            raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        check_env_arguments(task, reward_type, render_mode)
         self.task = task
         self.reward_type = reward_type
         self.render_mode = render_mode
