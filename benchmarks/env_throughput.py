@@ -120,6 +120,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="per env and measure")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--ids", nargs="+", default=sorted(gym_ptp.ENV_SPECS),
+                        help="env ids to measure (default: every registered id)")
     parser.add_argument("--out", default="benchmarks/results/env_throughput.json")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
@@ -134,7 +136,7 @@ def main() -> None:
         },
         "envs": {},
     }
-    for env_id in sorted(gym_ptp.ENV_SPECS):
+    for env_id in args.ids:
         # Env and physics are measured interleaved, three rounds, medians reported, so
         # that load from other processes hits both alike.
         env_rates, physics_runs = [], []
