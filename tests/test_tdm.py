@@ -235,7 +235,7 @@ def test_predict_and_value_take_tau(filled: TDM) -> None:
     with_key, _ = filled.predict({**obs, "tau": np.array([[3.0]])}, deterministic=True)
     np.testing.assert_allclose(batched[0], single, rtol=1e-6)
     np.testing.assert_allclose(batched, with_key, rtol=1e-6)
-    values = filled.value(th.zeros(7, 2), th.ones(7, 2), th.arange(7))
+    values = filled.value(th.zeros(7, 2), th.ones(7, 2), th.arange(7).clamp(max=5))
     assert values.shape == (7,) and not values.requires_grad
     assert filled.value(th.zeros(7, 2), th.ones(7, 2), 2, reduction="none").shape == (7, 1)
 
@@ -390,3 +390,18 @@ def test_td3_her_baseline_runs_through_the_same_evaluation() -> None:
     env = DummyVecEnv([lambda: gym.make("ptp/PointmassUWall-Test-v0")])
     result = evaluate_goal_policy(baseline, env, n_episodes=2, seed=0)
     assert result["n_episodes"] == 2
+
+
+def test_predict_and_value_reject_bad_horizons() -> None:
+    model = TDM("MultiInputPolicy", gym.make("ptp/PointmassUWall-v0"), max_tau=5,
+                learning_starts=100, policy_kwargs={"net_arch": [8]})
+    env = model.get_env()
+    obs = env.reset()
+    for bad in (-1, 6, float("nan")):
+        with pytest.raises(ValueError, match="tau must lie"):
+            model.predict(obs, tau=bad)
+        with pytest.raises(ValueError, match="tau must lie"):
+            model.value(th.as_tensor(obs["observation"]), th.as_tensor(obs["desired_goal"]), bad)
+    with pytest.raises(ValueError, match="not both"):
+        model.predict({**obs, "tau": np.ones((1, 1), np.float32)}, tau=1)
+    model.predict(obs, tau=5)  # the bounds themselves are fine

@@ -66,6 +66,8 @@ def evaluate_goal_policy(
     """
     if tau_mode not in TAU_MODES:
         raise ValueError(f"Unknown horizon mode {tau_mode!r}; use one of {TAU_MODES}.")
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be at least 1, got {n_episodes}.")
     if episode_steps is None:
         spec = env.get_attr("spec", indices=[0])[0]
         episode_steps = spec.max_episode_steps if spec is not None else None

@@ -232,7 +232,8 @@ class CEM:
                 std = np.maximum(std, self.min_std)
         if best is None:
             raise RuntimeError(
-                f"CEM found no valid candidate in {self.n_iterations} iterations of "
-                f"{self.population_size}; check is_valid and the search bounds"
+                f"CEM found no valid candidate with a finite score in {self.n_iterations} "
+                f"iterations of {self.population_size}; check is_valid, the search bounds "
+                "and the objective"
             )
         return CEMResult(best, best_value, mean, std, elite_values)

@@ -61,7 +61,7 @@ class TDMReplayBuffer(HerReplayBuffer):
     - the TDM reward and terminal recomputed for that goal and tau (paper Eq. 2): terminal
       iff ``tau == 0`` (or a true env termination), reward only then.
 
-    :param buffer_size: number of transitions stored per env
+    :param buffer_size: number of transitions stored (SB3 splits it over the envs)
     :param observation_space: the goal env's Dict observation space
     :param action_space: action space
     :param env: the training VecEnv (for ``compute_reward`` and ``sample_goals``)

@@ -54,7 +54,7 @@ class TDM(TD3):
         (dead ReLUs) decay into the denormal range, where CPU arithmetic is many times
         slower; flushing values below 1e-38 to zero does not change what is learnt.
     :param learning_rate: Adam learning rate (or schedule)
-    :param buffer_size: replay buffer size per env
+    :param buffer_size: replay buffer size in transitions (SB3 splits it over the envs)
     :param learning_starts: random-action steps before learning (at least one episode)
     :param batch_size: minibatch size
     :param tau: Polyak coefficient of the target networks (TD3's ``tau``, not the horizon)
@@ -243,6 +243,14 @@ class TDM(TD3):
         """
         if not isinstance(observation, dict):
             raise TypeError("TDM.predict takes the goal env's Dict observation.")
+        if TAU_KEY in observation and tau is not None:
+            raise ValueError("Give tau either as tau=... or as the 'tau' entry, not both.")
+        horizon = observation.get(TAU_KEY) if tau is None else tau
+        if horizon is not None:
+            horizon = np.asarray(horizon, dtype=np.float64)
+            if not (np.isfinite(horizon).all() and (horizon >= 0).all()
+                    and (horizon <= self.max_tau).all()):
+                raise ValueError(f"tau must lie in [0, max_tau={self.max_tau}], got {horizon!r}.")
         if TAU_KEY not in observation:
             if tau is None:
                 raise ValueError(
