@@ -67,3 +67,17 @@ def image_goal_space(image_size: int) -> spaces.Dict:
         raise ValueError(f"image_size must be at least 8 pixels, got {image_size}")
     image = spaces.Box(0, 255, shape=(image_size, image_size, 3), dtype=np.uint8)
     return spaces.Dict({key: image for key in GOAL_KEYS})
+
+
+def image_goal_observation(image: np.ndarray, goal_image: np.ndarray) -> dict[str, np.ndarray]:
+    """The Dict observation of an image goal env: the current image as observation and
+    achieved goal, the goal image as desired goal (copies, safe to store)."""
+    return {"observation": image, "achieved_goal": image.copy(), "desired_goal": goal_image.copy()}
+
+
+def with_true_states(info: dict[str, Any], state: np.ndarray, goal: np.ndarray) -> dict[str, Any]:
+    """Add the true states an image env shows to its ``info`` (for Eq. 2 rewards)."""
+    info["state_observation"] = state.copy()
+    info["state_achieved_goal"] = state.copy()
+    info["state_desired_goal"] = goal.copy()
+    return info

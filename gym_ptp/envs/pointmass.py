@@ -22,8 +22,10 @@ from gym_ptp.envs.common import (
     check_action,
     check_env_arguments,
     goal_distance,
+    image_goal_observation,
     image_goal_space,
     point_distance,
+    with_true_states,
 )
 from gym_ptp.envs.state_stamp import read_state, stamp_state
 
@@ -288,19 +290,12 @@ class PointmassUWallImageEnv(PointmassUWallEnv):
         return self.scene.observation(goal)
 
     def _observation(self) -> dict[str, np.ndarray]:
-        image = self.scene.observation(self._position)
-        return {
-            "observation": image,
-            "achieved_goal": image.copy(),
-            "desired_goal": self._goal_observation.copy(),
-        }
+        return image_goal_observation(
+            self.scene.observation(self._position), self._goal_observation
+        )
 
     def _info(self, distance: float) -> dict[str, Any]:
-        info = super()._info(distance)
-        info["state_observation"] = self._position.copy()
-        info["state_achieved_goal"] = self._position.copy()
-        info["state_desired_goal"] = self._goal.copy()
-        return info
+        return with_true_states(super()._info(distance), self._position, self._goal)
 
     def goal_positions(self, goals: np.ndarray) -> np.ndarray:
         """True positions read back exactly from a batch of goal images."""

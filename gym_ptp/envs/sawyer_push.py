@@ -28,8 +28,10 @@ from gym_ptp.envs.common import (
     check_action,
     check_env_arguments,
     goal_distance,
+    image_goal_observation,
     image_goal_space,
     point_distance,
+    with_true_states,
 )
 from gym_ptp.envs.state_stamp import read_state, stamp_state
 
@@ -583,19 +585,10 @@ class SawyerPushAndReachImageEnv(SawyerPushAndReachEnv):
         return self.render_state(goal)
 
     def _observation(self, state: np.ndarray) -> dict[str, Any]:
-        image = self._image(self.data, state)
-        return {
-            "observation": image,
-            "achieved_goal": image.copy(),
-            "desired_goal": self._goal_observation.copy(),
-        }
+        return image_goal_observation(self._image(self.data, state), self._goal_observation)
 
     def _info(self, state: np.ndarray, unstable: bool) -> dict[str, Any]:
-        info = super()._info(state, unstable)
-        info["state_observation"] = state.copy()
-        info["state_achieved_goal"] = state.copy()
-        info["state_desired_goal"] = self._goal.copy()
-        return info
+        return with_true_states(super()._info(state, unstable), state, self._goal)
 
     def goal_positions(self, goals: np.ndarray) -> np.ndarray:
         """True states read back exactly from a batch of goal images, channel-last
