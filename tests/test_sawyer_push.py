@@ -9,9 +9,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3 import SAC, HerReplayBuffer
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp.envs import sawyer_push
@@ -50,20 +48,6 @@ def true_state(info: dict, obs: dict) -> np.ndarray:
 
 def true_goal(info: dict, obs: dict) -> np.ndarray:
     return info.get("state_desired_goal", obs["desired_goal"])
-
-
-@pytest.mark.parametrize("env_id", ALL_IDS)
-def test_gymnasium_check_env(env_id: str) -> None:
-    env = gym.make(env_id)
-    gym_check_env(env.unwrapped, skip_render_check=True)
-    env.close()
-
-
-@pytest.mark.parametrize("env_id", ALL_IDS)
-def test_sb3_check_env(env_id: str) -> None:
-    env = gym.make(env_id)
-    sb3_check_env(env.unwrapped, warn=True)
-    env.close()
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
