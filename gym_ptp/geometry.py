@@ -73,28 +73,28 @@ def sample_valid_states(
     raise ValueError(f"the box [{low}, {high}] has (almost) no valid positions to sample")
 
 
+def _slab_interval(p: float, d: float, lo: float, hi: float) -> tuple[float, float] | None:
+    """Fractions of the move ``p + t d`` spent strictly inside ``(lo, hi)`` along one axis:
+    ``(t_in, t_out)``, infinite when the move is parallel and inside, None when never."""
+    if d != 0.0:
+        t0, t1 = (lo - p) / d, (hi - p) / d
+        return (t0, t1) if t0 <= t1 else (t1, t0)
+    if lo < p < hi:
+        return -math.inf, math.inf
+    return None
+
+
 def _first_contact(x: float, y: float, dx: float, dy: float) -> tuple[float, int, float]:
     """Earliest fraction ``t`` of the move ``(dx, dy)`` at which the centre would enter a
     wall's open interior, the axis of the face it meets (0: x, 1: y) and that face's
     coordinate; ``(1.0, -1, nan)`` when the whole move is free."""
     best_t, best_axis, best_face = 1.0, -1, math.nan
     for x_min, x_max, y_min, y_max in FORBIDDEN_BOXES:
-        if dx != 0.0:
-            tx0, tx1 = (x_min - x) / dx, (x_max - x) / dx
-            if tx0 > tx1:
-                tx0, tx1 = tx1, tx0
-        elif x_min < x < x_max:
-            tx0, tx1 = -math.inf, math.inf
-        else:
+        x_slab = _slab_interval(x, dx, x_min, x_max)
+        y_slab = _slab_interval(y, dy, y_min, y_max) if x_slab else None
+        if y_slab is None:
             continue
-        if dy != 0.0:
-            ty0, ty1 = (y_min - y) / dy, (y_max - y) / dy
-            if ty0 > ty1:
-                ty0, ty1 = ty1, ty0
-        elif y_min < y < y_max:
-            ty0, ty1 = -math.inf, math.inf
-        else:
-            continue
+        (tx0, tx1), (ty0, ty1) = x_slab, y_slab
         t_enter, t_exit = max(tx0, ty0), min(tx1, ty1)
         if t_enter < t_exit and t_exit > 0.0 and t_enter < best_t:
             best_t = max(t_enter, 0.0)
