@@ -6,7 +6,9 @@ every checkpoint each of its evaluations (``EVALUATIONS``) runs on
 horizon) and Planning TDM, TD3+HER serves both TD3+HER and TD3+HER with the planner, so
 every method at a checkpoint has had exactly the same experience. Steps to success are
 compared with the shortest-path oracle's on the same start and goal. The JSON is
-rewritten after every checkpoint, so a cut-off run keeps what it measured.
+rewritten after every checkpoint, so a cut-off run keeps what it measured;
+``--save-dir`` keeps the model of every checkpoint too (to evaluate other planner
+settings on the same trained models, ``benchmarks/evaluate_checkpoints.py``).
 
     .venv/bin/python benchmarks/pointmass_learning.py --steps 20000 40000 --seeds 0 1 2 \
         --evaluations mf_tdm_short planning_tdm_valid mf_tdm_long td3_her \
@@ -52,6 +54,7 @@ class Learner:
 
 
 def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
+    """Planning TDM's settings (SPEC.md): K = 4 segments of T = 25 steps."""
     planner = PlanningWrapper(model, n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs)
     return evaluate_goal_policy(planner, env, n, seed=seed)
 
@@ -70,6 +73,10 @@ EVALUATIONS: dict[str, Evaluation] = {
     "planning_tdm_valid": lambda model, env, n, seed: _planned(
         model, env, n, seed, is_valid=geometry.is_valid_state
     ),
+    # The same with the policy told the steps it needs (segments end at their sub-goal).
+    "planning_tdm_valid_adaptive": lambda model, env, n, seed: _planned(
+        model, env, n, seed, is_valid=geometry.is_valid_state, adaptive_horizon=True
+    ),
     # The paper's model-free baseline, SB3's TD3 + HER, alone and with the planner.
     "td3_her": lambda model, env, n, seed: evaluate_goal_policy(model, env, n, seed=seed),
     "planning_td3_her_valid": lambda model, env, n, seed: _planned(
@@ -80,7 +87,7 @@ EVALUATIONS: dict[str, Evaluation] = {
 LEARNERS: dict[str, Learner] = {
     "tdm_short": Learner(
         lambda env, seed: TDM("MultiInputPolicy", env, max_tau=SHORT_TAU, seed=seed),
-        ("mf_tdm_short", "planning_tdm_valid", "planning_tdm"),
+        ("mf_tdm_short", "planning_tdm_valid", "planning_tdm", "planning_tdm_valid_adaptive"),
     ),
     "tdm_long": Learner(
         lambda env, seed: TDM("MultiInputPolicy", env, max_tau=EPISODE_STEPS - 1, seed=seed),
@@ -130,13 +137,31 @@ class Suite:
 POINTMASS = Suite(TRAIN_ID, TEST_ID, LEARNERS, EVALUATIONS, steps_ratio)
 
 
+def evaluate(
+    suite: Suite, name: str, model: BaseAlgorithm, eval_env: VecEnv, episodes: int, seed: int
+) -> dict[str, Any]:
+    """Scores of evaluation ``name`` of a model trained with ``seed`` (lists left out)."""
+    start = time.perf_counter()
+    scores = suite.evaluations[name](model, eval_env, episodes, 10_000 + seed)
+    ratio = suite.steps_ratio(scores) if suite.steps_ratio else None
+    return {
+        "eval_wall_s": round(time.perf_counter() - start, 1),
+        "steps_to_success_over_oracle": ratio,
+        **{key: value for key, value in scores.items() if not isinstance(value, list)},
+    }
+
+
+def make_envs(suite: Suite, seed: int, env_kwargs: dict) -> tuple[VecEnv, VecEnv]:
+    """Training and test VecEnvs of one seed (one env each)."""
+    env = make_vec_env(suite.train_id, n_envs=1, seed=seed, env_kwargs=env_kwargs)
+    eval_env = make_vec_env(suite.test_id, n_envs=1, seed=10_000 + seed, env_kwargs=env_kwargs)
+    return env, eval_env
+
+
 def run(suite: Suite, learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
     """Train ``learner`` with ``seed``, run its evaluations at every checkpoint."""
     spec = suite.learners[learner]
-    env = make_vec_env(suite.train_id, n_envs=1, seed=seed, env_kwargs=args.env_kwargs)
-    eval_env = make_vec_env(
-        suite.test_id, n_envs=1, seed=10_000 + seed, env_kwargs=args.env_kwargs
-    )
+    env, eval_env = make_envs(suite, seed, args.env_kwargs)
     model = spec.build(env, seed)
     record: dict[str, Any] = {"learner": learner, "seed": seed, "checkpoints": []}
     train_seconds = 0.0
@@ -156,14 +181,11 @@ def run(suite: Suite, learner: str, seed: int, args: argparse.Namespace) -> Iter
                 episodes = args.final_episodes
             else:
                 continue
-            start = time.perf_counter()
-            scores = suite.evaluations[name](model, eval_env, episodes, 10_000 + seed)
-            ratio = suite.steps_ratio(scores) if suite.steps_ratio else None
-            point[name] = {
-                "eval_wall_s": round(time.perf_counter() - start, 1),
-                "steps_to_success_over_oracle": ratio,
-                **{key: value for key, value in scores.items() if not isinstance(value, list)},
-            }
+            point[name] = evaluate(suite, name, model, eval_env, episodes, seed)
+        if args.save_dir:
+            path = Path(args.save_dir) / f"{learner}_seed{seed}_{model.num_timesteps}.zip"
+            model.save(path)
+            point["model"] = str(path)
         record["checkpoints"].append(point)
         print(json.dumps({"learner": learner, "seed": seed, **point}), flush=True)
         yield record
@@ -183,6 +205,7 @@ def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json")
     parser.add_argument("--reward-type", default="dense", choices=["dense", "sparse"])
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--out", default=f"benchmarks/results/{default_out}")
+    parser.add_argument("--save-dir", help="save each learner's model at every checkpoint")
     args = parser.parse_args()
     args.env_kwargs = {"reward_type": args.reward_type}
     th.set_num_threads(args.threads)

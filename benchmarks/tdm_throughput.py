@@ -33,34 +33,38 @@ ENV_ID = "ptp/PointmassUWall-v0"
 
 
 def builders(
-    buffer_size: int, n_envs: int, threads: int
+    buffer_size: int, n_envs: int, td3_n_envs: int, threads: int
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
-    """Method name -> ``seed -> model``, all with the same networks, batch and UTD ratio."""
+    """Method name -> ``seed -> model``, all with the same networks, batch and UTD ratio
+    (``gradient_steps=-1``: one gradient step per env step, whatever the number of envs)."""
     common = dict(buffer_size=buffer_size, batch_size=128, learning_starts=1000, gradient_steps=-1)
     arch = dict(net_arch=[400, 300])
 
-    def env() -> gym.Env:
-        return make_vec_env(ENV_ID, n_envs=n_envs)
+    def env(n: int) -> gym.Env:
+        return make_vec_env(ENV_ID, n_envs=n)
 
     return {
         "TDM": lambda seed: TDM(
             "MultiInputPolicy",
-            env(),
+            env(n_envs),
             max_tau=25,
             policy_kwargs=arch,
             seed=seed,
             n_threads=threads,
             **common,
         ),
-        "TD3+HER": lambda seed: make_td3_her(env(), policy_kwargs=arch, seed=seed, **common),
+        "TD3+HER": lambda seed: make_td3_her(
+            env(td3_n_envs), policy_kwargs=arch, seed=seed, **common
+        ),
     }
 
 
 def measure(model: BaseAlgorithm, steps: int) -> float:
-    """Steps/s of ``learn`` over ``steps`` more env steps."""
-    start = time.perf_counter()
+    """Steps/s of ``learn`` over ``steps`` more env steps (counted: with several envs
+    ``learn`` may overshoot to a multiple of their number)."""
+    before, start = model.num_timesteps, time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - start)
+    return (model.num_timesteps - before) / (time.perf_counter() - start)
 
 
 def main() -> None:
@@ -82,7 +86,8 @@ def main() -> None:
         help="give TD3+HER TDM's flush-denormal setting too (torch.set_flush_denormal)",
     )
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
-    parser.add_argument("--n-envs", type=int, default=1)
+    parser.add_argument("--n-envs", type=int, default=1, help="envs of TDM's VecEnv")
+    parser.add_argument("--td3-n-envs", type=int, default=1, help="envs of TD3+HER's VecEnv")
     parser.add_argument("--out", default="benchmarks/results/tdm_throughput.json")
     args = parser.parse_args()
     args.td3_threads = None if args.td3_threads == -1 else args.td3_threads
@@ -90,7 +95,9 @@ def main() -> None:
         th.set_num_threads(args.td3_threads)
     models = {
         name: build(0)
-        for name, build in builders(args.buffer_size, args.n_envs, args.threads).items()
+        for name, build in builders(
+            args.buffer_size, args.n_envs, args.td3_n_envs, args.threads
+        ).items()
     }
     for name, model in models.items():
         th.set_flush_denormal(args.td3_flush_denormal and name != "TDM")

@@ -18,6 +18,7 @@ from sb3_ptp.planning import (
     TDMValue,
     make_value_adapter,
     planning_objective,
+    steps_needed,
 )
 from sb3_ptp.tdm import TDM
 
@@ -341,3 +342,62 @@ def test_new_goal_starts_a_new_plan_without_episode_start() -> None:
     assert result["success_rate"] == 1.0
     for plans in planner.last_episode_plans:
         assert [plan.step for plan in plans] == [0, 25, 50, 75]
+
+
+def test_steps_needed() -> None:
+    values = np.array([-3.0, -2.0, -1.05, -1.0, -1.0])
+    assert steps_needed(values, 0.0) == 4
+    assert steps_needed(values, 0.1) == 3
+    assert steps_needed(values, 5.0) == 1
+    assert steps_needed(np.zeros(1), 0.0) == 1
+
+
+def test_adaptive_horizon_goes_straight_to_each_subgoal(test_env) -> None:
+    """With the oracle's value the controller is told the steps it needs (never more than
+    the segment has left), segments end as their sub-goals are reached, and the episode
+    is solved in fewer steps than four fixed segments take."""
+    controller = GreedyController(test_env)
+    told: list[np.ndarray] = []
+
+    class Recorder(FunctionValue):
+        def policy_observation(self, observation, goals, steps_left):
+            told.append(steps_left.copy())
+            return super().policy_observation(observation, goals, steps_left)
+
+    planner = PlanningWrapper(
+        controller,
+        value_fn=Recorder(oracle_value, test_env.observation_space),
+        is_valid=geometry.is_valid_state,
+        adaptive_horizon=True,
+        horizon_tolerance=0.0,
+        seed=0,
+    )
+    obs, _ = test_env.reset(seed=0)
+    shortest = geometry.shortest_path(obs["achieved_goal"], obs["desired_goal"])
+    oracle_steps_to_success = (shortest.length - 1.0) / geometry.MAX_STEP
+    solved, path = run_episode(controller, test_env, 0, planner)
+    assert solved
+    plans = planner.episode_plans[0]
+    assert [len(plan.subgoals) for plan in plans] == [3, 2, 1, 0]
+    assert plans[-1].step < 75, "segments should end when their sub-goal is reached"
+    for plan, next_plan in zip(plans, plans[1:]):
+        assert np.linalg.norm(next_plan.start - plan.subgoals[0]) <= geometry.MAX_STEP + 1e-6
+    told = np.concatenate(told)
+    assert told.min() >= 1 and told.max() <= 25
+    first_success = np.argmax(np.linalg.norm(path - plans[0].goal, axis=1) < 1.0)
+    assert first_success < 1.3 * oracle_steps_to_success
+
+
+def test_adaptive_horizon_needs_a_horizon(test_env) -> None:
+    from stable_baselines3 import TD3
+
+    model = TD3("MultiInputPolicy", test_env, policy_kwargs=dict(net_arch=[8]))
+    with pytest.raises(ValueError, match="adaptive_horizon needs a value function"):
+        PlanningWrapper(model, adaptive_horizon=True)
+    with pytest.raises(ValueError, match="horizon_tolerance"):
+        PlanningWrapper(
+            GreedyController(test_env),
+            value_fn=oracle_value,
+            adaptive_horizon=True,
+            horizon_tolerance=-1.0,
+        )

@@ -129,6 +129,22 @@ def test_relabelled_rewards_and_terminals_agree_with_tau(filled: TDM) -> None:
     buffer.vectorized = False
 
 
+def test_one_draw_split_into_minibatches(filled: TDM) -> None:
+    """``train`` draws all of its minibatches at once and splits them: consecutive,
+    complete slices of every field."""
+    data = filled.replay_buffer.sample(3 * 50)
+    parts = data.split(50)
+    assert len(parts) == 3
+    for index, part in enumerate(parts):
+        rows = slice(50 * index, 50 * (index + 1))
+        assert th.equal(part.actions, data.actions[rows])
+        assert th.equal(part.rewards, data.rewards[rows])
+        assert th.equal(part.dones, data.dones[rows])
+        for key, value in data.observations.items():
+            assert th.equal(part.observations[key], value[rows])
+            assert th.equal(part.next_observations[key], data.next_observations[key][rows])
+
+
 def test_each_strategy_takes_its_goals_from_where_it_says(filled: TDM) -> None:
     buffer = filled.replay_buffer
     size = buffer.pos
@@ -405,3 +421,33 @@ def test_predict_and_value_reject_bad_horizons() -> None:
     with pytest.raises(ValueError, match="not both"):
         model.predict({**obs, "tau": np.ones((1, 1), np.float32)}, tau=1)
     model.predict(obs, tau=5)  # the bounds themselves are fine
+
+
+def test_adam_step_matches_optimizer_step() -> None:
+    """The direct fused-Adam step gives bit-identical parameters and state, follows the
+    learning rate of the param group, and falls back to ``step()`` where it must."""
+    from sb3_ptp.common.optim import adam_step
+
+    def make() -> tuple[list[th.nn.Parameter], th.optim.Adam]:
+        th.manual_seed(0)
+        params = [th.nn.Parameter(th.randn(2, 40, 30)), th.nn.Parameter(th.randn(30))]
+        return params, th.optim.Adam(params, lr=1e-3, fused=True)
+
+    reference, reference_opt = make()
+    params, opt = make()
+    for step in range(12):
+        grads = [th.randn_like(p) for p in params]
+        for p, q, grad in zip(reference, params, grads):
+            p.grad, q.grad = grad.clone(), grad.clone()
+        if step == 6:
+            for optimizer in (reference_opt, opt):
+                optimizer.param_groups[0]["lr"] = 3e-4
+        reference_opt.step()
+        adam_step(opt)
+        for p, q in zip(reference, params):
+            assert th.equal(p, q)
+            for key in ("step", "exp_avg", "exp_avg_sq"):
+                assert th.equal(reference_opt.state[p][key], opt.state[q][key])
+    amsgrad = th.optim.Adam(params, lr=1e-3, amsgrad=True)
+    adam_step(amsgrad)  # not fused: plain step()
+    assert "max_exp_avg_sq" in amsgrad.state[params[0]]

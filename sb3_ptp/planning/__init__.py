@@ -8,7 +8,7 @@ from sb3_ptp.planning.values import (
     ValueAdapter,
     make_value_adapter,
 )
-from sb3_ptp.planning.wrapper import Plan, PlanningWrapper, planning_objective
+from sb3_ptp.planning.wrapper import Plan, PlanningWrapper, planning_objective, steps_needed
 
 __all__ = [
     "CEM",
@@ -21,4 +21,5 @@ __all__ = [
     "ValueAdapter",
     "make_value_adapter",
     "planning_objective",
+    "steps_needed",
 ]

@@ -28,7 +28,7 @@ from sb3_ptp.tdm import TDM
 from sb3_ptp.tdm.policies import TAU_KEY
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
-ValueFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, int], np.ndarray]
+ValueFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, int | np.ndarray], np.ndarray]
 
 
 def check_goal_conditioned(observation_space: spaces.Space) -> spaces.Dict:
@@ -58,6 +58,8 @@ class ValueAdapter(ABC):
 
     #: the longest segment (in steps) the value can judge; None: any
     max_horizon: int | None = None
+    #: whether the value depends on the horizon (needed by ``adaptive_horizon``)
+    has_horizon: bool = True
 
     def __init__(self, observation_space: spaces.Space) -> None:
         self.observation_space = check_goal_conditioned(observation_space)
@@ -68,9 +70,10 @@ class ValueAdapter(ABC):
         observation: np.ndarray,
         achieved_goal: np.ndarray,
         desired_goal: np.ndarray,
-        horizon: int,
+        horizon: int | np.ndarray,
     ) -> np.ndarray:
-        """Values of ``n`` (state, goal) pairs with ``horizon`` steps to go, shape ``(n,)``."""
+        """Values of ``n`` (state, goal) pairs with ``horizon`` steps to go (one for all, or
+        one per pair), shape ``(n,)``."""
 
     def policy_observation(
         self, observation: dict[str, np.ndarray], goals: np.ndarray, steps_left: np.ndarray
@@ -84,7 +87,8 @@ class ValueAdapter(ABC):
 
 class FunctionValue(ValueAdapter):
     """A plain function as the value: ``fn(observation, achieved_goal, desired_goal,
-    horizon) -> (n,)`` on numpy batches (an oracle, or a hand-written model)."""
+    horizon) -> (n,)`` on numpy batches (an oracle, or a hand-written model); ``horizon``
+    is an int, or an ``(n,)`` array of per-pair horizons (``adaptive_horizon``)."""
 
     def __init__(self, fn: ValueFunction, observation_space: spaces.Space) -> None:
         super().__init__(observation_space)
@@ -95,7 +99,7 @@ class FunctionValue(ValueAdapter):
         observation: np.ndarray,
         achieved_goal: np.ndarray,
         desired_goal: np.ndarray,
-        horizon: int,
+        horizon: int | np.ndarray,
     ) -> np.ndarray:
         return np.asarray(self.fn(observation, achieved_goal, desired_goal, horizon), float)
 
@@ -109,7 +113,7 @@ class _TorchValue(ValueAdapter):
         self.device = model.device
 
     def _tensor(self, array: np.ndarray) -> th.Tensor:
-        return th.as_tensor(np.asarray(array, dtype=np.float32), device=self.device)
+        return th.as_tensor(np.array(array, dtype=np.float32), device=self.device)
 
     def _obs(
         self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
@@ -128,6 +132,8 @@ class HerValue(_TorchValue):
     spreads sub-goals by value alone).
     """
 
+    has_horizon = False
+
     def __init__(self, model: TD3 | SAC) -> None:
         super().__init__(model)
         extra = set(self.observation_space.spaces) - set(GOAL_KEYS)
@@ -140,7 +146,7 @@ class HerValue(_TorchValue):
         observation: np.ndarray,
         achieved_goal: np.ndarray,
         desired_goal: np.ndarray,
-        horizon: int,
+        horizon: int | np.ndarray,
     ) -> np.ndarray:
         obs = self._obs(observation, achieved_goal, desired_goal)
         policy = self.model.policy
@@ -174,11 +180,14 @@ class TDMValue(_TorchValue):
         observation: np.ndarray,
         achieved_goal: np.ndarray,
         desired_goal: np.ndarray,
-        horizon: int,
+        horizon: int | np.ndarray,
     ) -> np.ndarray:
         with th.inference_mode():
             values = self.model.value(
-                self._tensor(observation), self._tensor(desired_goal), horizon - 1, self.reduction
+                self._tensor(observation),
+                self._tensor(desired_goal),
+                self._tensor(np.asarray(horizon) - 1),
+                self.reduction,
             )
         return values.cpu().numpy().astype(float)
 

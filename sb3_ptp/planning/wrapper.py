@@ -5,7 +5,9 @@ An episode is split into ``n_segments`` (K) segments of ``segment_steps`` (T) st
 the start, CEM chooses K - 1 sub-goals maximizing Eq. 3; the low-level policy pursues
 the first sub-goal for T steps (a TDM is told the steps left), then the plan is redone
 from the state reached, with one sub-goal fewer, warm-started from the remaining ones.
-After the last sub-goal the policy pursues the episode's goal.
+After the last sub-goal the policy pursues the episode's goal. With
+``adaptive_horizon`` the policy is told the steps the value function expects it to
+need instead, and a segment ends as soon as its sub-goal is reached.
 """
 
 from __future__ import annotations
@@ -30,6 +32,19 @@ from sb3_ptp.planning.values import (
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
 AGGREGATES = ("sum", "min")
+
+
+def steps_needed(values: np.ndarray, tolerance: float) -> int:
+    """Fewest steps ``h`` that do (almost) as well as all of them: the smallest ``h`` with
+    ``V(s, g, h) >= V(s, g, n) - tolerance``, from ``values`` = ``V(s, g, h)`` for
+    ``h = 1 .. n``.
+
+    A TDM is trained to be at its goal when its horizon runs out, not before: told the
+    ``n`` steps left of a segment, it takes all of them. Told ``steps_needed`` (recomputed
+    every step) it goes straight to the sub-goal.
+    """
+    good = np.asarray(values) >= values[-1] - tolerance
+    return int(np.argmax(good)) + 1
 
 
 def planning_objective(
@@ -139,6 +154,12 @@ class PlanningWrapper:
     :param advance_distance: if given, a segment also ends (and the plan is redone) as
         soon as the achieved goal is within this distance of the current sub-goal; None
         (default) keeps every segment T steps long, as the paper and reference code did
+    :param adaptive_horizon: tell the policy, at every step, the steps it needs to reach
+        its target by the value function (:func:`steps_needed`) instead of the steps left
+        in the segment, and end a segment (redoing the plan) when that is a single step.
+        Needs a value with a horizon (TDM, or a ``value_fn``). Off by default (the paper's
+        fixed segments); shortens episodes (``docs/planning.md``)
+    :param horizon_tolerance: the value a shorter horizon may lose in :func:`steps_needed`
     :param seed: seed of the planner's random generator
     """
 
@@ -163,6 +184,8 @@ class PlanningWrapper:
         project: PointFunction | None = None,
         subgoal_to_observation: PointFunction | None = None,
         advance_distance: float | None = None,
+        adaptive_horizon: bool = False,
+        horizon_tolerance: float = 0.2,
         seed: int | None = None,
     ) -> None:
         if int(n_segments) != n_segments or n_segments < 1:
@@ -183,6 +206,13 @@ class PlanningWrapper:
             self.value = make_value_adapter(model)
         else:
             raise TypeError(f"value_fn must be a ValueAdapter or a callable, got {value_fn!r}")
+        if adaptive_horizon and not self.value.has_horizon:
+            raise ValueError(
+                f"adaptive_horizon needs a value function with a horizon (TDM); "
+                f"{type(self.value).__name__} has none"
+            )
+        if not horizon_tolerance >= 0:
+            raise ValueError(f"horizon_tolerance must be >= 0, got {horizon_tolerance}")
         if self.value.max_horizon is not None and segment_steps > self.value.max_horizon:
             raise ValueError(
                 f"segment_steps (T={segment_steps}) exceeds the {self.value.max_horizon} steps "
@@ -207,6 +237,8 @@ class PlanningWrapper:
         self.project = project
         self.subgoal_to_observation = subgoal_to_observation
         self.advance_distance = advance_distance
+        self.adaptive_horizon = adaptive_horizon
+        self.horizon_tolerance = horizon_tolerance
         if goal_low is None and goal_high is None and goal_space.is_bounded():
             goal_low, goal_high = goal_space.low, goal_space.high
         self.goal_low = None if goal_low is None else np.broadcast_to(goal_low, (self.goal_dim,))
@@ -395,6 +427,33 @@ class PlanningWrapper:
             return False
         return bool(np.linalg.norm(achieved_goal - env.subgoals[0]) < self.advance_distance)
 
+    def _horizon_needed(
+        self, observation: dict[str, np.ndarray], target: np.ndarray, steps_left: int
+    ) -> int:
+        """:func:`steps_needed` to reach ``target`` from one env's ``observation``."""
+        obs = observation["observation"]
+        values = self.value.values(
+            np.broadcast_to(obs, (steps_left, *obs.shape)),
+            np.broadcast_to(observation["achieved_goal"], (steps_left, self.goal_dim)),
+            np.broadcast_to(target, (steps_left, self.goal_dim)),
+            np.arange(1, steps_left + 1),
+        )
+        return steps_needed(values, self.horizon_tolerance)
+
+    def _pursuit(
+        self, env: _EnvPlanState, observation: dict[str, np.ndarray]
+    ) -> tuple[np.ndarray, int]:
+        """The target of ``env``'s policy and the steps it is told it has; with
+        ``adaptive_horizon``, a reached sub-goal ends its segment first."""
+        while True:
+            target = env.subgoals[0] if len(env.subgoals) else env.goal
+            if not self.adaptive_horizon:
+                return target, env.steps_left
+            needed = self._horizon_needed(observation, target, env.steps_left)
+            if needed > 1 or not len(env.subgoals):
+                return target, needed
+            self._replan(env, observation, len(env.subgoals) - 1)
+
     def predict(
         self,
         observation: dict[str, np.ndarray],
@@ -428,8 +487,7 @@ class PlanningWrapper:
                     self._replan(env, env_obs, len(env.subgoals) - 1)
                 else:
                     env.steps_left = self.segment_steps
-            targets[i] = env.subgoals[0] if len(env.subgoals) else env.goal
-            steps_left[i] = env.steps_left
+            targets[i], steps_left[i] = self._pursuit(env, env_obs)
             env.steps_left -= 1
             env.episode_step += 1
         policy_obs = self.value.policy_observation(obs, targets, steps_left)

@@ -43,6 +43,22 @@ class TDMReplayBufferSamples(NamedTuple):
     dones: th.Tensor
     rewards: th.Tensor
 
+    def split(self, size: int) -> list[TDMReplayBufferSamples]:
+        """Consecutive minibatches of ``size`` transitions (views, no copies)."""
+        n = len(self.actions)
+        return [
+            TDMReplayBufferSamples(
+                observations={key: value[i : i + size] for key, value in self.observations.items()},
+                actions=self.actions[i : i + size],
+                next_observations={
+                    key: value[i : i + size] for key, value in self.next_observations.items()
+                },
+                dones=self.dones[i : i + size],
+                rewards=self.rewards[i : i + size],
+            )
+            for i in range(0, n, size)
+        ]
+
 
 class TDMReplayBuffer(HerReplayBuffer):
     """Replay buffer for temporal difference models (Pong et al., 2018).

@@ -16,6 +16,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import obs_as_tensor
 
 from sb3_ptp.common.goal_env import check_goal_env
+from sb3_ptp.common.optim import adam_step
 from sb3_ptp.tdm.buffers import TDMReplayBuffer, check_relabel_ratios
 from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy
 
@@ -281,9 +282,13 @@ class TDM(TD3):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
-        for _ in range(gradient_steps):
+        # No data arrives between these updates, so their minibatches are drawn (and
+        # relabelled) in one call: the same distribution as one draw per update.
+        batches = self.replay_buffer.sample(
+            batch_size * gradient_steps, env=self._vec_normalize_env
+        ).split(batch_size)
+        for data in batches:
             self._n_updates += 1
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             with th.no_grad():
                 features = self.policy.features(data.observations)
                 next_features = self.policy.features(data.next_observations)
@@ -292,11 +297,11 @@ class TDM(TD3):
                 next_q = self.policy.target_q_values(next_features, noise)
                 target_q = data.rewards + (1.0 - data.dones) * self.gamma * next_q
             critic_losses.append(self.policy.critic_gradients(features, data.actions, target_q))
-            self.critic.optimizer.step()
+            adam_step(self.critic.optimizer)
 
             if self._n_updates % self.policy_delay == 0:
                 actor_losses.append(self.policy.actor_gradients(features))
-                self.actor.optimizer.step()
+                adam_step(self.actor.optimizer)
                 with th.no_grad():
                     th._foreach_lerp_(self._critic_target_params, self._critic_params, self.tau)
                     th._foreach_lerp_(self._actor_target_params, self._actor_params, self.tau)

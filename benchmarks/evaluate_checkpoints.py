@@ -1,0 +1,79 @@
+"""Evaluate saved checkpoints of a learning benchmark again, e.g. with other planner settings.
+
+Reads the JSON of ``pointmass_learning.py`` / ``sawyer_learning.py`` runs made with
+``--save-dir``, loads the model of each chosen checkpoint into a freshly built learner
+(``set_parameters``) and runs the given evaluations on the test task, exactly as the
+learning benchmark would have. Writes JSON in the same format (with the training
+wall-clock of the original run), so ``learning_table.py`` reads it.
+
+    .venv/bin/python benchmarks/evaluate_checkpoints.py \\
+        benchmarks/results/pointmass_learning_100k_tdm_short.json --learner tdm_short \\
+        --steps 40000 --evaluations planning_tdm_valid_adaptive \\
+        --out benchmarks/results/pointmass_planning_adaptive.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import torch as th
+from pointmass_learning import POINTMASS, evaluate, make_envs
+from sawyer_learning import SAWYER
+
+SUITES = {"pointmass": POINTMASS, "sawyer": SAWYER}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", help="learning-benchmark JSON files")
+    parser.add_argument("--suite", default="pointmass", choices=list(SUITES))
+    parser.add_argument("--learner", required=True)
+    parser.add_argument("--steps", type=int, nargs="+", required=True)
+    parser.add_argument("--seeds", type=int, nargs="*", help="default: every seed found")
+    parser.add_argument("--evaluations", nargs="+", required=True)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args()
+    suite = SUITES[args.suite]
+    unknown = set(args.evaluations) - set(suite.evaluations)
+    if args.learner not in suite.learners or unknown:
+        parser.error(f"unknown learner {args.learner!r} or evaluations {sorted(unknown)}")
+    th.set_num_threads(args.threads)
+    records = [
+        run
+        for path in args.runs
+        for run in json.loads(Path(path).read_text())["runs"]
+        if run and run["learner"] == args.learner
+        and (not args.seeds or run["seed"] in args.seeds)
+    ]
+    if not records:
+        parser.error(f"no run of {args.learner!r} in {args.runs}")
+    settings = json.loads(Path(args.runs[0]).read_text())["settings"]
+    results: dict[str, Any] = {"settings": {**settings, **vars(args)}, "runs": []}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for record in records:
+        seed = record["seed"]
+        env, eval_env = make_envs(suite, seed, settings["env_kwargs"])
+        model = suite.learners[args.learner].build(env, seed)
+        results["runs"].append({"learner": args.learner, "seed": seed, "checkpoints": []})
+        for point in record["checkpoints"]:
+            if point["env_steps"] not in args.steps:
+                continue
+            if "model" not in point:
+                raise SystemExit(f"{point['env_steps']} steps of seed {seed}: no saved model")
+            model.set_parameters(point["model"], exact_match=True)
+            new = {key: point[key] for key in ("env_steps", "train_wall_s", "model")}
+            for name in args.evaluations:
+                new[name] = evaluate(suite, name, model, eval_env, args.episodes, seed)
+            results["runs"][-1]["checkpoints"].append(new)
+            print(json.dumps({"learner": args.learner, "seed": seed, **new}), flush=True)
+            out.write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
