@@ -39,9 +39,11 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     suite = SUITES[args.suite]
-    unknown = set(args.evaluations) - set(suite.evaluations)
-    if args.learner not in suite.learners or unknown:
-        parser.error(f"unknown learner {args.learner!r} or evaluations {sorted(unknown)}")
+    if args.learner not in suite.learners:
+        parser.error(f"unknown learner {args.learner!r}; choose from {list(suite.learners)}")
+    allowed = suite.learners[args.learner].evaluations
+    if set(args.evaluations) - set(allowed):
+        parser.error(f"the evaluations of {args.learner!r} are {allowed}")
     th.set_num_threads(args.threads)
     records = [
         run
@@ -52,6 +54,10 @@ def main() -> None:
     ]
     if not records:
         parser.error(f"no run of {args.learner!r} in {args.runs}")
+    env_kwargs = {json.dumps(json.loads(Path(p).read_text())["settings"]["env_kwargs"])
+                  for p in args.runs}
+    if len(env_kwargs) != 1:
+        parser.error(f"the runs were trained with different env settings: {env_kwargs}")
     settings = json.loads(Path(args.runs[0]).read_text())["settings"]
     results: dict[str, Any] = {"settings": {**settings, **vars(args)}, "runs": []}
     out = Path(args.out)

@@ -357,11 +357,11 @@ def test_adaptive_horizon_goes_straight_to_each_subgoal(test_env) -> None:
     the segment has left), segments end as their sub-goals are reached, and the episode
     is solved in fewer steps than four fixed segments take."""
     controller = GreedyController(test_env)
-    told: list[np.ndarray] = []
+    told: list[tuple[np.ndarray, np.ndarray, int]] = []
 
     class Recorder(FunctionValue):
         def policy_observation(self, observation, goals, steps_left):
-            told.append(steps_left.copy())
+            told.append((observation["achieved_goal"][0], goals[0], int(steps_left[0])))
             return super().policy_observation(observation, goals, steps_left)
 
     planner = PlanningWrapper(
@@ -382,10 +382,24 @@ def test_adaptive_horizon_goes_straight_to_each_subgoal(test_env) -> None:
     assert plans[-1].step < 75, "segments should end when their sub-goal is reached"
     for plan, next_plan in zip(plans, plans[1:]):
         assert np.linalg.norm(next_plan.start - plan.subgoals[0]) <= geometry.MAX_STEP + 1e-6
-    told = np.concatenate(told)
-    assert told.min() >= 1 and told.max() <= 25
+    for position, target, steps in told:
+        # The oracle's value says: the steps to cover the distance, less the tolerance
+        # (0 here), and never more than the segment has left.
+        distance = geometry.geodesic_distance(position[None], target[None])[0]
+        assert 1 <= steps <= max(1, int(np.ceil(distance / geometry.MAX_STEP - 1e-9)))
     first_success = np.argmax(np.linalg.norm(path - plans[0].goal, axis=1) < 1.0)
     assert first_success < 1.3 * oracle_steps_to_success
+
+
+def test_tdm_values_take_one_horizon_per_row(tdm) -> None:
+    adapter = TDMValue(tdm)
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(-3, 3, (5, 2))
+    goals = rng.uniform(-3, 3, (5, 2))
+    horizons = np.array([1, 3, 7, 20, 26])
+    each = [adapter.values(obs[i : i + 1], obs[i : i + 1], goals[i : i + 1], h)[0]
+            for i, h in enumerate(horizons)]
+    np.testing.assert_allclose(adapter.values(obs, obs, goals, horizons), each, rtol=1e-6)
 
 
 def test_adaptive_horizon_needs_a_horizon(test_env) -> None:

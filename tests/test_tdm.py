@@ -431,11 +431,17 @@ def test_adam_step_matches_optimizer_step() -> None:
     def make() -> tuple[list[th.nn.Parameter], th.optim.Adam]:
         th.manual_seed(0)
         params = [th.nn.Parameter(th.randn(2, 40, 30)), th.nn.Parameter(th.randn(30))]
-        return params, th.optim.Adam(params, lr=1e-3, fused=True)
+        return params, th.optim.Adam(params, lr=1e-3, weight_decay=1e-2, fused=True)
 
     reference, reference_opt = make()
     params, opt = make()
     for step in range(12):
+        if step == 1:  # the state exists now: from here on step() must not be called
+
+            def refuse(*args: Any, **kwargs: Any) -> None:
+                raise AssertionError("adam_step fell back to step()")
+
+            opt.step = refuse  # type: ignore[method-assign]
         grads = [th.randn_like(p) for p in params]
         for p, q, grad in zip(reference, params, grads):
             p.grad, q.grad = grad.clone(), grad.clone()

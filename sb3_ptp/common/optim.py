@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch as th
+from torch.optim.optimizer import _global_optimizer_post_hooks, _global_optimizer_pre_hooks
 
 
 def _is_plain_fused_adam(optimizer: th.optim.Optimizer) -> bool:
@@ -19,8 +20,13 @@ def _is_plain_fused_adam(optimizer: th.optim.Optimizer) -> bool:
         and not isinstance(group["lr"], th.Tensor)
         and not optimizer._optimizer_step_pre_hooks
         and not optimizer._optimizer_step_post_hooks
+        and not _global_optimizer_pre_hooks
+        and not _global_optimizer_post_hooks
         and len({(p.device, p.dtype) for p in params}) == 1
-        and all(p.grad is not None and p in optimizer.state for p in params)
+        and all(
+            p.grad is not None and not p.grad.is_sparse and "step" in optimizer.state.get(p, {})
+            for p in params
+        )
     )
 
 
@@ -41,19 +47,20 @@ def adam_step(optimizer: th.optim.Optimizer) -> None:
     states = [optimizer.state[p] for p in params]
     steps = [state["step"] for state in states]
     beta1, beta2 = group["betas"]
-    th._foreach_add_(steps, 1)
-    th._fused_adam_(
-        params,
-        [p.grad for p in params],
-        [state["exp_avg"] for state in states],
-        [state["exp_avg_sq"] for state in states],
-        [],
-        steps,
-        amsgrad=False,
-        lr=group["lr"],
-        beta1=beta1,
-        beta2=beta2,
-        weight_decay=group["weight_decay"],
-        eps=group["eps"],
-        maximize=False,
-    )
+    with th.no_grad():
+        th._foreach_add_(steps, 1)
+        th._fused_adam_(
+            params,
+            [p.grad for p in params],
+            [state["exp_avg"] for state in states],
+            [state["exp_avg_sq"] for state in states],
+            [],
+            steps,
+            amsgrad=False,
+            lr=group["lr"],
+            beta1=beta1,
+            beta2=beta2,
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=False,
+        )

@@ -157,9 +157,12 @@ class PlanningWrapper:
     :param adaptive_horizon: tell the policy, at every step, the steps it needs to reach
         its target by the value function (:func:`steps_needed`) instead of the steps left
         in the segment, and end a segment (redoing the plan) when that is a single step.
-        Needs a value with a horizon (TDM, or a ``value_fn``). Off by default (the paper's
-        fixed segments); shortens episodes (``docs/planning.md``)
-    :param horizon_tolerance: the value a shorter horizon may lose in :func:`steps_needed`
+        Needs a value that depends on the horizon (TDM, or a ``value_fn`` that uses its
+        ``horizon`` argument). Off by default (the paper's fixed segments); shortens
+        episodes (``docs/planning.md``)
+    :param horizon_tolerance: the value a shorter horizon may lose in :func:`steps_needed`,
+        in the value's units (for a vectorized TDM: summed distances; 0.2 suits the
+        pointmass, 0.25 units per step; scale it with the task's distances)
     :param seed: seed of the planner's random generator
     """
 
@@ -438,19 +441,25 @@ class PlanningWrapper:
             np.broadcast_to(target, (steps_left, self.goal_dim)),
             np.arange(1, steps_left + 1),
         )
+        if np.shape(values) != (steps_left,):
+            raise ValueError(
+                f"the value function returned shape {np.shape(values)} for {steps_left} "
+                f"horizons, expected ({steps_left},)"
+            )
         return steps_needed(values, self.horizon_tolerance)
 
     def _pursuit(
         self, env: _EnvPlanState, observation: dict[str, np.ndarray]
     ) -> tuple[np.ndarray, int]:
         """The target of ``env``'s policy and the steps it is told it has; with
-        ``adaptive_horizon``, a reached sub-goal ends its segment first."""
+        ``adaptive_horizon``, a reached sub-goal ends its segment first (on the segment's
+        last step it ends anyway, at the next one)."""
         while True:
             target = env.subgoals[0] if len(env.subgoals) else env.goal
             if not self.adaptive_horizon:
                 return target, env.steps_left
             needed = self._horizon_needed(observation, target, env.steps_left)
-            if needed > 1 or not len(env.subgoals):
+            if needed > 1 or env.steps_left == 1 or not len(env.subgoals):
                 return target, needed
             self._replan(env, observation, len(env.subgoals) - 1)
 
