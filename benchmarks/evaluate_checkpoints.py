@@ -45,20 +45,20 @@ def main() -> None:
     if set(args.evaluations) - set(allowed):
         parser.error(f"the evaluations of {args.learner!r} are {allowed}")
     th.set_num_threads(args.threads)
+    files = [json.loads(Path(path).read_text()) for path in args.runs]
     records = [
         run
-        for path in args.runs
-        for run in json.loads(Path(path).read_text())["runs"]
+        for data in files
+        for run in data["runs"]
         if run and run["learner"] == args.learner
         and (not args.seeds or run["seed"] in args.seeds)
     ]
     if not records:
         parser.error(f"no run of {args.learner!r} in {args.runs}")
-    env_kwargs = {json.dumps(json.loads(Path(p).read_text())["settings"]["env_kwargs"])
-                  for p in args.runs}
+    env_kwargs = {json.dumps(data["settings"]["env_kwargs"]) for data in files}
     if len(env_kwargs) != 1:
         parser.error(f"the runs were trained with different env settings: {env_kwargs}")
-    settings = json.loads(Path(args.runs[0]).read_text())["settings"]
+    settings = files[0]["settings"]
     results: dict[str, Any] = {"settings": {**settings, **vars(args)}, "runs": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -415,3 +415,22 @@ def test_adaptive_horizon_needs_a_horizon(test_env) -> None:
             adaptive_horizon=True,
             horizon_tolerance=-1.0,
         )
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_value_of_wrong_shape_raises(test_env, adaptive: bool) -> None:
+    """Both callers of the value function, CEM scoring (one horizon for all rows) and the
+    adaptive horizon (one horizon per row), refuse a value that is not one per row."""
+
+    def one_value_for_all(observation, achieved_goal, desired_goal, horizon):
+        per_row_horizons = np.ndim(horizon) == 1
+        return np.zeros(1 if per_row_horizons == adaptive else len(observation))
+
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=one_value_for_all,
+        adaptive_horizon=adaptive,
+        **SMALL_CEM,
+    )
+    with pytest.raises(ValueError, match="the value function returned shape"):
+        planner.predict(test_env.reset(seed=0)[0])

@@ -307,17 +307,29 @@ class PlanningWrapper:
         start_ag = np.broadcast_to(observation["achieved_goal"], (c, 1, self.goal_dim))
         sub_obs = self._as_observation(flat).reshape(c, n, *start_obs.shape[2:])
         goal = np.broadcast_to(observation["desired_goal"], (c, 1, self.goal_dim))
-        values = self.value.values(
+        values = self._values(
             np.concatenate([start_obs, sub_obs], axis=1).reshape(c * (n + 1), *start_obs.shape[2:]),
             np.concatenate([start_ag, subgoals], axis=1).reshape(c * (n + 1), self.goal_dim),
             np.concatenate([subgoals, goal], axis=1).reshape(c * (n + 1), self.goal_dim),
             self.segment_steps,
         )
-        if values.shape != (c * (n + 1),):
-            raise ValueError(
-                f"the value function returned shape {values.shape}, expected ({c * (n + 1)},)"
-            )
         return values.reshape(c, n + 1)
+
+    def _values(
+        self,
+        observation: np.ndarray,
+        achieved_goal: np.ndarray,
+        desired_goal: np.ndarray,
+        horizon: int | np.ndarray,
+    ) -> np.ndarray:
+        """The value function on ``m`` rows, checked to return one value per row."""
+        values = self.value.values(observation, achieved_goal, desired_goal, horizon)
+        if np.shape(values) != (len(observation),):
+            raise ValueError(
+                f"the value function returned shape {np.shape(values)}, "
+                f"expected ({len(observation)},)"
+            )
+        return values
 
     def _score(self, observation: dict[str, np.ndarray], subgoals: np.ndarray) -> np.ndarray:
         return planning_objective(
@@ -435,17 +447,12 @@ class PlanningWrapper:
     ) -> int:
         """:func:`steps_needed` to reach ``target`` from one env's ``observation``."""
         obs = observation["observation"]
-        values = self.value.values(
+        values = self._values(
             np.broadcast_to(obs, (steps_left, *obs.shape)),
             np.broadcast_to(observation["achieved_goal"], (steps_left, self.goal_dim)),
             np.broadcast_to(target, (steps_left, self.goal_dim)),
             np.arange(1, steps_left + 1),
         )
-        if np.shape(values) != (steps_left,):
-            raise ValueError(
-                f"the value function returned shape {np.shape(values)} for {steps_left} "
-                f"horizons, expected ({steps_left},)"
-            )
         return steps_needed(values, self.horizon_tolerance)
 
     def _pursuit(
