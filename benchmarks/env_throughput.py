@@ -120,8 +120,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="per env and measure")
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--ids", nargs="+", default=sorted(gym_ptp.ENV_SPECS),
-                        help="env ids to measure (default: every registered id)")
+    parser.add_argument(
+        "--ids",
+        nargs="+",
+        default=sorted(gym_ptp.ENV_SPECS),
+        help="env ids to measure (default: every registered id)",
+    )
     parser.add_argument("--out", default="benchmarks/results/env_throughput.json")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):

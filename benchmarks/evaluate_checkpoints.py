@@ -50,8 +50,7 @@ def main() -> None:
         run
         for data in files
         for run in data["runs"]
-        if run and run["learner"] == args.learner
-        and (not args.seeds or run["seed"] in args.seeds)
+        if run and run["learner"] == args.learner and (not args.seeds or run["seed"] in args.seeds)
     ]
     if not records:
         parser.error(f"no run of {args.learner!r} in {args.runs}")

@@ -199,8 +199,13 @@ def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json")
     parser.add_argument("--learners", nargs="+", default=learners, choices=learners)
     parser.add_argument("--evaluations", nargs="+", default=evaluations, choices=evaluations)
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--final-evaluations", nargs="*", default=[], choices=evaluations,
-                        help="evaluations run only at the last checkpoint")
+    parser.add_argument(
+        "--final-evaluations",
+        nargs="*",
+        default=[],
+        choices=evaluations,
+        help="evaluations run only at the last checkpoint",
+    )
     parser.add_argument("--final-episodes", type=int, default=50)
     parser.add_argument("--reward-type", default="dense", choices=["dense", "sparse"])
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")

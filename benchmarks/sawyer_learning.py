@@ -28,8 +28,8 @@ def _evaluate(model: Any, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict
     return evaluate_goal_policy(model, env, n, seed=seed, final_info_keys=FINAL_INFO, **kwargs)
 
 
-def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int) -> dict:
-    planner = PlanningWrapper(model, n_segments=4, segment_steps=SHORT_TAU, seed=seed)
+def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
+    planner = PlanningWrapper(model, n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs)
     return _evaluate(planner, env, n, seed)
 
 
@@ -41,7 +41,7 @@ SAWYER = Suite(
             lambda env, seed: TDM(
                 "MultiInputPolicy", env, max_tau=SHORT_TAU, reward_scale=10.0, seed=seed
             ),
-            ("mf_tdm_short", "planning_tdm"),
+            ("mf_tdm_short", "planning_tdm", "planning_tdm_adaptive"),
         ),
         "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her",)),
     },
@@ -50,6 +50,11 @@ SAWYER = Suite(
             model, env, n, seed, tau_mode="fixed", tau=SHORT_TAU
         ),
         "planning_tdm": _planned,
+        # The policy told the steps it needs; a hand step of 0.02 m is worth 0.2 of
+        # the value at reward scale 10, about the pointmass's 0.25, so the same tolerance.
+        "planning_tdm_adaptive": lambda model, env, n, seed: _planned(
+            model, env, n, seed, adaptive_horizon=True, horizon_tolerance=0.2
+        ),
         "td3_her": lambda model, env, n, seed: _evaluate(model, env, n, seed),
     },
 )

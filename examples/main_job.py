@@ -36,7 +36,10 @@ def train(steps: int, seed: int, out: Path) -> TDM:
     """Train a TDM on the training distribution and save it under ``out``."""
     env = make_vec_env(TRAIN_ID, n_envs=1, seed=seed)
     model = TDM(
-        "MultiInputPolicy", env, max_tau=SEGMENT_STEPS, seed=seed,
+        "MultiInputPolicy",
+        env,
+        max_tau=SEGMENT_STEPS,
+        seed=seed,
         tensorboard_log=str(out / "tensorboard"),
     )
     model.learn(steps, progress_bar=True, tb_log_name="tdm")
@@ -79,11 +82,18 @@ def main() -> None:
 
     test_env = make_vec_env(TEST_ID, n_envs=1, seed=1000 + args.seed)
     model_free = evaluate_goal_policy(
-        model, test_env, args.episodes, tau_mode="fixed", tau=SEGMENT_STEPS,
+        model,
+        test_env,
+        args.episodes,
+        tau_mode="fixed",
+        tau=SEGMENT_STEPS,
         seed=1000 + args.seed,
     )
     planner = PlanningWrapper(
-        model, n_segments=4, segment_steps=SEGMENT_STEPS, is_valid=geometry.is_valid_state,
+        model,
+        n_segments=4,
+        segment_steps=SEGMENT_STEPS,
+        is_valid=geometry.is_valid_state,
         seed=args.seed,
     )
     planned = evaluate_goal_policy(planner, test_env, args.episodes, seed=1000 + args.seed)
@@ -96,17 +106,24 @@ def main() -> None:
     oracle = geometry.shortest_path(path[0], goal)
     picture = out / "planned_episode.png"
     plot_pointmass_plan(
-        path, planner.episode_plans[0], goal=goal, filename=picture,
+        path,
+        planner.episode_plans[0],
+        goal=goal,
+        filename=picture,
         title=f"Planning TDM after {args.steps} steps: {'success' if success else 'failure'}",
         reference_path=oracle.waypoints,
     )
 
     print(f"\ntrained TDM for {args.steps} env steps in {train_seconds:.0f} s")
     print(f"test task, {args.episodes} episodes each:")
-    print(f"  without planning (MF TDM, tau 25..0): success {model_free['success_rate']:.0%}, "
-          f"mean final distance {model_free['final_distance']:.2f}")
-    print(f"  with planning (Planning TDM, K=4, T=25): success {planned['success_rate']:.0%}, "
-          f"mean final distance {planned['final_distance']:.2f}")
+    print(
+        f"  without planning (MF TDM, tau 25..0): success {model_free['success_rate']:.0%}, "
+        f"mean final distance {model_free['final_distance']:.2f}"
+    )
+    print(
+        f"  with planning (Planning TDM, K=4, T=25): success {planned['success_rate']:.0%}, "
+        f"mean final distance {planned['final_distance']:.2f}"
+    )
     print(f"model:       {out / 'tdm_pointmass.zip'}")
     print(f"TensorBoard: {out / 'tensorboard'}")
     print(f"picture:     {picture}")

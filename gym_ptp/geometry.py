@@ -30,8 +30,7 @@ WALL_SEGMENTS: tuple[tuple[float, float, float, float], ...] = (
 # Forbidden open rectangles (x_min, x_max, y_min, y_max) for the disc's centre.
 _INFLATE = WALL_THICKNESS / 2 + POINT_RADIUS
 FORBIDDEN_BOXES: tuple[tuple[float, float, float, float], ...] = tuple(
-    (x0 - _INFLATE, x1 + _INFLATE, y0 - _INFLATE, y1 + _INFLATE)
-    for x0, x1, y0, y1 in WALL_SEGMENTS
+    (x0 - _INFLATE, x1 + _INFLATE, y0 - _INFLATE, y1 + _INFLATE) for x0, x1, y0, y1 in WALL_SEGMENTS
 )
 _BOXES = np.array(FORBIDDEN_BOXES)
 # Convex corners of the forbidden region: the only places where shortest paths bend.
@@ -48,9 +47,7 @@ def is_valid_state(points: np.ndarray) -> np.ndarray:
     inside_wall = (
         (x > _BOXES[:, 0]) & (x < _BOXES[:, 1]) & (y > _BOXES[:, 2]) & (y < _BOXES[:, 3])
     ).any(axis=-1)
-    in_arena = (
-        (points >= ARENA_LOW).all(axis=-1) & (points <= ARENA_HIGH).all(axis=-1)
-    )
+    in_arena = (points >= ARENA_LOW).all(axis=-1) & (points <= ARENA_HIGH).all(axis=-1)
     return in_arena & ~inside_wall & np.isfinite(points).all(axis=-1)
 
 
@@ -152,8 +149,10 @@ def segments_free(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
             # interior or runs along one face).
             mid = starts + ((t_lo + t_hi) / 2)[..., None] * d
             strictly_inside = (
-                (mid[..., 0] > x_min) & (mid[..., 0] < x_max)
-                & (mid[..., 1] > y_min) & (mid[..., 1] < y_max)
+                (mid[..., 0] > x_min)
+                & (mid[..., 0] < x_max)
+                & (mid[..., 1] > y_min)
+                & (mid[..., 1] < y_max)
             )
             free &= ~((t_hi > t_lo) & strictly_inside)
     return free
@@ -189,18 +188,12 @@ def geodesic_distance(starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
     starts, goals = _check_points("starts", starts), _check_points("goals", goals)
     starts, goals = np.broadcast_arrays(starts, goals)
     s, g = starts[..., None, :], goals[..., None, :]
-    to_corner = np.where(
-        segments_free(s, CORNERS), np.linalg.norm(s - CORNERS, axis=-1), np.inf
-    )
-    from_corner = np.where(
-        segments_free(g, CORNERS), np.linalg.norm(g - CORNERS, axis=-1), np.inf
-    )
+    to_corner = np.where(segments_free(s, CORNERS), np.linalg.norm(s - CORNERS, axis=-1), np.inf)
+    from_corner = np.where(segments_free(g, CORNERS), np.linalg.norm(g - CORNERS, axis=-1), np.inf)
     via_corners = (to_corner[..., :, None] + _CORNER_DIST + from_corner[..., None, :]).min(
         axis=(-2, -1)
     )
-    direct = np.where(
-        segments_free(starts, goals), np.linalg.norm(starts - goals, axis=-1), np.inf
-    )
+    direct = np.where(segments_free(starts, goals), np.linalg.norm(starts - goals, axis=-1), np.inf)
     return np.minimum(direct, via_corners)
 
 

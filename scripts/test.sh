@@ -5,4 +5,5 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup_env.sh
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 .venv/bin/python -m ruff check gym_ptp sb3_ptp tests benchmarks examples
+.venv/bin/python -m ruff format --check gym_ptp sb3_ptp tests benchmarks examples
 exec .venv/bin/python -m pytest -q "$@"

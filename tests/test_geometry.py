@@ -10,16 +10,18 @@ from gym_ptp import geometry
 
 
 def test_validity_matches_the_spec_rectangles() -> None:
-    points = np.array([
-        [0.0, -1.0],  # inside the U
-        [0.0, 1.0],  # in the bar
-        [-2.0, -1.0],  # in the left arm
-        [-1.0, -1.0],  # touching the left arm's inner face: allowed
-        [0.0, 2.0],  # touching the bar's top: allowed
-        [3.5, 3.5],  # arena corner
-        [3.6, 0.0],  # outside the arena
-        [0.0, -3.0],  # below the arms' ends
-    ])
+    points = np.array(
+        [
+            [0.0, -1.0],  # inside the U
+            [0.0, 1.0],  # in the bar
+            [-2.0, -1.0],  # in the left arm
+            [-1.0, -1.0],  # touching the left arm's inner face: allowed
+            [0.0, 2.0],  # touching the bar's top: allowed
+            [3.5, 3.5],  # arena corner
+            [3.6, 0.0],  # outside the arena
+            [0.0, -3.0],  # below the arms' ends
+        ]
+    )
     np.testing.assert_array_equal(
         geometry.is_valid_state(points), [True, False, False, True, True, True, False, True]
     )
@@ -55,8 +57,10 @@ def test_path_round_one_corner_checked_by_hand() -> None:
 def test_test_task_path_goes_round_an_arm() -> None:
     path = geometry.shortest_path([0.0, -0.25], [0.0, 3.0])
     corners = {tuple(p) for p in path.waypoints[1:-1]}
-    assert corners in ({(1.0, -3.0), (3.0, -3.0), (3.0, 2.0)},
-                       {(-1.0, -3.0), (-3.0, -3.0), (-3.0, 2.0)})
+    assert corners in (
+        {(1.0, -3.0), (3.0, -3.0), (3.0, 2.0)},
+        {(-1.0, -3.0), (-3.0, -3.0), (-3.0, 2.0)},
+    )
     expected = math.hypot(1.0, 2.75) + 2.0 + 5.0 + math.hypot(3.0, 1.0)
     assert path.length == pytest.approx(expected)
 
@@ -67,10 +71,12 @@ def test_oracle_paths_are_collision_free() -> None:
     for start, goal in zip(starts, goals):
         path = geometry.shortest_path(start, goal)
         assert geometry.segments_free(path.waypoints[:-1], path.waypoints[1:]).all()
-        dense = np.concatenate([
-            a + np.linspace(0, 1, 50)[:, None] * (b - a)
-            for a, b in zip(path.waypoints[:-1], path.waypoints[1:])
-        ])
+        dense = np.concatenate(
+            [
+                a + np.linspace(0, 1, 50)[:, None] * (b - a)
+                for a, b in zip(path.waypoints[:-1], path.waypoints[1:])
+            ]
+        )
         assert geometry.is_valid_state(dense).all()
         # Never shorter than the straight line.
         assert path.length >= np.linalg.norm(goal - start) - 1e-9

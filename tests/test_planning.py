@@ -397,8 +397,10 @@ def test_tdm_values_take_one_horizon_per_row(tdm) -> None:
     obs = rng.uniform(-3, 3, (5, 2))
     goals = rng.uniform(-3, 3, (5, 2))
     horizons = np.array([1, 3, 7, 20, 26])
-    each = [adapter.values(obs[i : i + 1], obs[i : i + 1], goals[i : i + 1], h)[0]
-            for i, h in enumerate(horizons)]
+    each = [
+        adapter.values(obs[i : i + 1], obs[i : i + 1], goals[i : i + 1], h)[0]
+        for i, h in enumerate(horizons)
+    ]
     np.testing.assert_allclose(adapter.values(obs, obs, goals, horizons), each, rtol=1e-6)
 
 

@@ -21,9 +21,7 @@ from gym_ptp.envs.pointmass import (
     PointmassUWallImageEnv,
 )
 
-actions = st.lists(
-    st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), min_size=1, max_size=60
-)
+actions = st.lists(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), min_size=1, max_size=60)
 
 
 @settings(max_examples=200, deadline=None)
@@ -226,8 +224,12 @@ def test_her_relabelled_image_rewards_equal_true_position_rewards() -> None:
     the true-position reward of the relabelled goal."""
     vec_env = DummyVecEnv([lambda: gym.make("ptp/PointmassUWall-Image-v0")])
     buffer = HerReplayBuffer(
-        400, vec_env.observation_space, vec_env.action_space, env=vec_env,
-        n_sampled_goal=4, goal_selection_strategy="future",
+        400,
+        vec_env.observation_space,
+        vec_env.action_space,
+        env=vec_env,
+        n_sampled_goal=4,
+        goal_selection_strategy="future",
     )
     image_to_position: dict[bytes, np.ndarray] = {}
     obs = vec_env.reset()
@@ -235,9 +237,9 @@ def test_her_relabelled_image_rewards_equal_true_position_rewards() -> None:
         action = np.random.default_rng(len(image_to_position)).uniform(-1, 1, (1, 2))
         next_obs, reward, done, infos = vec_env.step(action)
         info = infos[0]
-        stored_next = info["terminal_observation"] if done[0] else {
-            k: v[0] for k, v in next_obs.items()
-        }
+        stored_next = (
+            info["terminal_observation"] if done[0] else {k: v[0] for k, v in next_obs.items()}
+        )
         # Positions looked up by exact image, independently of the stamp decoder.
         image_to_position[stored_next["achieved_goal"].tobytes()] = info["state_achieved_goal"]
         image_to_position[stored_next["desired_goal"].tobytes()] = info["state_desired_goal"]
@@ -265,9 +267,14 @@ def test_sb3_her_learns_on_image_goals_through_vec_transpose() -> None:
     from stable_baselines3 import SAC
 
     model = SAC(
-        "MultiInputPolicy", gym.make("ptp/PointmassUWall-Image-v0"),
-        replay_buffer_class=HerReplayBuffer, learning_starts=110, buffer_size=400,
-        batch_size=8, policy_kwargs={"net_arch": [16]}, seed=0,
+        "MultiInputPolicy",
+        gym.make("ptp/PointmassUWall-Image-v0"),
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=110,
+        buffer_size=400,
+        batch_size=8,
+        policy_kwargs={"net_arch": [16]},
+        seed=0,
     )
     assert type(model.get_env()).__name__ == "VecTransposeImage"
     model.learn(120)
@@ -283,8 +290,12 @@ def test_sb3_her_learns_on_image_goals_through_vec_transpose() -> None:
 
 @pytest.mark.parametrize(
     "kwargs, message",
-    [({"task": "eval"}, "task"), ({"reward_type": "l2"}, "reward_type"),
-     ({"render_mode": "human"}, "render_mode"), ({"image_size": 4}, "image_size")],
+    [
+        ({"task": "eval"}, "task"),
+        ({"reward_type": "l2"}, "reward_type"),
+        ({"render_mode": "human"}, "render_mode"),
+        ({"image_size": 4}, "image_size"),
+    ],
 )
 def test_bad_constructor_arguments_raise(kwargs, message) -> None:
     with pytest.raises(ValueError, match=message):

@@ -127,7 +127,8 @@ def test_batched_compute_reward_equals_per_sample(env_id: str, reward_type: str)
     np.testing.assert_array_equal(batched, np.array(single))
     np.testing.assert_array_equal(batched, np.array(step_rewards))
     # Any batch shape works, as SB3's HER calls it with (n_envs, batch, ...).
-    grid = base.compute_reward(achieved.reshape(3, 4, *achieved.shape[1:]),
-                               desired.reshape(3, 4, *desired.shape[1:]), None)
+    grid = base.compute_reward(
+        achieved.reshape(3, 4, *achieved.shape[1:]), desired.reshape(3, 4, *desired.shape[1:]), None
+    )
     np.testing.assert_array_equal(grid.reshape(-1), batched)
     env.close()

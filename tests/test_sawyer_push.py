@@ -144,9 +144,7 @@ def test_step_reward_matches_compute_reward(env_cls: type, reward_type: str) -> 
     for _ in range(20):
         obs, reward, *_, info = env.step(env.action_space.sample())
         # Bit for bit: relabelled rewards must equal the rewards the env returned.
-        assert reward == float(
-            env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
-        )
+        assert reward == float(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
         assert -reward == info["hand_and_puck_distance"] or reward_type == "sparse"
         if env_cls is SawyerPushAndReachImageEnv:
             np.testing.assert_array_equal(

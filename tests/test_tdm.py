@@ -409,8 +409,13 @@ def test_td3_her_baseline_runs_through_the_same_evaluation() -> None:
 
 
 def test_predict_and_value_reject_bad_horizons() -> None:
-    model = TDM("MultiInputPolicy", gym.make("ptp/PointmassUWall-v0"), max_tau=5,
-                learning_starts=100, policy_kwargs={"net_arch": [8]})
+    model = TDM(
+        "MultiInputPolicy",
+        gym.make("ptp/PointmassUWall-v0"),
+        max_tau=5,
+        learning_starts=100,
+        policy_kwargs={"net_arch": [8]},
+    )
     env = model.get_env()
     obs = env.reset()
     for bad in (-1, 6, float("nan")):

@@ -90,8 +90,9 @@ def evaluate_goal_policy(
         env.seed(seed)
     obs = env.reset()
     episode_starts = np.ones(n_envs, dtype=bool)
-    episode_start_obs = [(obs["achieved_goal"][i].copy(), obs["desired_goal"][i].copy())
-                         for i in range(n_envs)]
+    episode_start_obs = [
+        (obs["achieved_goal"][i].copy(), obs["desired_goal"][i].copy()) for i in range(n_envs)
+    ]
     first_success: list[int | None] = [None] * n_envs
     while (counts < targets).any():
         horizon = horizon_for_step(tau_mode, steps, episode_steps or 0, tau, max_tau)

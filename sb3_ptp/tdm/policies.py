@@ -381,8 +381,11 @@ class TDMPolicy(BasePolicy):
         obs = obs.to(self.device, th.float32)
         goal = goal.to(self.device, th.float32)
         tau_column = as_tau_column(tau, obs.shape[0], self.device)
-        if not (th.isfinite(tau_column).all() and (tau_column >= 0).all()
-                and (tau_column <= self.max_tau).all()):
+        if not (
+            th.isfinite(tau_column).all()
+            and (tau_column >= 0).all()
+            and (tau_column <= self.max_tau).all()
+        ):
             raise ValueError(f"tau must lie in [0, max_tau={self.max_tau}], got {tau!r}.")
         features = th.cat([obs, goal, tau_column * (1.0 / self.max_tau)], dim=1)
         q_values = self.critic(features, self.actor(features)).amin(0)

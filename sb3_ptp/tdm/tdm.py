@@ -249,8 +249,11 @@ class TDM(TD3):
         horizon = observation.get(TAU_KEY) if tau is None else tau
         if horizon is not None:
             horizon = np.asarray(horizon, dtype=np.float64)
-            if not (np.isfinite(horizon).all() and (horizon >= 0).all()
-                    and (horizon <= self.max_tau).all()):
+            if not (
+                np.isfinite(horizon).all()
+                and (horizon >= 0).all()
+                and (horizon <= self.max_tau).all()
+            ):
                 raise ValueError(f"tau must lie in [0, max_tau={self.max_tau}], got {horizon!r}.")
         if TAU_KEY not in observation:
             if tau is None:
