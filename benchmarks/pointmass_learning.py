@@ -89,6 +89,17 @@ LEARNERS: dict[str, Learner] = {
         lambda env, seed: TDM("MultiInputPolicy", env, max_tau=SHORT_TAU, seed=seed),
         ("mf_tdm_short", "planning_tdm_valid", "planning_tdm", "planning_tdm_valid_adaptive"),
     ),
+    # The same TDM with two gradient steps per env step (SPEC.md: one): does more critic
+    # training per env step close the steps-to-success gap at 40k?
+    "tdm_short_utd2": Learner(
+        lambda env, seed: TDM(
+            "MultiInputPolicy", env, max_tau=SHORT_TAU, gradient_steps=2, seed=seed
+        ),
+        ("mf_tdm_short", "planning_tdm_valid", "planning_tdm_valid_adaptive"),
+    ),
+    "td3_her_utd2": Learner(
+        lambda env, seed: make_td3_her(env, seed=seed, gradient_steps=2), ("td3_her",)
+    ),
     "tdm_long": Learner(
         lambda env, seed: TDM("MultiInputPolicy", env, max_tau=EPISODE_STEPS - 1, seed=seed),
         ("mf_tdm_long",),
