@@ -34,7 +34,7 @@ from stable_baselines3.common.vec_env import VecEnv
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp import geometry
 from sb3_ptp import TDM, PlanningWrapper
-from sb3_ptp.common.baselines import make_td3_her
+from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 
 TRAIN_ID = "ptp/PointmassUWall-v0"
@@ -107,6 +107,7 @@ LEARNERS: dict[str, Learner] = {
     "td3_her": Learner(
         lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", "planning_td3_her_valid")
     ),
+    "sac_her": Learner(lambda env, seed: make_sac_her(env, seed=seed), ("td3_her",)),
 }
 
 

@@ -237,6 +237,41 @@ def shortest_path(start: np.ndarray, goal: np.ndarray) -> ShortestPath:
     return ShortestPath(waypoints=nodes[path[::-1]].copy(), length=float(best[-1]))
 
 
+def sample_long_horizon_pairs(
+    rng: np.random.Generator,
+    n: int,
+    min_length: float,
+    start: np.ndarray | None = None,
+    goal: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw ``n`` start and goal pairs, each uniform over valid positions, whose shortest
+    path is at least ``min_length`` long (rejection sampling on the exact geodesic).
+
+    :param start: if given, every pair starts there (only goals are drawn)
+    :param goal: if given, every pair ends there (only starts are drawn)
+    :return: starts and goals, each ``(n, 2)``
+    :raises ValueError: if no such pairs turn up (``min_length`` too long for the arena,
+        or for the given start or goal)
+    """
+    if not min_length >= 0:
+        raise ValueError(f"min_length must be >= 0, got {min_length}")
+    starts, goals = np.empty((0, 2)), np.empty((0, 2))
+    batch = max(64, 8 * n)
+    for _ in range(200):
+        if len(starts) >= n:
+            break
+        s = sample_valid_states(rng, batch) if start is None else np.tile(start, (batch, 1))
+        g = sample_valid_states(rng, batch) if goal is None else np.tile(goal, (batch, 1))
+        keep = geodesic_distance(s, g) >= min_length
+        starts, goals = np.concatenate([starts, s[keep]]), np.concatenate([goals, g[keep]])
+    if len(starts) < n:
+        raise ValueError(
+            f"found {len(starts)} of {n} valid start and goal pairs with a shortest path of at "
+            f"least {min_length} in {200 * batch} draws: ask for a shorter min_length"
+        )
+    return starts[:n], goals[:n]
+
+
 def min_steps(start: np.ndarray, goal: np.ndarray, max_step: float = MAX_STEP) -> int:
     """Minimum number of env steps between two centres (see ``ShortestPath.min_steps``)."""
     return shortest_path(start, goal).min_steps(max_step)

@@ -11,6 +11,8 @@ ENV_SPECS: dict[str, tuple[str, dict]] = {
     # Pointmass in a U-shaped wall (paper A.1).
     "ptp/PointmassUWall-v0": ("gym_ptp.envs.pointmass:PointmassUWallEnv", {"task": "train"}),
     "ptp/PointmassUWall-Test-v0": ("gym_ptp.envs.pointmass:PointmassUWallEnv", {"task": "test"}),
+    # A family of long-horizon tasks: random pairs with a shortest path of at least 8.
+    "ptp/PointmassUWall-Long-v0": ("gym_ptp.envs.pointmass:PointmassUWallEnv", {"task": "long"}),
     "ptp/PointmassUWall-Image-v0": (
         "gym_ptp.envs.pointmass:PointmassUWallImageEnv",
         {"task": "train"},
@@ -18,6 +20,10 @@ ENV_SPECS: dict[str, tuple[str, dict]] = {
     "ptp/PointmassUWall-Image-Test-v0": (
         "gym_ptp.envs.pointmass:PointmassUWallImageEnv",
         {"task": "test"},
+    ),
+    "ptp/PointmassUWall-Image-Long-v0": (
+        "gym_ptp.envs.pointmass:PointmassUWallImageEnv",
+        {"task": "long"},
     ),
     # --- Sawyer push and reach (paper A.2): entries below this line. ---
     "ptp/SawyerPushAndReach-v0": (

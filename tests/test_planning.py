@@ -1,4 +1,5 @@
-"""PlanningWrapper: sub-goals from an oracle value, per-env state, SB3 interface, bad input."""
+"""PlanningWrapper with the paper's objective (Eq. 3, fixed segments): sub-goals from an oracle
+value, per-env state, SB3 interface, bad input."""
 
 from pathlib import Path
 
@@ -25,6 +26,11 @@ from sb3_ptp.tdm import TDM
 TEST_ID = "ptp/PointmassUWall-Test-v0"
 TRAIN_ID = "ptp/PointmassUWall-v0"
 SMALL_CEM = dict(population_size=100, n_iterations=3)
+
+
+def paper_planner(model, **kwargs) -> PlanningWrapper:
+    """The wrapper with the paper's objective and schedule (``objective="value"``)."""
+    return PlanningWrapper(model, objective="value", **kwargs)
 
 
 class GreedyController:
@@ -92,7 +98,7 @@ def test_planning_objective() -> None:
 
 def test_subgoals_go_round_the_wall_and_solve_the_test_task(test_env, tmp_path: Path) -> None:
     controller = GreedyController(test_env)
-    planner = PlanningWrapper(
+    planner = paper_planner(
         controller, value_fn=oracle_value, is_valid=geometry.is_valid_state, seed=0
     )
     for seed in range(3):
@@ -118,7 +124,7 @@ def test_subgoals_go_round_the_wall_and_solve_the_test_task(test_env, tmp_path: 
 
 def test_worst_segment_variant_solves(test_env) -> None:
     controller = GreedyController(test_env)
-    planner = PlanningWrapper(
+    planner = paper_planner(
         controller,
         value_fn=oracle_value,
         aggregate="min",
@@ -131,7 +137,7 @@ def test_worst_segment_variant_solves(test_env) -> None:
 def test_replanning_is_warm_started(test_env) -> None:
     """With one CEM iteration of one candidate, a replan returns the warm start."""
     controller = GreedyController(test_env)
-    planner = PlanningWrapper(
+    planner = paper_planner(
         controller,
         value_fn=oracle_value,
         population_size=2,
@@ -154,7 +160,7 @@ def test_validity_rejection_never_returns_invalid_subgoals(test_env) -> None:
     def into_the_wall(observation, achieved_goal, desired_goal, horizon):
         return -np.linalg.norm(desired_goal - inside_wall, axis=-1)
 
-    planner = PlanningWrapper(
+    planner = paper_planner(
         GreedyController(test_env),
         value_fn=into_the_wall,
         is_valid=geometry.is_valid_state,
@@ -172,7 +178,7 @@ def test_projection_is_applied(test_env) -> None:
     def to_grid(points):
         return np.round(points)
 
-    planner = PlanningWrapper(
+    planner = paper_planner(
         GreedyController(test_env), value_fn=oracle_value, project=to_grid, seed=0, **SMALL_CEM
     )
     plan = planner.plan(test_env.reset(seed=0)[0], 3)
@@ -182,7 +188,7 @@ def test_projection_is_applied(test_env) -> None:
 def test_per_env_state_is_independent() -> None:
     venv = make_vec_env(TEST_ID, n_envs=3, seed=0)
     controller = GreedyController(venv)
-    planner = PlanningWrapper(controller, value_fn=oracle_value, segment_steps=5, **SMALL_CEM)
+    planner = paper_planner(controller, value_fn=oracle_value, segment_steps=5, **SMALL_CEM)
     obs = venv.reset()
     starts = np.ones(3, dtype=bool)
     for step in range(12):
@@ -200,7 +206,7 @@ def test_per_env_state_is_independent() -> None:
 
 def test_evaluate_policy_runs(tdm) -> None:
     venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
-    planner = PlanningWrapper(tdm, **SMALL_CEM)
+    planner = paper_planner(tdm, **SMALL_CEM)
     rewards, lengths = evaluate_policy(
         planner, venv, n_eval_episodes=2, return_episode_rewards=True
     )
@@ -209,7 +215,7 @@ def test_evaluate_policy_runs(tdm) -> None:
 
 
 def test_single_observation_is_accepted(test_env) -> None:
-    planner = PlanningWrapper(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
+    planner = paper_planner(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
     action, state = planner.predict(test_env.reset(seed=0)[0])
     assert action.shape == (2,) and state is None
 
@@ -225,7 +231,7 @@ def test_tdm_adapter_gives_tau(tdm) -> None:
     values = adapter.values(np.zeros((5, 2)), np.zeros((5, 2)), np.ones((5, 2)), 25)
     assert values.shape == (5,) and np.isfinite(values).all()
     with pytest.raises(ValueError, match="max_tau"):
-        PlanningWrapper(tdm, segment_steps=27)
+        paper_planner(tdm, segment_steps=27)
 
 
 @pytest.mark.parametrize("algo", [TD3, SAC])
@@ -236,7 +242,7 @@ def test_her_adapter(algo) -> None:
     assert isinstance(adapter, HerValue)
     values = adapter.values(np.zeros((4, 2)), np.zeros((4, 2)), np.ones((4, 2)), 25)
     assert values.shape == (4,) and np.isfinite(values).all()
-    plan = PlanningWrapper(model, **SMALL_CEM).plan(env.reset(seed=0)[0], 3)
+    plan = paper_planner(model, **SMALL_CEM).plan(env.reset(seed=0)[0], 3)
     assert plan.subgoals.shape == (3, 2)
 
 
@@ -244,14 +250,14 @@ def test_unsupported_model_raises(test_env) -> None:
     with pytest.raises(TypeError, match="TDM"):
         make_value_adapter(GreedyController(test_env))
     with pytest.raises(TypeError, match="TDM"):
-        PlanningWrapper(GreedyController(test_env))
+        paper_planner(GreedyController(test_env))
 
 
 def test_model_without_goal_space_raises(test_env) -> None:
     controller = GreedyController(test_env)
     controller.observation_space = spaces.Box(-1, 1, (2,))
     with pytest.raises(TypeError, match="goal-conditioned"):
-        PlanningWrapper(controller, value_fn=oracle_value)
+        paper_planner(controller, value_fn=oracle_value)
 
 
 @pytest.mark.parametrize(
@@ -266,11 +272,11 @@ def test_model_without_goal_space_raises(test_env) -> None:
 def test_bad_parameters(test_env, kwargs: dict, match: str) -> None:
     kwargs.setdefault("value_fn", oracle_value)
     with pytest.raises((ValueError, TypeError), match=match):
-        PlanningWrapper(GreedyController(test_env), **kwargs)
+        paper_planner(GreedyController(test_env), **kwargs)
 
 
 def test_goal_of_wrong_shape_raises(test_env) -> None:
-    planner = PlanningWrapper(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
+    planner = paper_planner(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
     obs = test_env.reset(seed=0)[0]
     with pytest.raises(ValueError, match="desired_goal must have shape"):
         planner.predict({**obs, "desired_goal": np.zeros(3)})
@@ -279,7 +285,7 @@ def test_goal_of_wrong_shape_raises(test_env) -> None:
 
 
 def test_projection_of_wrong_shape_raises(test_env) -> None:
-    planner = PlanningWrapper(
+    planner = paper_planner(
         GreedyController(test_env),
         value_fn=oracle_value,
         project=lambda x: x[:, :1],
@@ -293,11 +299,11 @@ def test_nan_value_raises(test_env) -> None:
     def broken(observation, achieved_goal, desired_goal, horizon):
         return np.full(len(observation), np.nan)
 
-    planner = PlanningWrapper(GreedyController(test_env), value_fn=broken, **SMALL_CEM)
+    planner = paper_planner(GreedyController(test_env), value_fn=broken, **SMALL_CEM)
     with pytest.raises(FloatingPointError, match="NaN"):
         planner.predict(test_env.reset(seed=0)[0])
     # A projection producing NaN is caught before the policy sees it.
-    planner = PlanningWrapper(
+    planner = paper_planner(
         GreedyController(test_env),
         value_fn=FunctionValue(lambda o, a, d, h: np.zeros(len(o)), test_env.observation_space),
         project=lambda x: np.full_like(x, np.nan),
@@ -309,7 +315,7 @@ def test_nan_value_raises(test_env) -> None:
 
 def test_advance_distance_ends_segments_early(test_env) -> None:
     controller = GreedyController(test_env)
-    planner = PlanningWrapper(
+    planner = paper_planner(
         controller,
         value_fn=oracle_value,
         is_valid=geometry.is_valid_state,
@@ -331,7 +337,7 @@ def test_new_goal_starts_a_new_plan_without_episode_start() -> None:
     from sb3_ptp.common.evaluation import evaluate_goal_policy
 
     venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
-    planner = PlanningWrapper(
+    planner = paper_planner(
         GreedyController(venv),
         value_fn=oracle_value,
         is_valid=geometry.is_valid_state,
@@ -364,7 +370,7 @@ def test_adaptive_horizon_goes_straight_to_each_subgoal(test_env) -> None:
             told.append((observation["achieved_goal"][0], goals[0], int(steps_left[0])))
             return super().policy_observation(observation, goals, steps_left)
 
-    planner = PlanningWrapper(
+    planner = paper_planner(
         controller,
         value_fn=Recorder(oracle_value, test_env.observation_space),
         is_valid=geometry.is_valid_state,
@@ -409,9 +415,9 @@ def test_adaptive_horizon_needs_a_horizon(test_env) -> None:
 
     model = TD3("MultiInputPolicy", test_env, policy_kwargs=dict(net_arch=[8]))
     with pytest.raises(ValueError, match="adaptive_horizon needs a value function"):
-        PlanningWrapper(model, adaptive_horizon=True)
+        paper_planner(model, adaptive_horizon=True)
     with pytest.raises(ValueError, match="horizon_tolerance"):
-        PlanningWrapper(
+        paper_planner(
             GreedyController(test_env),
             value_fn=oracle_value,
             adaptive_horizon=True,
@@ -428,7 +434,7 @@ def test_value_of_wrong_shape_raises(test_env, adaptive: bool) -> None:
         per_row_horizons = np.ndim(horizon) == 1
         return np.zeros(1 if per_row_horizons == adaptive else len(observation))
 
-    planner = PlanningWrapper(
+    planner = paper_planner(
         GreedyController(test_env),
         value_fn=one_value_for_all,
         adaptive_horizon=adaptive,

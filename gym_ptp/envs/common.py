@@ -13,10 +13,12 @@ TASKS = ("train", "test")
 REWARD_TYPES = ("dense", "sparse")
 
 
-def check_env_arguments(task: str, reward_type: str, render_mode: str | None) -> None:
+def check_env_arguments(
+    task: str, reward_type: str, render_mode: str | None, tasks: tuple[str, ...] = TASKS
+) -> None:
     """Raise ``ValueError`` naming the bad constructor argument of a gym_ptp env."""
-    if task not in TASKS:
-        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    if task not in tasks:
+        raise ValueError(f"task must be one of {tasks}, got {task!r}")
     if reward_type not in REWARD_TYPES:
         raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
     if render_mode not in (None, "rgb_array"):

@@ -3,7 +3,9 @@
 The disc moves kinematically (``gym_ptp.geometry.move``) by at most 0.25 units a step.
 ``task="train"`` draws start and goal uniformly over all valid positions; ``task="test"``
 is the long-horizon task: start inside the U, goal above the bar, so the agent must
-leave through the open bottom and go round an arm.
+leave through the open bottom and go round an arm. ``task="long"`` is a family of
+long-horizon tasks for evaluation: start and goal uniform over valid positions, kept
+when their shortest path is at least ``min_path_length`` long.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ TEST_START_LOW, TEST_START_HIGH = (-1.0, -0.5), (1.0, 0.0)
 TEST_GOAL_LOW = (geometry.ARENA_LOW, 2.0)
 TEST_GOAL_HIGH = (geometry.ARENA_HIGH, geometry.ARENA_HIGH)
 VIEW_SIZE = 480
+POINTMASS_TASKS = ("train", "test", "long")
+#: shortest path of the "long" task family's pairs, at least (in arena units)
+LONG_PATH_LENGTH = 8.0
 
 
 class PointmassScene:
@@ -89,21 +94,33 @@ class PointmassScene:
 class PointmassUWallEnv(gym.Env):
     """Goal-conditioned pointmass with state observations (positions of the disc).
 
-    :param task: ``"train"`` (start and goal uniform over valid positions) or ``"test"``
-        (the long-horizon task).
+    :param task: ``"train"`` (start and goal uniform over valid positions), ``"test"``
+        (the long-horizon task) or ``"long"`` (random pairs with a long shortest path).
     :param reward_type: ``"dense"`` (negative distance) or ``"sparse"`` (0 on success,
         -1 otherwise).
     :param render_mode: ``None`` or ``"rgb_array"`` (a 480x480 view with the goal drawn).
+    :param min_path_length: ``task="long"``: the shortest path between start and goal is
+        at least this long (the test task's is about 10 to 15).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     image_size = 48  # of the scene's observation renderer (images in the image env)
 
     def __init__(
-        self, task: str = "train", reward_type: str = "dense", render_mode: str | None = None
+        self,
+        task: str = "train",
+        reward_type: str = "dense",
+        render_mode: str | None = None,
+        min_path_length: float = LONG_PATH_LENGTH,
     ) -> None:
-        check_env_arguments(task, reward_type, render_mode)
+        check_env_arguments(task, reward_type, render_mode, POINTMASS_TASKS)
+        if not 0 <= min_path_length <= 12:
+            raise ValueError(
+                f"min_path_length must lie in [0, 12] (longer paths are too rare), "
+                f"got {min_path_length}"
+            )
         self.task = task
+        self.min_path_length = float(min_path_length)
         self.reward_type = reward_type
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -124,12 +141,23 @@ class PointmassUWallEnv(gym.Env):
         """Start positions of this env's task distribution, shape ``(n, 2)``."""
         if self.task == "test":
             return geometry.sample_valid_states(self.np_random, n, TEST_START_LOW, TEST_START_HIGH)
+        if self.task == "long":
+            return self._long_pairs(n)[0]
         return geometry.sample_valid_states(self.np_random, n)
+
+    def _long_pairs(
+        self, n: int, start: np.ndarray | None = None, goal: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        return geometry.sample_long_horizon_pairs(
+            self.np_random, n, self.min_path_length, start=start, goal=goal
+        )
 
     def sample_goal_positions(self, n: int) -> np.ndarray:
         """Goal positions of this env's task distribution, shape ``(n, 2)``, float32."""
         if self.task == "test":
             goals = geometry.sample_valid_states(self.np_random, n, TEST_GOAL_LOW, TEST_GOAL_HIGH)
+        elif self.task == "long":
+            goals = self._long_pairs(n)[1]
         else:
             goals = geometry.sample_valid_states(self.np_random, n)
         return goals.astype(np.float32)
@@ -148,16 +176,15 @@ class PointmassUWallEnv(gym.Env):
         unknown = set(options) - {"state", "goal"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; use 'state' and 'goal'")
-        position = (
-            self._check_point("state", options["state"])
-            if "state" in options
-            else self.sample_starts(1)[0].astype(np.float32)
-        )
-        goal = (
-            self._check_point("goal", options["goal"])
-            if "goal" in options
-            else self.sample_goal_positions(1)[0]
-        )
+        position = self._check_point("state", options["state"]) if "state" in options else None
+        goal = self._check_point("goal", options["goal"]) if "goal" in options else None
+        if self.task == "long" and (position is None or goal is None):
+            starts, goals = self._long_pairs(1, start=position, goal=goal)
+            position, goal = starts[0].astype(np.float32), goals[0].astype(np.float32)
+        if position is None:
+            position = self.sample_starts(1)[0].astype(np.float32)
+        if goal is None:
+            goal = self.sample_goal_positions(1)[0]
         self._position, self._goal = position, goal
         self._goal_observation = self._goal_representation(goal)
         distance = self._distance()
@@ -279,9 +306,15 @@ class PointmassUWallImageEnv(PointmassUWallEnv):
         reward_type: str = "dense",
         render_mode: str | None = None,
         image_size: int = 48,
+        min_path_length: float = LONG_PATH_LENGTH,
     ) -> None:
         self.image_size = image_size
-        super().__init__(task=task, reward_type=reward_type, render_mode=render_mode)
+        super().__init__(
+            task=task,
+            reward_type=reward_type,
+            render_mode=render_mode,
+            min_path_length=min_path_length,
+        )
 
     def _make_observation_space(self) -> spaces.Dict:
         return image_goal_space(self.image_size)

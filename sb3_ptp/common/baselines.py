@@ -1,4 +1,5 @@
-"""The paper's model-free baseline: SB3's own TD3 with its HER buffer (infinite horizon)."""
+"""The paper's model-free baseline: SB3's own TD3 (or SAC) with its HER buffer (infinite
+horizon)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3 import TD3
+from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.her import HerReplayBuffer
@@ -43,3 +44,14 @@ def make_td3_her(env: GymEnv | str, exploration_noise: float = 0.1, **kwargs: An
             np.zeros(n_actions), exploration_noise * np.ones(n_actions)
         )
     return model
+
+
+def make_sac_her(env: GymEnv | str, **kwargs: Any) -> SAC:
+    """SB3 SAC + HerReplayBuffer on ``env`` with :data:`TD3_HER_DEFAULTS` (``kwargs``
+    override); SAC explores through its own entropy term, so no action noise is added.
+
+    :param env: a goal env
+    :param kwargs: any other SAC argument
+    """
+    settings = {**TD3_HER_DEFAULTS, **kwargs}
+    return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, **settings)

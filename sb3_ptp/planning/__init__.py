@@ -1,25 +1,44 @@
-"""Sub-goal planning with goal-conditioned value functions (paper Section 3, Eq. 3)."""
+"""Sub-goal planning with goal-conditioned values (paper Section 3, Eq. 3): CEM over
+sub-goals and graph search over seen states, both by the policy's own step counts."""
 
 from sb3_ptp.planning.cem import CEM, CEMResult
+from sb3_ptp.planning.graph import GraphSearch, all_pairs_shortest_paths
+from sb3_ptp.planning.support import SeenStates
 from sb3_ptp.planning.values import (
     FunctionValue,
     HerValue,
     TDMValue,
     ValueAdapter,
     make_value_adapter,
+    sparse_reward_steps,
+    tdm_steps,
 )
-from sb3_ptp.planning.wrapper import Plan, PlanningWrapper, planning_objective, steps_needed
+from sb3_ptp.planning.wrapper import (
+    Plan,
+    PlanningWrapper,
+    PlanStats,
+    plan_steps,
+    planning_objective,
+    steps_needed,
+)
 
 __all__ = [
     "CEM",
     "CEMResult",
     "FunctionValue",
+    "GraphSearch",
     "HerValue",
     "Plan",
+    "PlanStats",
     "PlanningWrapper",
+    "SeenStates",
     "TDMValue",
     "ValueAdapter",
+    "all_pairs_shortest_paths",
     "make_value_adapter",
+    "plan_steps",
     "planning_objective",
+    "sparse_reward_steps",
     "steps_needed",
+    "tdm_steps",
 ]

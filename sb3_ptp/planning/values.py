@@ -1,15 +1,20 @@
 """Value adapters: ``V(s, g, T)`` for the planner (paper Eq. 3) from a goal-conditioned model.
 
-An adapter answers two questions for ``PlanningWrapper``: how much value a batch of
-(state, goal) pairs has with ``T`` steps to go, and what observation the low-level
-policy should get to pursue a sub-goal with a given number of steps left.
+An adapter answers three questions for ``PlanningWrapper``: how much value a batch of
+(state, goal) pairs has with ``T`` steps to go (``values``), how many steps its policy
+needs from each state to each goal (``steps``: the one unit every model shares, so the
+planner treats all of them alike), and what observation the low-level policy should get
+to pursue a sub-goal with a given number of steps left.
 
 - TDM: ``V(s, g, tau) = model.value(s, g, tau)`` (summed over goal dimensions when the
-  critic is vectorized), and the policy is told the steps left (``tau``).
-- TD3 / DDPG / SAC trained with HER: ``V(s, g) = Q(s, pi(s, g), g)`` (first critic);
-  these values have no horizon, so ``T`` is ignored.
+  critic is vectorized), the policy is told the steps left (``tau``), and the steps it
+  needs are the smallest horizon whose value is within a tolerance of the full one
+  (:func:`tdm_steps`).
+- TD3 / DDPG / SAC trained with HER: ``V(s, g) = min_k Q_k(s, pi(s, g), g)``;
+  these values have no horizon, so ``T`` is ignored; with a sparse ``-1 / 0`` reward the
+  steps invert the discounted sum of ``-1`` rewards (:func:`sparse_reward_steps`).
 - Any callable ``fn(observation, achieved_goal, desired_goal, horizon) -> values``
-  (e.g. an oracle) through ``FunctionValue``.
+  (e.g. an oracle) through ``FunctionValue``, with an optional ``steps_fn``.
 """
 
 from __future__ import annotations
@@ -29,6 +34,67 @@ from sb3_ptp.tdm.policies import TAU_KEY
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 ValueFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, int | np.ndarray], np.ndarray]
+StepsFunction = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+HER_REWARDS = ("auto", "sparse", "dense")
+
+
+def sparse_reward_steps(q_values: np.ndarray, gamma: float) -> np.ndarray:
+    """Steps to the goal from the value of a sparse ``-1 / 0`` reward with discount ``gamma``.
+
+    A policy that first reaches the goal with its ``d``-th action (and stays) collects
+    ``d - 1`` rewards of ``-1``: ``Q = -(1 - gamma^(d - 1)) / (1 - gamma)``, so
+    ``d = 1 + log(1 + (1 - gamma) Q) / log(gamma)``. Values at or above 0 give 1 step;
+    values at or below ``-1 / (1 - gamma)`` (never reached) give ``inf``.
+
+    :raises ValueError: for a discount outside ``(0, 1)``, where the steps are undefined
+    """
+    if not 0.0 < gamma < 1.0:
+        raise ValueError(
+            f"step counts from a discounted value need 0 < gamma < 1, got gamma={gamma}"
+        )
+    ratio = 1.0 + (1.0 - gamma) * np.minimum(np.asarray(q_values, dtype=float), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        steps = 1.0 + np.log(ratio) / np.log(gamma)
+    return np.where(ratio > 0.0, steps, np.inf)
+
+
+def tdm_steps(
+    horizons: np.ndarray,
+    values: np.ndarray,
+    start_values: np.ndarray,
+    tolerance: float,
+    reach: float,
+) -> np.ndarray:
+    """Steps a TDM needs, from its values ``V(s, g, h)`` on a grid of horizons.
+
+    Within the largest horizon ``H``, ``adaptive_horizon``'s rule, interpolated: the first
+    ``h`` at which the value, linear between the grid points and starting at
+    ``start_values`` (minus the distance now) at ``h = 0``, reaches ``V(s, g, H) -
+    tolerance``. That holds where the goal is reached, ``V(s, g, H) >= -reach``.
+    Otherwise the goal lies beyond ``H``, where the value vouches for nothing: every
+    ``reach`` of value still missing at ``H`` is counted as another ``H`` steps,
+    ``H * (1 + (-V(s, g, H) - reach) / reach)``. That ranks such goals (nearer ones
+    first) and makes the planner prefer chains of segments the value can judge.
+
+    :param horizons: ``(G,)`` increasing grid horizons, the last one ``H``
+    :param values: ``(n, G)`` values at those horizons
+    :param start_values: ``(n,)`` values at horizon 0
+    :param tolerance: value a shorter horizon may lose
+    :param reach: value left at ``H`` (minus the distance expected) that still counts as
+        reaching the goal
+    :return: ``(n,)`` steps, at least 1
+    """
+    h = np.concatenate([[0.0], np.asarray(horizons, dtype=float)])
+    v = np.concatenate([np.asarray(start_values, float)[:, None], values], axis=1)
+    level = v[:, -1] - tolerance
+    first = np.argmax(v >= level[:, None], axis=1)
+    rows = np.arange(len(v))
+    lower = np.maximum(first - 1, 0)
+    v_lo, v_hi = v[rows, lower], v[rows, first]
+    fraction = np.clip((level - v_lo) / np.maximum(v_hi - v_lo, 1e-12), 0.0, 1.0)
+    within = h[lower] + fraction * (h[first] - h[lower])
+    beyond = h[-1] * (1.0 + (-v[:, -1] - reach) / reach)
+    return np.maximum(np.where(v[:, -1] >= -reach, within, beyond), 1.0)
 
 
 def check_goal_conditioned(observation_space: spaces.Space) -> spaces.Dict:
@@ -60,9 +126,21 @@ class ValueAdapter(ABC):
     max_horizon: int | None = None
     #: whether the value depends on the horizon (needed by ``adaptive_horizon``)
     has_horizon: bool = True
+    #: why ``steps`` is unavailable (None: it is available)
+    steps_unavailable: str | None = None
 
     def __init__(self, observation_space: spaces.Space) -> None:
         self.observation_space = check_goal_conditioned(observation_space)
+
+    def steps(
+        self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
+    ) -> np.ndarray:
+        """Steps the policy needs from each of ``n`` states to its goal, shape ``(n,)``
+        (floats, at least 1; ``inf`` where the value says it never gets there).
+
+        :raises NotImplementedError: where this value cannot tell (``steps_unavailable``)
+        """
+        raise NotImplementedError(self.steps_unavailable or f"{type(self).__name__} has no steps")
 
     @abstractmethod
     def values(
@@ -88,11 +166,30 @@ class ValueAdapter(ABC):
 class FunctionValue(ValueAdapter):
     """A plain function as the value: ``fn(observation, achieved_goal, desired_goal,
     horizon) -> (n,)`` on numpy batches (an oracle, or a hand-written model); ``horizon``
-    is an int, or an ``(n,)`` array of per-pair horizons (``adaptive_horizon``)."""
+    is an int, or an ``(n,)`` array of per-pair horizons (``adaptive_horizon``).
 
-    def __init__(self, fn: ValueFunction, observation_space: spaces.Space) -> None:
+    :param steps_fn: ``steps_fn(observation, achieved_goal, desired_goal) -> (n,)``, the
+        steps the policy needs (needed by the step-count planner)
+    """
+
+    def __init__(
+        self,
+        fn: ValueFunction,
+        observation_space: spaces.Space,
+        steps_fn: StepsFunction | None = None,
+    ) -> None:
         super().__init__(observation_space)
         self.fn = fn
+        self.steps_fn = steps_fn
+        if steps_fn is None:
+            self.steps_unavailable = "this FunctionValue was given no steps_fn"
+
+    def steps(
+        self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
+    ) -> np.ndarray:
+        if self.steps_fn is None:
+            return super().steps(observation, achieved_goal, desired_goal)
+        return np.asarray(self.steps_fn(observation, achieved_goal, desired_goal), float)
 
     def values(
         self,
@@ -126,20 +223,48 @@ class _TorchValue(ValueAdapter):
 
 
 class HerValue(_TorchValue):
-    """``V(s, g) = Q1(s, pi(s, g), g)`` for TD3, DDPG and SAC trained with HER.
+    """``V(s, g) = min_k Q_k(s, pi(s, g), g)`` for TD3, DDPG and SAC trained with HER (the
+    smallest of the critics, as their own targets use it).
 
-    Their critics have no horizon input, so ``horizon`` is ignored (the planner then
-    spreads sub-goals by value alone).
+    Their critics have no horizon input, so ``horizon`` is ignored. With a sparse
+    ``-1 / 0`` reward (0 on success) the value counts steps (:func:`sparse_reward_steps`
+    with the model's ``gamma``; for SAC the entropy bonus makes that approximate). A dense
+    reward sums distances along the way, which no step count can be read from without
+    the policy's speed, so ``steps`` refuses it.
+
+    :param model: the trained model
+    :param reward: ``"sparse"``, ``"dense"``, or ``"auto"``: ask the model's env's
+        ``compute_reward`` (sparse when it gives 0 at the goal and -1 far from it)
     """
 
     has_horizon = False
 
-    def __init__(self, model: TD3 | SAC) -> None:
+    def __init__(self, model: TD3 | SAC, reward: str = "auto") -> None:
         super().__init__(model)
         extra = set(self.observation_space.spaces) - set(GOAL_KEYS)
         if extra:
             raise TypeError(f"cannot build Q(s, pi(s, g), g) with observation keys {sorted(extra)}")
+        if reward not in HER_REWARDS:
+            raise ValueError(f"reward must be one of {HER_REWARDS}, got {reward!r}")
         self._is_sac = isinstance(model, SAC)
+        self.gamma = float(model.gamma)
+        self.reward = _detect_reward(model) if reward == "auto" else reward
+        if self.reward != "sparse":
+            self.steps_unavailable = (
+                f"{type(model).__name__}'s reward is {self.reward}: step counts are read from "
+                "the value of a sparse -1/0 reward only (train with reward_type='sparse', "
+                "pass reward='sparse' if it was, or give value_fn with a steps_fn)"
+            )
+        elif not 0.0 < self.gamma < 1.0:
+            self.steps_unavailable = f"step counts need 0 < gamma < 1, got gamma={self.gamma}"
+
+    def steps(
+        self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
+    ) -> np.ndarray:
+        if self.steps_unavailable:
+            return super().steps(observation, achieved_goal, desired_goal)
+        q_values = self.values(observation, achieved_goal, desired_goal, 1)
+        return sparse_reward_steps(q_values, self.gamma)
 
     def values(
         self,
@@ -152,8 +277,27 @@ class HerValue(_TorchValue):
         policy = self.model.policy
         with th.inference_mode():
             actions = policy.actor(obs, deterministic=True) if self._is_sac else policy.actor(obs)
-            q_values = policy.critic.q1_forward(obs, actions)
-        return q_values.reshape(-1).cpu().numpy().astype(float)
+            q_values = th.cat(policy.critic(obs, actions), dim=1).amin(dim=1)
+        return q_values.cpu().numpy().astype(float)
+
+
+def _detect_reward(model: BaseAlgorithm) -> str:
+    """``"sparse"`` if the model's env rewards reaching a goal with 0 and missing it far
+    with -1, ``"dense"`` for any other reward, ``"unknown"`` without an env."""
+    env = model.get_env()
+    if env is None:
+        return "unknown"
+    space = model.observation_space["desired_goal"]
+    low = np.where(np.isfinite(space.low), space.low, -1.0)
+    high = np.where(np.isfinite(space.high), space.high, 1.0)
+    goals = np.stack([low, high]).astype(space.dtype)
+    rewards = np.asarray(
+        env.env_method("compute_reward", goals, goals[::-1].copy(), [{}, {}], indices=[0])[0]
+    )
+    at_goal = np.asarray(
+        env.env_method("compute_reward", goals, goals.copy(), [{}, {}], indices=[0])[0]
+    )
+    return "sparse" if np.allclose(rewards, -1.0) and np.allclose(at_goal, 0.0) else "dense"
 
 
 class TDMValue(_TorchValue):
@@ -166,14 +310,64 @@ class TDMValue(_TorchValue):
     :param model: the trained TDM
     :param reduction: how vectorized values become scalars: ``"sum"`` (minus the L1
         distance the policy expects to remain) or ``"norm"`` (minus its Euclidean norm)
+    :param tolerance: the value a shorter horizon may lose in ``steps`` (as
+        ``PlanningWrapper``'s ``horizon_tolerance``; in the value's units, so it scales
+        with ``reward_scale``)
+    :param reach: the value left at the largest horizon that still counts as reaching
+        the goal in ``steps`` (minus the summed distance expected to remain, times
+        ``reward_scale``; :func:`tdm_steps`)
+    :param n_horizons: horizons evaluated per pair in ``steps`` (evenly spaced up to
+        ``max_tau + 1``; the value in between is interpolated): more is finer and costs
+        one value row per pair each
     """
 
-    def __init__(self, model: TDM, reduction: str = "sum") -> None:
+    def __init__(
+        self,
+        model: TDM,
+        reduction: str = "sum",
+        tolerance: float = 0.2,
+        reach: float = 1.0,
+        n_horizons: int = 3,
+    ) -> None:
         super().__init__(model)
         if reduction not in ("sum", "norm"):
             raise ValueError(f"reduction must be 'sum' or 'norm', got {reduction!r}")
+        if not tolerance >= 0:
+            raise ValueError(f"tolerance must be >= 0, got {tolerance}")
+        if not reach > 0:
+            raise ValueError(f"reach must be > 0, got {reach}")
+        if int(n_horizons) != n_horizons or n_horizons < 2:
+            raise ValueError(f"n_horizons must be an integer >= 2, got {n_horizons}")
         self.reduction = reduction
+        self.tolerance = float(tolerance)
+        self.reach = float(reach)
         self.max_horizon = model.max_tau + 1
+        grid = np.linspace(0, self.max_horizon, int(n_horizons) + 1)[1:]
+        self.horizons = np.unique(np.maximum(np.round(grid), 1)).astype(np.int64)
+        self._scale = float(model.replay_buffer_kwargs.get("reward_scale", 1.0))
+        if not model.vectorized:
+            self.steps_unavailable = (
+                "TDM.steps needs a vectorized critic (its value at horizon 0 is the distance); "
+                "give value_fn with a steps_fn"
+            )
+
+    def steps(
+        self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
+    ) -> np.ndarray:
+        if self.steps_unavailable:
+            return super().steps(observation, achieved_goal, desired_goal)
+        n, g = len(observation), len(self.horizons)
+        values = self.values(
+            np.repeat(observation, g, axis=0),
+            np.repeat(achieved_goal, g, axis=0),
+            np.repeat(desired_goal, g, axis=0),
+            np.tile(self.horizons, n),
+        ).reshape(n, g)
+        offset = np.asarray(achieved_goal, float) - np.asarray(desired_goal, float)
+        distance = (
+            np.abs(offset).sum(-1) if self.reduction == "sum" else np.linalg.norm(offset, axis=-1)
+        )
+        return tdm_steps(self.horizons, values, -self._scale * distance, self.tolerance, self.reach)
 
     def values(
         self,
@@ -199,17 +393,18 @@ class TDMValue(_TorchValue):
         return policy_obs
 
 
-def make_value_adapter(model: Any) -> ValueAdapter:
+def make_value_adapter(model: Any, **kwargs: Any) -> ValueAdapter:
     """The value adapter for ``model``: TDM, or TD3 / DDPG / SAC trained with HER.
 
+    :param kwargs: passed to the adapter (``TDMValue`` or ``HerValue``)
     :raises TypeError: for any other model, or one without a goal-conditioned Dict
         observation space
     """
     if isinstance(model, TDM):
-        return TDMValue(model)
+        return TDMValue(model, **kwargs)
     if isinstance(model, (TD3, SAC)):  # DDPG is a TD3 subclass
         check_goal_conditioned(model.observation_space)
-        return HerValue(model)
+        return HerValue(model, **kwargs)
     raise TypeError(
         "PlanningWrapper needs V(s, g, T) from the model: pass an sb3_ptp.TDM, or a TD3, "
         "DDPG or SAC trained on a goal-conditioned Dict observation space (HER), or give "

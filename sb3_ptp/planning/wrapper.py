@@ -1,18 +1,30 @@
 """``PlanningWrapper``: sub-goal planning (paper Section 3, Eq. 3) around a goal-conditioned
 SB3 model, behaving like an SB3 model (``predict``) so ``evaluate_policy`` works unchanged.
 
-An episode is split into ``n_segments`` (K) segments of ``segment_steps`` (T) steps. At
-the start, CEM chooses K - 1 sub-goals maximizing Eq. 3; the low-level policy pursues
-the first sub-goal for T steps (a TDM is told the steps left), then the plan is redone
-from the state reached, with one sub-goal fewer, warm-started from the remaining ones.
-After the last sub-goal the policy pursues the episode's goal. With
-``adaptive_horizon`` the policy is told the steps the value function expects it to
-need instead, and a segment ends as soon as its sub-goal is reached.
+Two objectives:
+
+- ``"steps"`` (default): every model's value is read as the steps its policy needs
+  (``ValueAdapter.steps``). A plan has from 0 up to ``max_subgoals`` sub-goals and is
+  scored by its total steps (:func:`plan_steps`); every candidate also scores the plans
+  made of its first ``k`` sub-goals, the direct plan (``k = 0``) among them, so the
+  wrapper never prefers a plan it expects to be slower than going straight. The policy
+  pursues each sub-goal until the value says it is there (a TDM is told the steps it
+  needs), and the plan is redone from there, or when a segment overruns its budget. The
+  sub-goals come from CEM (``planner="cem"``) or from a shortest path through a graph of
+  seen states (``planner="graph"``, :mod:`sb3_ptp.planning.graph`).
+- ``"value"``: the paper's fixed schedule. An episode is split into ``n_segments`` (K)
+  segments of ``segment_steps`` (T) steps; CEM chooses K - 1 sub-goals maximizing Eq. 3;
+  the policy pursues the first sub-goal for T steps (a TDM is told the steps left), then
+  the plan is redone with one sub-goal fewer, warm-started from the remaining ones. With
+  ``adaptive_horizon`` the policy is told the steps it needs instead, and a segment ends
+  as soon as its sub-goal is reached.
 """
 
 from __future__ import annotations
 
+import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,8 +33,11 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_ptp.planning.cem import CEM
+from sb3_ptp.planning.graph import GraphSearch, replay_buffer_states
+from sb3_ptp.planning.support import SeenStates
 from sb3_ptp.planning.values import (
     GOAL_KEYS,
+    TDM,
     FunctionValue,
     ValueAdapter,
     ValueFunction,
@@ -32,6 +47,18 @@ from sb3_ptp.planning.values import (
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
 AGGREGATES = ("sum", "min")
+OBJECTIVES = ("steps", "value")
+PLANNERS = ("cem", "graph")
+#: CEM settings per objective: the paper's 1000 x 15 for Eq. 3; the step objective scores
+#: every prefix of a candidate (2 x max_subgoals value rows each), with fewer candidates
+DEFAULT_CEM = {"value": (1000, 15), "steps": (200, 8)}
+#: steps standing for "never": finite, so that plans that never reach still rank
+UNREACHABLE_STEPS = 1e6
+#: how much more a step beyond ``max_segment_steps`` costs than one within it: the value
+#: cannot vouch for those, so chains of segments it can judge win
+UNVOUCHED_FACTOR = 10.0
+#: ``max_segment_steps`` of values without a horizon (HER): the paper's T
+SEGMENT_STEPS_WITHOUT_HORIZON = 25
 
 
 def steps_needed(values: np.ndarray, tolerance: float) -> int:
@@ -85,6 +112,24 @@ def planning_objective(
     return score
 
 
+def plan_steps(chain_steps: np.ndarray, to_goal_steps: np.ndarray) -> np.ndarray:
+    """Total steps of the plans made of each candidate's first ``k`` sub-goals.
+
+    The step-count objective (Eq. 3 with every value read as steps): the plan with
+    sub-goals ``s_1 .. s_k`` takes ``steps(s, s_1) + ... + steps(s_(k-1), s_k) +
+    steps(s_k, g)``.
+
+    :param chain_steps: ``(c, n)`` steps of ``s -> s_1``, ``s_1 -> s_2``, ..., ``s_(n-1) -> s_n``
+    :param to_goal_steps: ``(c, n + 1)`` steps of ``s -> g`` (the direct plan),
+        ``s_1 -> g``, ..., ``s_n -> g``
+    :return: ``(c, n + 1)`` total steps of the plans with ``k = 0 .. n`` sub-goals
+    """
+    reach_subgoal = np.concatenate(
+        [np.zeros((len(chain_steps), 1)), np.cumsum(chain_steps, axis=1)], axis=1
+    )
+    return reach_subgoal + to_goal_steps
+
+
 @dataclass
 class Plan:
     """One (re)planning: what CEM chose and what the value function thought of it.
@@ -94,8 +139,12 @@ class Plan:
     :param goal: the episode's goal
     :param subgoals: ``(n, goal_dim)`` remaining sub-goals, in order
     :param segment_values: ``(n + 1,)`` value of each segment, ``V(start, s_1, T)`` first
-    :param objective: the planning objective of the plan
+    :param objective: the planning objective of the plan (``"steps"``: minus its steps)
     :param seconds: wall-clock time spent planning
+    :param value_seconds: of which in the value function (the compute floor)
+    :param segment_steps: ``(n + 1,)`` steps expected for each segment (``"steps"``)
+    :param direct_steps: steps expected going straight to the goal (``"steps"``)
+    :param reason: why this plan was chosen
     """
 
     step: int
@@ -105,6 +154,42 @@ class Plan:
     segment_values: np.ndarray
     objective: float
     seconds: float
+    value_seconds: float = 0.0
+    segment_steps: np.ndarray | None = None
+    direct_steps: float | None = None
+    reason: str = ""
+
+
+def _has_filled_buffer(model: Any) -> bool:
+    buffer = getattr(model, "replay_buffer", None)
+    return buffer is not None and (buffer.full or buffer.pos > 0)
+
+
+def _time_limit(model: Any) -> int | None:
+    """The time limit of the model's env, if it has an env with one."""
+    env = model.get_env() if hasattr(model, "get_env") else None
+    if env is None:
+        return None
+    spec = env.get_attr("spec", indices=[0])[0]
+    return None if spec is None else spec.max_episode_steps
+
+
+@dataclass
+class PlanStats:
+    """Running totals over every plan a wrapper made (for latency and diagnostics)."""
+
+    plans: int = 0
+    seconds: float = 0.0
+    value_seconds: float = 0.0
+    subgoals: int = 0
+    direct: int = 0
+
+    def record(self, plan: Plan) -> None:
+        self.plans += 1
+        self.seconds += plan.seconds
+        self.value_seconds += plan.value_seconds
+        self.subgoals += len(plan.subgoals)
+        self.direct += int(len(plan.subgoals) == 0)
 
 
 @dataclass
@@ -119,22 +204,35 @@ class _EnvPlanState:
 
 
 class PlanningWrapper:
-    """Plan sub-goals with CEM for a goal-conditioned SB3 model (Planning TDM, Eq. 3).
+    """Plan sub-goals for a goal-conditioned SB3 model (Planning TDM, Eq. 3).
 
     :param model: the trained goal-conditioned model (``sb3_ptp.TDM``, or TD3, DDPG or
         SAC trained with HER); only its ``predict`` and ``observation_space`` are used
         when ``value_fn`` is given
-    :param n_segments: K, the number of segments; K - 1 sub-goals are planned
-    :param segment_steps: T, the steps of each segment
+    :param objective: ``"steps"`` (default: plans of 0 .. ``max_subgoals`` sub-goals
+        scored by their total steps, :func:`plan_steps`) or ``"value"`` (the paper's K
+        segments of T steps scored by Eq. 3, :func:`planning_objective`)
+    :param planner: where ``"steps"`` plans come from: ``"cem"`` or ``"graph"`` (shortest
+        path over seen states, :class:`~sb3_ptp.planning.graph.GraphSearch`)
+    :param max_subgoals: most sub-goals of a ``"steps"`` CEM plan; default: enough
+        segments of the value's longest horizon to cover the episode,
+        ``ceil(episode_steps / max_horizon) - 1`` (TDM: ``max_horizon = max_tau + 1``),
+        or 3 for values without a horizon
+    :param episode_steps: the episode length the defaults are derived from (default: the
+        time limit of the model's env, else 100)
+    :param n_segments: K of ``"value"``; default ``max_subgoals + 1``
+    :param segment_steps: T of ``"value"``; default the value's longest horizon, or 25
     :param value_fn: value ``V(s, g, T)``: a ``ValueAdapter``, or a function
         ``fn(observation, achieved_goal, desired_goal, horizon) -> (n,)`` on numpy
-        batches; default: derived from ``model`` (``make_value_adapter``)
-    :param aggregate: ``"sum"`` (Eq. 3) or ``"min"`` (worst segment)
-    :param prior_weight: weight of the Gaussian prior term on the sub-goals (0: off)
+        batches (``"value"`` only: a function has no steps; wrap it in ``FunctionValue``
+        with a ``steps_fn``); default: derived from ``model`` (``make_value_adapter``,
+        with ``horizon_tolerance`` and ``reach_tolerance`` for a TDM)
+    :param aggregate: ``"value"``: ``"sum"`` (Eq. 3) or ``"min"`` (worst segment)
+    :param prior_weight: ``"value"``: weight of the Gaussian prior term on the sub-goals
     :param prior_mean: mean of the prior term
     :param prior_std: standard deviation of the prior term
-    :param population_size: CEM candidates per iteration
-    :param n_iterations: CEM iterations per planning
+    :param population_size: CEM candidates per iteration (default: :data:`DEFAULT_CEM`)
+    :param n_iterations: CEM iterations per planning (default: :data:`DEFAULT_CEM`)
     :param elite_fraction: CEM elite fraction
     :param smoothing: CEM smoothing of the distribution updates
     :param init_std: spread of CEM's Gaussian (warm starts, and the first population
@@ -144,40 +242,66 @@ class PlanningWrapper:
         ``desired_goal`` space bounds, when finite)
     :param goal_high: upper bounds of the sub-goal space
     :param is_valid: validity of sub-goals, ``points (..., goal_dim) -> bool (...)``;
-        candidates with an invalid sub-goal are rejected (the paper's state penalty)
+        candidates with an invalid sub-goal are rejected (the paper's state penalty), and
+        so are graph nodes
     :param project: projection ``points (m, goal_dim) -> (m, goal_dim)``, applied to
         every candidate sub-goal before it is scored (paper Section 4; the chosen
-        sub-goals are thereby projected too)
+        sub-goals are thereby projected too) and to every graph node
     :param subgoal_to_observation: the policy observation of a state whose achieved goal
         is a sub-goal, ``(m, goal_dim) -> (m, *obs_shape)``; default identity, which
         needs observation and goal of the same shape
-    :param advance_distance: if given, a segment also ends (and the plan is redone) as
-        soon as the achieved goal is within this distance of the current sub-goal; None
-        (default) keeps every segment T steps long, as the paper and reference code did
-    :param adaptive_horizon: tell the policy, at every step, the steps it needs to reach
-        its target by the value function (:func:`steps_needed`) instead of the steps left
-        in the segment, and end a segment (redoing the plan) when that is a single step.
-        Needs a value that depends on the horizon (TDM, or a ``value_fn`` that uses its
-        ``horizon`` argument). Off by default (the paper's fixed segments); shortens
-        episodes (``docs/planning.md``)
-    :param horizon_tolerance: the value a shorter horizon may lose in :func:`steps_needed`,
-        in the value's units (for a vectorized TDM: summed distances; 0.2 suits the
-        pointmass, 0.25 units per step; scale it with the task's distances)
+    :param reach_steps: ``"steps"``: a sub-goal counts as reached (and the plan is
+        redone from there) once the value expects at most this many steps to it
+    :param budget_factor: ``"steps"``: a segment may take this many times the steps
+        planned for it (plus one) before the plan is redone
+    :param seen_states: states the agent has seen, a dict with ``"observation"`` and
+        ``"achieved_goal"`` arrays: the graph's nodes, and what ``keep_near_seen`` keeps
+        CEM's sub-goals near; default: the model's replay buffer, if it has a filled one
+    :param keep_near_seen: reject CEM sub-goals farther from every seen state than the
+        states are from each other (:class:`~sb3_ptp.planning.support.SeenStates`): a
+        value is only trustworthy where it was trained. Default: on for ``"steps"``, off
+        for ``"value"`` (the paper's setting); without seen states it is off, with a
+        warning
+    :param n_graph_nodes: ``planner="graph"``: nodes drawn from ``seen_states``
+    :param max_segment_steps: ``"steps"``: the longest segment the value is trusted for:
+        the graph's longest edge, and in CEM plans each step beyond it counts
+        :data:`UNVOUCHED_FACTOR` times (learned values are too optimistic far away, and
+        a planner exploits that); default: the value's longest horizon (TDM: ``max_tau +
+        1``), or :data:`SEGMENT_STEPS_WITHOUT_HORIZON`
+    :param advance_distance: ``"value"``: if given, a segment also ends (and the plan is
+        redone) as soon as the achieved goal is within this distance of the current
+        sub-goal; None (default) keeps every segment T steps long, as the paper and
+        reference code did
+    :param adaptive_horizon: ``"value"``: tell the policy, at every step, the steps it
+        needs to reach its target by the value function (:func:`steps_needed`) instead of
+        the steps left in the segment, and end a segment (redoing the plan) when that is a
+        single step. Needs a value that depends on the horizon. Off by default (the
+        paper's fixed segments); ``"steps"`` always does this
+    :param horizon_tolerance: the value a shorter horizon may lose in :func:`steps_needed`
+        and in TDM's step counts, in the value's units (for a vectorized TDM: summed
+        distances; 0.2 suits the pointmass, 0.25 units per step; scale it with the task's
+        distances)
+    :param reach_tolerance: the value left at TDM's longest horizon that still counts as
+        reaching a goal in its step counts (:func:`~sb3_ptp.planning.values.tdm_steps`)
     :param seed: seed of the planner's random generator
     """
 
     def __init__(
         self,
         model: Any,
-        n_segments: int = 4,
-        segment_steps: int = 25,
+        objective: str = "steps",
+        planner: str = "cem",
+        max_subgoals: int | None = None,
+        episode_steps: int | None = None,
+        n_segments: int | None = None,
+        segment_steps: int | None = None,
         value_fn: ValueAdapter | ValueFunction | None = None,
         aggregate: str = "sum",
         prior_weight: float = 0.0,
         prior_mean: float | np.ndarray = 0.0,
         prior_std: float | np.ndarray = 1.0,
-        population_size: int = 1000,
-        n_iterations: int = 15,
+        population_size: int | None = None,
+        n_iterations: int | None = None,
         elite_fraction: float = 0.05,
         smoothing: float = 0.0,
         init_std: float | np.ndarray | None = None,
@@ -186,17 +310,37 @@ class PlanningWrapper:
         is_valid: PointFunction | None = None,
         project: PointFunction | None = None,
         subgoal_to_observation: PointFunction | None = None,
+        reach_steps: float = 2.0,
+        budget_factor: float = 1.5,
+        seen_states: dict[str, np.ndarray] | None = None,
+        keep_near_seen: bool | None = None,
+        n_graph_nodes: int = 300,
+        max_segment_steps: float | None = None,
         advance_distance: float | None = None,
         adaptive_horizon: bool = False,
         horizon_tolerance: float = 0.2,
+        reach_tolerance: float = 1.0,
         seed: int | None = None,
     ) -> None:
-        if int(n_segments) != n_segments or n_segments < 1:
-            raise ValueError(f"n_segments (K) must be an integer >= 1, got {n_segments}")
-        if int(segment_steps) != segment_steps or segment_steps < 1:
-            raise ValueError(f"segment_steps (T) must be an integer >= 1, got {segment_steps}")
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        if planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {PLANNERS}, got {planner!r}")
+        if planner == "graph" and objective != "steps":
+            raise ValueError("planner='graph' plans by steps: use objective='steps'")
         if aggregate not in AGGREGATES:
             raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
+        if objective == "steps" and (prior_weight or advance_distance is not None):
+            raise ValueError(
+                "prior_weight and advance_distance belong to objective='value' (Eq. 3 with "
+                "fixed segments); objective='steps' ends segments at their sub-goals"
+            )
+        if not reach_steps >= 1:
+            raise ValueError(f"reach_steps must be >= 1, got {reach_steps}")
+        if not budget_factor >= 1:
+            raise ValueError(f"budget_factor must be >= 1, got {budget_factor}")
+        if not horizon_tolerance >= 0:
+            raise ValueError(f"horizon_tolerance must be >= 0, got {horizon_tolerance}")
         self.observation_space = check_goal_conditioned(model.observation_space)
         goal_space = self.observation_space["desired_goal"]
         if len(goal_space.shape) != 1:
@@ -206,19 +350,44 @@ class PlanningWrapper:
         elif callable(value_fn):
             self.value = FunctionValue(value_fn, self.observation_space)
         elif value_fn is None:
-            self.value = make_value_adapter(model)
+            adapter_kwargs = (
+                dict(tolerance=horizon_tolerance, reach=reach_tolerance)
+                if isinstance(model, TDM)
+                else {}
+            )
+            self.value = make_value_adapter(model, **adapter_kwargs)
         else:
             raise TypeError(f"value_fn must be a ValueAdapter or a callable, got {value_fn!r}")
+        if objective == "steps" and self.value.steps_unavailable:
+            raise ValueError(
+                "objective='steps' needs the steps the policy takes: "
+                f"{self.value.steps_unavailable}; or plan with objective='value'"
+            )
         if adaptive_horizon and not self.value.has_horizon:
             raise ValueError(
                 f"adaptive_horizon needs a value function with a horizon (TDM); "
                 f"{type(self.value).__name__} has none"
             )
-        if not horizon_tolerance >= 0:
-            raise ValueError(f"horizon_tolerance must be >= 0, got {horizon_tolerance}")
-        if self.value.max_horizon is not None and segment_steps > self.value.max_horizon:
+        horizon = self.value.max_horizon
+        if max_segment_steps is None:
+            max_segment_steps = horizon or SEGMENT_STEPS_WITHOUT_HORIZON
+        if not max_segment_steps > 0:
+            raise ValueError(f"max_segment_steps must be > 0, got {max_segment_steps}")
+        if episode_steps is None:
+            episode_steps = _time_limit(model) or 100
+        if max_subgoals is None:
+            max_subgoals = max(1, math.ceil(episode_steps / max_segment_steps) - 1)
+        if int(max_subgoals) != max_subgoals or max_subgoals < 1:
+            raise ValueError(f"max_subgoals must be an integer >= 1, got {max_subgoals}")
+        n_segments = max_subgoals + 1 if n_segments is None else n_segments
+        segment_steps = (horizon or 25) if segment_steps is None else segment_steps
+        if int(n_segments) != n_segments or n_segments < 1:
+            raise ValueError(f"n_segments (K) must be an integer >= 1, got {n_segments}")
+        if int(segment_steps) != segment_steps or segment_steps < 1:
+            raise ValueError(f"segment_steps (T) must be an integer >= 1, got {segment_steps}")
+        if horizon is not None and segment_steps > horizon:
             raise ValueError(
-                f"segment_steps (T={segment_steps}) exceeds the {self.value.max_horizon} steps "
+                f"segment_steps (T={segment_steps}) exceeds the {horizon} steps "
                 "the value function was trained for (TDM: max_tau + 1)"
             )
         obs_shape = self.observation_space["observation"].shape
@@ -229,6 +398,10 @@ class PlanningWrapper:
             )
         self.model = model
         self.action_space: spaces.Space = model.action_space
+        self.objective = objective
+        self.planner = planner
+        self.max_subgoals = int(max_subgoals)
+        self.episode_steps = int(episode_steps)
         self.n_segments = int(n_segments)
         self.segment_steps = int(segment_steps)
         self.goal_dim = goal_space.shape[0]
@@ -239,6 +412,9 @@ class PlanningWrapper:
         self.is_valid = is_valid
         self.project = project
         self.subgoal_to_observation = subgoal_to_observation
+        self.reach_steps = float(reach_steps)
+        self.max_segment_steps = float(max_segment_steps)
+        self.budget_factor = float(budget_factor)
         self.advance_distance = advance_distance
         self.adaptive_horizon = adaptive_horizon
         self.horizon_tolerance = horizon_tolerance
@@ -248,9 +424,10 @@ class PlanningWrapper:
         self.goal_high = None if goal_high is None else np.broadcast_to(goal_high, (self.goal_dim,))
         if init_std is None and self.goal_low is None:
             init_std = 1.5
+        default_population, default_iterations = DEFAULT_CEM[objective]
         self._cem_kwargs = dict(
-            population_size=population_size,
-            n_iterations=n_iterations,
+            population_size=population_size or default_population,
+            n_iterations=n_iterations or default_iterations,
             elite_fraction=elite_fraction,
             smoothing=smoothing,
         )
@@ -258,8 +435,42 @@ class PlanningWrapper:
         self._rng = np.random.default_rng(seed)
         self._cems: dict[int, CEM] = {}
         self._envs: list[_EnvPlanState] = []
+        self._value_seconds = 0.0
+        if seen_states is None and (planner == "graph" or _has_filled_buffer(model)):
+            seen_states = replay_buffer_states(model)  # raises for the graph when missing
+        if keep_near_seen is None:
+            keep_near_seen = objective == "steps"
+        self.support: SeenStates | None = None
+        if keep_near_seen and planner == "cem":
+            if seen_states is None:
+                warnings.warn(
+                    "keep_near_seen: the model has no filled replay buffer and no seen_states "
+                    "were given, so CEM's sub-goals may lie where the value was never trained",
+                    stacklevel=2,
+                )
+            else:
+                seen = np.asarray(seen_states["achieved_goal"], dtype=float)
+                if project is not None:
+                    seen = self._project(seen)
+                self.support = SeenStates(seen, seed=int(self._rng.integers(2**63)))
+        self.graph: GraphSearch | None = None
+        if planner == "graph":
+            self.graph = GraphSearch(
+                self._steps,
+                seen_states,
+                n_nodes=n_graph_nodes,
+                max_edge_steps=self.max_segment_steps,
+                is_valid=is_valid,
+                project=None if project is None else self._project,
+                subgoal_to_observation=None
+                if subgoal_to_observation is None
+                else self._as_observation,
+                seed=int(self._rng.integers(2**63)),
+            )
         #: the plans of each env's previous episode
         self.last_episode_plans: list[list[Plan]] = []
+        #: totals over every plan made so far
+        self.stats = PlanStats()
 
     # ------------------------------------------------------------------ planning
     def _cem(self, n_subgoals: int) -> CEM:
@@ -277,6 +488,31 @@ class PlanningWrapper:
                 **self._cem_kwargs,
             )
         return self._cems[n_subgoals]
+
+    def _cem_transform(self, n_subgoals: int) -> Callable[[np.ndarray], np.ndarray]:
+        """``project`` on CEM's flat candidates of ``n_subgoals`` sub-goals."""
+        dim = n_subgoals * self.goal_dim
+
+        def transform(candidates: np.ndarray) -> np.ndarray:
+            return self._project(candidates.reshape(-1, self.goal_dim)).reshape(-1, dim)
+
+        return transform
+
+    def _cem_validity(self, n_subgoals: int) -> Callable[[np.ndarray], np.ndarray] | None:
+        """``is_valid`` and the seen-state support on CEM's flat candidates: every
+        sub-goal must pass both (None: nothing to check)."""
+        checks = [check for check in (self.is_valid, self.support) if check is not None]
+        if not checks:
+            return None
+
+        def is_valid(candidates: np.ndarray) -> np.ndarray:
+            points = candidates.reshape(len(candidates), n_subgoals, self.goal_dim)
+            valid = np.ones(len(candidates), dtype=bool)
+            for check in checks:
+                valid &= np.asarray(check(points), dtype=bool).all(axis=1)
+            return valid
+
+        return is_valid
 
     def _project(self, points: np.ndarray) -> np.ndarray:
         """Apply ``project`` to ``(m, goal_dim)`` points, checking what it returns."""
@@ -323,13 +559,145 @@ class PlanningWrapper:
         horizon: int | np.ndarray,
     ) -> np.ndarray:
         """The value function on ``m`` rows, checked to return one value per row."""
+        started = time.perf_counter()
         values = self.value.values(observation, achieved_goal, desired_goal, horizon)
+        self._value_seconds += time.perf_counter() - started
         if np.shape(values) != (len(observation),):
             raise ValueError(
                 f"the value function returned shape {np.shape(values)}, "
                 f"expected ({len(observation)},)"
             )
         return values
+
+    def _steps(
+        self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
+    ) -> np.ndarray:
+        """The policy's steps on ``m`` rows (``ValueAdapter.steps``), checked, timed, and
+        capped at :data:`UNREACHABLE_STEPS` so that plans never reaching still rank."""
+        started = time.perf_counter()
+        steps = np.asarray(self.value.steps(observation, achieved_goal, desired_goal), float)
+        self._value_seconds += time.perf_counter() - started
+        if steps.shape != (len(observation),):
+            raise ValueError(
+                f"the value's steps have shape {steps.shape}, expected ({len(observation)},)"
+            )
+        if np.isnan(steps).any():
+            raise FloatingPointError(
+                f"the value's steps are NaN for {int(np.isnan(steps).sum())} of {len(steps)} "
+                "pairs: is the value function broken?"
+            )
+        return np.minimum(steps, UNREACHABLE_STEPS)
+
+    def prefix_steps(self, observation: dict[str, np.ndarray], subgoals: np.ndarray) -> np.ndarray:
+        """Total steps of the plans made of each candidate's first ``k = 0 .. n`` sub-goals
+        (:func:`plan_steps`), for ``c`` candidates ``(c, n, goal_dim)`` from one env's
+        ``observation``, in one batched call; shape ``(c, n + 1)``."""
+        c, n = subgoals.shape[:2]
+        obs = observation["observation"]
+        flat = subgoals.reshape(c * n, self.goal_dim)
+        sub_obs = self._as_observation(flat).reshape(c, n, *obs.shape)
+        from_obs = np.concatenate([np.broadcast_to(obs, (c, 1, *obs.shape)), sub_obs[:, :-1]], 1)
+        start_goal = np.broadcast_to(observation["achieved_goal"], (c, 1, self.goal_dim))
+        from_goal = np.concatenate([start_goal, subgoals[:, :-1]], axis=1)
+        goal = np.broadcast_to(observation["desired_goal"], (c * n + 1, self.goal_dim))
+        steps = self._steps(
+            np.concatenate(
+                [from_obs.reshape(c * n, *obs.shape), sub_obs.reshape(-1, *obs.shape), obs[None]]
+            ),
+            np.concatenate([from_goal.reshape(c * n, self.goal_dim), flat, start_goal[0]]),
+            np.concatenate([flat, goal]),
+        )
+        cost = self._cost(steps)
+        chain = cost[: c * n].reshape(c, n)
+        to_goal = np.concatenate(
+            [np.full((c, 1), cost[-1]), cost[c * n : 2 * c * n].reshape(c, n)], axis=1
+        )
+        return plan_steps(chain, to_goal)
+
+    def _cost(self, steps: np.ndarray) -> np.ndarray:
+        """Steps as plans are ranked by: those beyond ``max_segment_steps`` count
+        :data:`UNVOUCHED_FACTOR` times."""
+        longest = self.max_segment_steps
+        return np.where(steps > longest, longest + UNVOUCHED_FACTOR * (steps - longest), steps)
+
+    def _cem_subgoals(
+        self, observation: dict[str, np.ndarray], warm_start: np.ndarray | None
+    ) -> np.ndarray:
+        """The best ``max_subgoals`` sub-goals by CEM on the step objective (each
+        candidate scored by its best prefix plan)."""
+        n = self.max_subgoals
+        shape, dim = (n, self.goal_dim), n * self.goal_dim
+        if warm_start is not None:
+            padding = np.broadcast_to(observation["desired_goal"], shape)
+            warm_start = np.concatenate([warm_start, padding])[:n].reshape(dim)
+        result = self._cem(n).optimize(
+            lambda x: -self.prefix_steps(observation, x.reshape(len(x), *shape)).min(axis=1),
+            init_mean=warm_start,
+            transform=None if self.project is None else self._cem_transform(n),
+            is_valid=self._cem_validity(n),
+        )
+        return result.solution.reshape(shape)
+
+    def plan_by_steps(
+        self,
+        observation: dict[str, np.ndarray],
+        warm_start: np.ndarray | None = None,
+        step: int = 0,
+    ) -> Plan:
+        """The fastest plan by the policy's own step counts from one env's ``observation``
+        (unbatched): CEM's best prefix of ``max_subgoals`` sub-goals, or the graph's
+        shortest path; the direct plan whenever nothing is expected to be faster.
+
+        :param warm_start: ``(m, goal_dim)`` sub-goals of the previous plan (CEM only)
+        """
+        started = time.perf_counter()
+        self._value_seconds = 0.0
+        single = {key: observation[key][None] for key in GOAL_KEYS}
+        direct_steps = self._steps(
+            single["observation"], single["achieved_goal"], single["desired_goal"]
+        )
+        direct = float(self._cost(direct_steps)[0])
+        if self.graph is not None:
+            subgoals, _, reason = self.graph.search(observation, direct)
+        else:
+            best = self._cem_subgoals(observation, warm_start)
+            totals = self.prefix_steps(observation, best[None])[0]
+            k = int(np.argmin(totals))  # the fewest sub-goals among equally fast plans
+            subgoals = best[:k]
+            reason = (
+                f"{k} sub-goals: {totals[k]:.1f} steps against {direct:.1f} going straight"
+                if k
+                else f"direct: {direct:.1f} steps, no plan with sub-goals expected faster"
+            )
+        segment_steps = self.chain_steps(observation, subgoals)
+        plan = Plan(
+            step=step,
+            start=np.array(observation["achieved_goal"], dtype=float),
+            goal=np.array(observation["desired_goal"], dtype=float),
+            subgoals=np.asarray(subgoals, dtype=float),
+            segment_values=-segment_steps,
+            objective=-float(segment_steps.sum()),
+            seconds=time.perf_counter() - started,
+            value_seconds=self._value_seconds,
+            segment_steps=segment_steps,
+            direct_steps=float(direct_steps[0]),
+            reason=reason,
+        )
+        if not np.isfinite(plan.subgoals).all():
+            raise FloatingPointError(f"the plan contains NaN or inf: {plan.subgoals.tolist()}")
+        return plan
+
+    def chain_steps(self, observation: dict[str, np.ndarray], subgoals: np.ndarray) -> np.ndarray:
+        """Steps expected for each segment of the chain start -> ``s_1`` -> ... -> ``s_n``
+        -> goal from one env's ``observation``, shape ``(n + 1,)``."""
+        n = len(subgoals)
+        obs = observation["observation"]
+        sub_obs = self._as_observation(subgoals).reshape(n, *obs.shape)
+        return self._steps(
+            np.concatenate([obs[None], sub_obs]),
+            np.concatenate([observation["achieved_goal"][None], subgoals]),
+            np.concatenate([subgoals, observation["desired_goal"][None]]),
+        )
 
     def _score(self, observation: dict[str, np.ndarray], subgoals: np.ndarray) -> np.ndarray:
         return planning_objective(
@@ -355,24 +723,17 @@ class PlanningWrapper:
         :raises FloatingPointError: if the plan or its values contain NaN
         """
         started = time.perf_counter()
+        self._value_seconds = 0.0
         shape = (n_subgoals, self.goal_dim)
         if n_subgoals == 0:
             subgoals = np.zeros(shape)
         else:
             dim = n_subgoals * self.goal_dim
-
-            def transform(candidates: np.ndarray) -> np.ndarray:
-                return self._project(candidates.reshape(-1, self.goal_dim)).reshape(-1, dim)
-
-            def is_valid(candidates: np.ndarray) -> np.ndarray:
-                points = candidates.reshape(len(candidates), n_subgoals, self.goal_dim)
-                return np.asarray(self.is_valid(points), dtype=bool).all(axis=1)
-
             result = self._cem(n_subgoals).optimize(
                 lambda x: self._score(observation, x.reshape(len(x), *shape)),
                 init_mean=None if warm_start is None else np.asarray(warm_start).reshape(dim),
-                transform=None if self.project is None else transform,
-                is_valid=None if self.is_valid is None else is_valid,
+                transform=None if self.project is None else self._cem_transform(n_subgoals),
+                is_valid=self._cem_validity(n_subgoals),
             )
             subgoals = result.solution.reshape(shape)
         values = self.segment_values(observation, subgoals[None])
@@ -392,6 +753,8 @@ class PlanningWrapper:
             segment_values=values[0],
             objective=float(objective[0]),
             seconds=time.perf_counter() - started,
+            value_seconds=self._value_seconds,
+            reason=f"Eq. 3 ({self.aggregate}) over {n_subgoals} sub-goals",
         )
         if not (np.isfinite(plan.subgoals).all() and np.isfinite(plan.segment_values).all()):
             raise FloatingPointError(
@@ -433,6 +796,7 @@ class PlanningWrapper:
         warm = None if env.subgoals is None or n == 0 else env.subgoals[-n:]
         plan = self.plan(observation, n, warm_start=warm, step=env.episode_step)
         env.plans.append(plan)
+        self.stats.record(plan)
         env.subgoals = plan.subgoals
         env.steps_left = self.segment_steps
 
@@ -470,6 +834,47 @@ class PlanningWrapper:
                 return target, needed
             self._replan(env, observation, len(env.subgoals) - 1)
 
+    def _replan_by_steps(self, env: _EnvPlanState, observation: dict[str, np.ndarray]) -> None:
+        warm = None if env.subgoals is None or not len(env.subgoals) else env.subgoals[1:]
+        plan = self.plan_by_steps(observation, warm_start=warm, step=env.episode_step)
+        env.plans.append(plan)
+        self.stats.record(plan)
+        env.subgoals = plan.subgoals
+        env.steps_left = self._budget(plan.segment_steps[0])
+
+    def _budget(self, steps: float) -> int:
+        """Steps a segment expected to take ``steps`` may run before the plan is redone."""
+        return math.ceil(self.budget_factor * min(steps, self.max_segment_steps)) + 1
+
+    def _target_steps(
+        self, env: _EnvPlanState, observation: dict[str, np.ndarray]
+    ) -> tuple[np.ndarray, float]:
+        target = env.subgoals[0] if len(env.subgoals) else env.goal
+        steps = self._steps(
+            observation["observation"][None], observation["achieved_goal"][None], target[None]
+        )
+        return target, float(steps[0])
+
+    def _pursuit_by_steps(
+        self, env: _EnvPlanState, observation: dict[str, np.ndarray], planned: bool
+    ) -> tuple[np.ndarray, int]:
+        """The target of ``env``'s policy and the steps it is told (``"steps"``): a reached
+        sub-goal, or a segment over its budget, redoes the plan (unless just made); sub-goals
+        the state has already reached are skipped."""
+        target, steps = self._target_steps(env, observation)
+        reached = steps <= self.reach_steps
+        if not planned and (
+            (len(env.subgoals) and reached) or (env.steps_left <= 0 and not reached)
+        ):
+            self._replan_by_steps(env, observation)
+            target, steps = self._target_steps(env, observation)
+        while len(env.subgoals) and steps <= self.reach_steps:
+            env.subgoals = env.subgoals[1:]
+            target, steps = self._target_steps(env, observation)
+            env.steps_left = self._budget(steps)
+        told = math.ceil(min(steps, self.value.max_horizon or self.episode_steps))
+        return target, max(told, 1)
+
     def predict(
         self,
         observation: dict[str, np.ndarray],
@@ -493,10 +898,19 @@ class PlanningWrapper:
         for i, env in enumerate(self._envs):
             env_obs = {key: value[i] for key, value in obs.items()}
             new_goal = env.goal is None or not np.array_equal(env.goal, env_obs["desired_goal"])
-            if starts[i] or new_goal:
+            new_episode = bool(starts[i] or new_goal)
+            if new_episode:
                 if env.plans:
                     self.last_episode_plans[i] = env.plans
                 env = self._envs[i] = _EnvPlanState(goal=env_obs["desired_goal"].copy())
+            if self.objective == "steps":
+                if new_episode:
+                    self._replan_by_steps(env, env_obs)
+                targets[i], steps_left[i] = self._pursuit_by_steps(env, env_obs, new_episode)
+                env.steps_left -= 1
+                env.episode_step += 1
+                continue
+            if new_episode:
                 self._replan(env, env_obs, self.n_segments - 1)
             elif env.steps_left == 0 or self._reached(env, env_obs["achieved_goal"]):
                 if len(env.subgoals):

@@ -1,0 +1,168 @@
+"""Planning around any goal-conditioned policy: each saved model alone, with the CEM
+planner and with the graph planner, on the pointmass test task and on the random
+long-horizon family (``ptp/PointmassUWall-Long-v0``, shortest path >= 8), all with the
+wrapper's defaults.
+
+Reads the JSON of ``pointmass_learning.py`` runs made with ``--save-dir`` (TDM, TD3+HER,
+SAC+HER), loads the model of each chosen checkpoint and runs every evaluation on the same
+model. The seen states (the graph's nodes, and what CEM keeps its sub-goals near) are
+states drawn from the training task's start distribution (uniform over valid positions,
+as the replay buffer's states are), since the checkpoints were saved without their
+buffers. Steps to success are compared with the
+shortest-path oracle's on the same start and goal; each planner's replanning latency is
+given next to its compute floor (the time inside the value function). The JSON is
+rewritten after every evaluation.
+
+    .venv/bin/python benchmarks/planner_comparison.py \\
+        benchmarks/results/pointmass13_tdm_short.json --learner tdm_short --steps 40000 \\
+        --out benchmarks/results/planner_comparison_tdm_40k.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from pointmass_learning import LEARNERS, SHORT_TAU, steps_ratio
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import make_vec_env
+
+import gym_ptp  # noqa: F401  (registers the ids)
+from gym_ptp import geometry
+from gym_ptp.envs.pointmass import PointmassUWallEnv
+from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+
+TASKS = {"test": "ptp/PointmassUWall-Test-v0", "long": "ptp/PointmassUWall-Long-v0"}
+EVALUATIONS = ("alone", "cem", "cem_valid", "graph")
+SEEN_STATES = 2000
+
+
+def seen_states(seed: int, n: int = SEEN_STATES) -> dict[str, np.ndarray]:
+    """States drawn from the training task's start distribution."""
+    env = PointmassUWallEnv()
+    env.reset(seed=seed)
+    positions = env.sample_starts(n).astype(np.float32)
+    return {"observation": positions, "achieved_goal": positions}
+
+
+def make_policy(name: str, model: BaseAlgorithm, seed: int) -> tuple[Any, dict[str, Any]]:
+    """The policy of evaluation ``name`` and the keyword arguments of its evaluation."""
+    if name == "alone":
+        is_tdm = isinstance(model, TDM)
+        return model, dict(tau_mode="fixed", tau=SHORT_TAU) if is_tdm else {}
+    seen = seen_states(seed)
+    if name == "cem":
+        return PlanningWrapper(model, seen_states=seen, seed=seed), {}
+    if name == "cem_valid":
+        planner = PlanningWrapper(
+            model, seen_states=seen, is_valid=geometry.is_valid_state, seed=seed
+        )
+        return planner, {}
+    if name == "graph":
+        started = time.perf_counter()
+        planner = PlanningWrapper(model, planner="graph", seen_states=seen, seed=seed)
+        planner.graph_build_seconds = time.perf_counter() - started
+        return planner, {}
+    raise ValueError(f"unknown evaluation {name!r}; choose from {EVALUATIONS}")
+
+
+def evaluate(
+    name: str, model: BaseAlgorithm, task: str, episodes: int, seed: int, env_kwargs: dict
+) -> dict:
+    """Scores of one evaluation of one model on one task (per-episode lists left out)."""
+    env_seed = {"test": 10_000, "long": 20_000}[task] + seed
+    env = make_vec_env(TASKS[task], n_envs=1, seed=env_seed, env_kwargs=env_kwargs)
+    policy, kwargs = make_policy(name, model, seed)
+    started = time.perf_counter()
+    scores = evaluate_goal_policy(policy, env, episodes, seed=env_seed, **kwargs)
+    result: dict[str, Any] = {
+        "eval_wall_s": round(time.perf_counter() - started, 1),
+        "steps_to_success_over_oracle": steps_ratio(scores),
+        **{key: value for key, value in scores.items() if not isinstance(value, list)},
+    }
+    if isinstance(policy, PlanningWrapper):
+        stats = policy.stats
+        result["plans"] = stats.plans
+        result["plan_ms"] = 1000 * stats.seconds / stats.plans
+        result["plan_value_ms"] = 1000 * stats.value_seconds / stats.plans
+        result["mean_subgoals"] = stats.subgoals / stats.plans
+        result["direct_plan_fraction"] = stats.direct / stats.plans
+        if policy.graph is not None:
+            result["graph_nodes"] = policy.graph.n_nodes
+            result["graph_bytes"] = policy.graph.nbytes
+            result["graph_build_s"] = round(policy.graph_build_seconds, 2)
+    env.close()
+    return result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", help="pointmass_learning.py JSON files")
+    parser.add_argument("--learner", required=True, choices=list(LEARNERS))
+    parser.add_argument("--steps", type=int, nargs="+", required=True)
+    parser.add_argument("--seeds", type=int, nargs="*", help="default: every seed found")
+    parser.add_argument("--evaluations", nargs="+", default=list(EVALUATIONS))
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args()
+    unknown = set(args.evaluations) - set(EVALUATIONS)
+    if unknown:
+        parser.error(f"unknown evaluations {sorted(unknown)}; choose from {EVALUATIONS}")
+    th.set_num_threads(args.threads)
+    files = [json.loads(Path(path).read_text()) for path in args.runs]
+    records = [
+        run
+        for data in files
+        for run in data["runs"]
+        if run and run["learner"] == args.learner and (not args.seeds or run["seed"] in args.seeds)
+    ]
+    if not records:
+        parser.error(f"no run of {args.learner!r} in {args.runs}")
+    env_kwargs = {json.dumps(data["settings"]["env_kwargs"], sort_keys=True) for data in files}
+    if len(env_kwargs) != 1:
+        parser.error(f"the runs were trained with different env settings: {env_kwargs}")
+    args.env_kwargs = files[0]["settings"]["env_kwargs"]
+    results: dict[str, Any] = {"settings": vars(args), "runs": []}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for record in records:
+        seed = record["seed"]
+        env = make_vec_env("ptp/PointmassUWall-v0", n_envs=1, seed=seed, env_kwargs=args.env_kwargs)
+        model = LEARNERS[args.learner].build(env, seed)
+        results["runs"].append({"learner": args.learner, "seed": seed, "checkpoints": []})
+        for point in record["checkpoints"]:
+            if point["env_steps"] not in args.steps:
+                continue
+            model.set_parameters(point["model"], exact_match=True)
+            new: dict[str, Any] = {"env_steps": point["env_steps"], "model": point["model"]}
+            results["runs"][-1]["checkpoints"].append(new)
+            for task in args.tasks:
+                for name in args.evaluations:
+                    new[f"{task}/{name}"] = evaluate(
+                        name, model, task, args.episodes, seed, args.env_kwargs
+                    )
+                    print(
+                        json.dumps(
+                            {
+                                "seed": seed,
+                                "steps": point["env_steps"],
+                                "task": task,
+                                "evaluation": name,
+                                **new[f"{task}/{name}"],
+                            }
+                        ),
+                        flush=True,
+                    )
+                    out.write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()

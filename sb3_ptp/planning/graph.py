@@ -1,0 +1,202 @@
+"""Graph search over seen states (Search on the Replay Buffer, Eysenbach et al. 2019).
+
+Nodes are states the agent has seen (its replay buffer, or any given set); an edge
+``i -> j`` weighs the steps the policy needs from ``i`` to ``j`` by its own value
+(``ValueAdapter.steps``), and edges longer than ``max_edge_steps`` are cut, since values
+are least trustworthy far away. All pairwise steps are computed once, in batched value
+passes, and all-pairs shortest paths once (Floyd-Warshall); each query then costs two
+passes (start to every node, every node to the goal).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+StepsFunction = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+PointFunction = Callable[[np.ndarray], np.ndarray]
+#: value rows per batched call while the pairwise steps are computed
+CHUNK_ROWS = 32_768
+
+
+def replay_buffer_states(model: Any) -> dict[str, np.ndarray]:
+    """The observations and achieved goals stored in ``model.replay_buffer``.
+
+    :raises ValueError: if the model has no replay buffer or it is empty
+    """
+    buffer = getattr(model, "replay_buffer", None)
+    if buffer is None or not isinstance(getattr(buffer, "observations", None), dict):
+        raise ValueError(
+            "planner='graph' takes its nodes from the model's replay buffer, and this model "
+            "has none (after load, call load_replay_buffer), or give graph_states="
+        )
+    stored = buffer.buffer_size if buffer.full else buffer.pos
+    if stored == 0:
+        raise ValueError("the model's replay buffer is empty: no states to build a graph on")
+    return {
+        key: buffer.observations[key][:stored].reshape(-1, *buffer.observations[key].shape[2:])
+        for key in ("observation", "achieved_goal")
+    }
+
+
+def all_pairs_shortest_paths(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Floyd-Warshall on an ``(n, n)`` matrix of edge steps (``inf``: no edge).
+
+    :return: the shortest path steps ``(n, n)`` and the next node on each path ``(n, n)``
+        (-1 where there is none)
+    """
+    n = len(steps)
+    distance = np.array(steps, dtype=float)
+    np.fill_diagonal(distance, 0.0)
+    after = np.where(np.isfinite(distance), np.arange(n)[None, :], -1)
+    for k in range(n):
+        through = distance[:, k, None] + distance[None, k, :]
+        shorter = through < distance
+        distance = np.where(shorter, through, distance)
+        after = np.where(shorter, after[:, k, None], after)
+    return distance, after
+
+
+class GraphSearch:
+    """Shortest paths through a graph of seen states, by the policy's own step counts.
+
+    :param steps: the policy's steps, ``steps(observation, achieved_goal, desired_goal)
+        -> (n,)`` (``ValueAdapter.steps``)
+    :param states: dict with ``"observation"`` ``(m, *obs_shape)`` and ``"achieved_goal"``
+        ``(m, goal_dim)`` arrays of seen states
+    :param n_nodes: nodes drawn (uniformly, without replacement) from ``states``
+    :param max_edge_steps: edges (and the links of start and goal to the graph) longer
+        than this are cut
+    :param is_valid: if given, states whose goal it rejects are left out
+    :param project: if given, applied to every node's goal (e.g. a VAE projection); the
+        node's observation is then made from the projected goal
+    :param subgoal_to_observation: observation of a projected node goal (default: the
+        goal itself)
+    :param seed: seed of the node draw
+    :raises ValueError: for fewer than 2 usable states or ``max_edge_steps <= 0``
+    """
+
+    def __init__(
+        self,
+        steps: StepsFunction,
+        states: dict[str, np.ndarray],
+        n_nodes: int = 300,
+        max_edge_steps: float = 25.0,
+        is_valid: PointFunction | None = None,
+        project: PointFunction | None = None,
+        subgoal_to_observation: PointFunction | None = None,
+        seed: int | None = None,
+    ) -> None:
+        if not max_edge_steps > 0:
+            raise ValueError(f"max_edge_steps must be > 0, got {max_edge_steps}")
+        if int(n_nodes) != n_nodes or n_nodes < 2:
+            raise ValueError(f"n_nodes must be an integer >= 2, got {n_nodes}")
+        if not isinstance(states, dict) or not {"observation", "achieved_goal"} <= set(states):
+            raise ValueError("graph states must be a dict with 'observation' and 'achieved_goal'")
+        observations = np.asarray(states["observation"])
+        goals = np.asarray(states["achieved_goal"], dtype=float)
+        if goals.ndim != 2 or len(observations) != len(goals):
+            raise ValueError(
+                f"graph states: achieved_goal must be (m, goal_dim) with one observation per "
+                f"row, got {goals.shape} and {observations.shape}"
+            )
+        keep = np.isfinite(goals).all(axis=1)
+        if is_valid is not None:
+            keep &= np.asarray(is_valid(goals), dtype=bool)
+        observations, goals = observations[keep], goals[keep]
+        if len(goals) < 2:
+            raise ValueError(
+                f"the graph needs at least 2 usable states, got {len(goals)} (of {len(keep)} given)"
+            )
+        rng = np.random.default_rng(seed)
+        chosen = rng.choice(len(goals), size=min(int(n_nodes), len(goals)), replace=False)
+        self.goals = goals[chosen]
+        self.observations = observations[chosen]
+        if project is not None:
+            self.goals = np.asarray(project(self.goals), dtype=float)
+            self.observations = (
+                self.goals if subgoal_to_observation is None else subgoal_to_observation(self.goals)
+            )
+        self.steps_fn = steps
+        self.max_edge_steps = float(max_edge_steps)
+        self.edge_steps = self._pairwise_steps()
+        self.distances, self._after = all_pairs_shortest_paths(self.edge_steps)
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.goals)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory of the graph: nodes, edges, distances and next hops."""
+        arrays = (self.goals, self.observations, self.edge_steps, self.distances, self._after)
+        return int(sum(np.asarray(array).nbytes for array in arrays))
+
+    def _cut(self, steps: np.ndarray) -> np.ndarray:
+        return np.where(steps <= self.max_edge_steps, steps, np.inf)
+
+    def _pairwise_steps(self) -> np.ndarray:
+        """Edge steps ``i -> j`` for every pair of nodes, in chunks of batched calls."""
+        n = self.n_nodes
+        rows_from = np.repeat(np.arange(n), n)
+        rows_to = np.tile(np.arange(n), n)
+        steps = np.empty(n * n)
+        for lo in range(0, n * n, CHUNK_ROWS):
+            i, j = rows_from[lo : lo + CHUNK_ROWS], rows_to[lo : lo + CHUNK_ROWS]
+            steps[lo : lo + CHUNK_ROWS] = self.steps_fn(
+                self.observations[i], self.goals[i], self.goals[j]
+            )
+        return self._cut(steps.reshape(n, n))
+
+    def _nodes_between(self, first: int, last: int) -> list[int]:
+        path = [first]
+        while path[-1] != last:
+            path.append(int(self._after[path[-1], last]))
+        return path
+
+    def search(
+        self, observation: dict[str, np.ndarray], direct_steps: float
+    ) -> tuple[np.ndarray, float, str]:
+        """Waypoints from one env's state to its ``desired_goal`` through the graph.
+
+        :param observation: one env's Dict observation (unbatched)
+        :param direct_steps: the steps expected going straight to the goal
+        :return: the waypoints ``(m, goal_dim)`` (empty: go straight), the steps the
+            path is expected to take, and why it was chosen
+        """
+        n = self.n_nodes
+        start_obs = np.broadcast_to(observation["observation"], (n, *self.observations.shape[1:]))
+        start_goal = np.broadcast_to(observation["achieved_goal"], self.goals.shape)
+        goal = np.broadcast_to(observation["desired_goal"], self.goals.shape)
+        to_nodes = self._cut(np.asarray(self.steps_fn(start_obs, start_goal, self.goals)))
+        from_nodes = self._cut(np.asarray(self.steps_fn(self.observations, self.goals, goal)))
+        totals = to_nodes[:, None] + self.distances + from_nodes[None, :]
+        first, last = np.unravel_index(np.argmin(totals), totals.shape)
+        best = float(totals[first, last])
+        empty = np.empty((0, self.goals.shape[1]))
+        if not np.isfinite(best):
+            return (
+                empty,
+                direct_steps,
+                (
+                    f"no path through the graph within {self.max_edge_steps:g}-step edges: "
+                    "straight to the goal"
+                ),
+            )
+        if best >= direct_steps:
+            return (
+                empty,
+                direct_steps,
+                (f"direct: {direct_steps:.1f} steps, the graph's best path {best:.1f}"),
+            )
+        waypoints = self.goals[self._nodes_between(int(first), int(last))]
+        return (
+            waypoints,
+            best,
+            (
+                f"graph: {len(waypoints)} waypoints, {best:.1f} steps against "
+                f"{direct_steps:.1f} going straight"
+            ),
+        )

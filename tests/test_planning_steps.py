@@ -1,0 +1,421 @@
+"""PlanningWrapper with the step-count objective: value adapters' step counts, plans of
+0 .. max_subgoals sub-goals with the direct plan always a candidate, switching at reached
+sub-goals, the seen-state support, and bad input."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import SAC, TD3
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.her import HerReplayBuffer
+
+from gym_ptp import geometry
+from sb3_ptp.planning import (
+    FunctionValue,
+    HerValue,
+    PlanningWrapper,
+    SeenStates,
+    TDMValue,
+    plan_steps,
+    sparse_reward_steps,
+    tdm_steps,
+)
+from sb3_ptp.tdm import TDM
+
+TEST_ID = "ptp/PointmassUWall-Test-v0"
+TRAIN_ID = "ptp/PointmassUWall-v0"
+SMALL_CEM = dict(population_size=100, n_iterations=4)
+SMALL_NET = dict(net_arch=[32, 32])
+
+
+def small_tdm(env, **kwargs) -> TDM:
+    """A TDM with small networks and buffer (a fresh policy_kwargs each: SB3 writes to it)."""
+    return TDM("MultiInputPolicy", env, policy_kwargs=dict(SMALL_NET), buffer_size=1000, **kwargs)
+
+
+class GreedyController:
+    """Scripted goal-reaching controller: full speed straight at ``desired_goal``."""
+
+    def __init__(self, env: gym.Env) -> None:
+        self.observation_space = env.observation_space
+        self.action_space = env.action_space
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        delta = obs["desired_goal"] - obs["achieved_goal"]
+        norm = np.linalg.norm(delta, axis=-1, keepdims=True)
+        return (delta / np.maximum(norm, geometry.MAX_STEP)).astype(np.float32), state
+
+
+def straight_line_steps(observation, achieved_goal, desired_goal):
+    """The greedy controller's steps from the shortest-path oracle: at full speed along a
+    free straight line; where a wall is in the way (which the controller cannot get round
+    on its own), the geodesic plus twice the detour plus a fixed 40 steps, so a chain of
+    free segments is the fastest plan; ``inf`` for points inside walls."""
+    steps = np.full(len(achieved_goal), np.inf)
+    valid = geometry.is_valid_state(achieved_goal) & geometry.is_valid_state(desired_goal)
+    start, goal = achieved_goal[valid], desired_goal[valid]
+    distance = geometry.geodesic_distance(start, goal)
+    detour = distance - np.linalg.norm(start - goal, axis=-1)
+    blocked = ~geometry.segments_free(start, goal)
+    steps[valid] = np.maximum((distance + 2.0 * detour) / geometry.MAX_STEP + 40.0 * blocked, 1.0)
+    return steps
+
+
+def oracle_steps_value(env: gym.Env) -> FunctionValue:
+    def value(observation, achieved_goal, desired_goal, horizon):
+        return -straight_line_steps(observation, achieved_goal, desired_goal)
+
+    return FunctionValue(value, env.observation_space, steps_fn=straight_line_steps)
+
+
+@pytest.fixture(scope="module")
+def test_env():
+    env = gym.make(TEST_ID)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def seen():
+    rng = np.random.default_rng(0)
+    positions = geometry.sample_valid_states(rng, 3000).astype(np.float32)
+    return {"observation": positions, "achieved_goal": positions}
+
+
+# ----------------------------------------------------------------------- step counts
+@pytest.mark.parametrize("gamma", [0.9, 0.99])
+def test_sparse_reward_steps_invert_the_geometric_series(gamma: float) -> None:
+    steps = np.arange(1, 60)
+    # d steps to the goal: d - 1 rewards of -1, then 0 forever.
+    q_values = -np.array([sum(gamma**t for t in range(d - 1)) for d in steps])
+    np.testing.assert_allclose(sparse_reward_steps(q_values, gamma), steps, rtol=1e-9)
+    assert sparse_reward_steps(np.array([0.5]), gamma)[0] == 1.0
+    assert np.isinf(sparse_reward_steps(np.array([-1.0 / (1.0 - gamma)]), gamma)[0])
+
+
+@pytest.mark.parametrize("gamma", [0.0, 1.0, 1.5])
+def test_sparse_reward_steps_refuse_an_undefined_discount(gamma: float) -> None:
+    with pytest.raises(ValueError, match="gamma"):
+        sparse_reward_steps(np.array([-1.0]), gamma)
+
+
+def test_tdm_steps_from_the_oracle() -> None:
+    """A TDM value of the TDM form, -max(0, D - 0.25 h) for the exact geodesic D, on every
+    integer horizon gives the oracle's steps (whole steps: ``ceil(D / 0.25)``) within H,
+    and more than H beyond it."""
+    rng = np.random.default_rng(1)
+    starts = geometry.sample_valid_states(rng, 200)
+    goals = geometry.sample_valid_states(rng, 200)
+    distance = geometry.geodesic_distance(starts, goals)
+    horizons = np.arange(1, 27)
+    values = -np.maximum(0.0, distance[:, None] - geometry.MAX_STEP * horizons[None, :])
+    steps = tdm_steps(horizons, values, -distance, tolerance=1e-6, reach=1e-3)
+    oracle = distance / geometry.MAX_STEP
+    within = oracle <= 26
+    expected = np.maximum(np.ceil(oracle[within] - 1e-9), 1.0)
+    np.testing.assert_allclose(steps[within], expected, atol=1e-2)
+    assert (steps[~within] > 26).all()
+    # Farther goals beyond H need more steps.
+    far = np.flatnonzero(~within)
+    order = np.argsort(distance[far])
+    assert (np.diff(steps[far][order]) >= -1e-9).all()
+
+
+def test_tdm_adapter_steps_on_a_coarse_grid(seen) -> None:
+    model = TDM(
+        "MultiInputPolicy", gym.make(TRAIN_ID), policy_kwargs=dict(SMALL_NET), buffer_size=1000
+    )
+    adapter = TDMValue(model, n_horizons=3)
+    assert adapter.horizons.tolist() == [9, 17, 26]
+    points = seen["achieved_goal"][:10]
+    steps = adapter.steps(points, points, points[::-1])
+    assert steps.shape == (10,) and (steps >= 1).all() and np.isfinite(steps).all()
+    with pytest.raises(ValueError, match="n_horizons"):
+        TDMValue(model, n_horizons=1)
+    with pytest.raises(ValueError, match="reach"):
+        TDMValue(model, reach=0.0)
+
+
+@pytest.mark.parametrize("algo", [TD3, SAC])
+def test_her_adapter_counts_steps_only_for_a_sparse_reward(algo) -> None:
+    def build(reward_type: str):
+        env = make_vec_env(TRAIN_ID, n_envs=1, env_kwargs=dict(reward_type=reward_type))
+        return algo(
+            "MultiInputPolicy",
+            env,
+            replay_buffer_class=HerReplayBuffer,
+            policy_kwargs=dict(SMALL_NET),
+            learning_starts=100,
+            seed=0,
+        )
+
+    sparse = HerValue(build("sparse"))
+    assert sparse.reward == "sparse" and sparse.steps_unavailable is None
+    points = np.zeros((4, 2), dtype=np.float32)
+    q_values = sparse.values(points, points, points + 1.0, 1)
+    np.testing.assert_allclose(
+        sparse.steps(points, points, points + 1.0), sparse_reward_steps(q_values, sparse.gamma)
+    )
+    dense_model = build("dense")
+    assert "sparse" in HerValue(dense_model).steps_unavailable
+    with pytest.raises(ValueError, match="reward is dense"):
+        PlanningWrapper(dense_model)
+    with pytest.raises(NotImplementedError, match="reward is dense"):
+        HerValue(dense_model).steps(points, points, points)
+    # Told that the reward is sparse, the adapter believes it; a wrong discount refuses.
+    assert HerValue(dense_model, reward="sparse").steps_unavailable is None
+    dense_model.gamma = 1.0
+    with pytest.raises(ValueError, match="gamma"):
+        PlanningWrapper(dense_model, value_fn=HerValue(dense_model, reward="sparse"))
+
+
+# ----------------------------------------------------------------------- the objective
+def test_plan_steps_scores_every_prefix() -> None:
+    chain = np.array([[3.0, 4.0, 5.0]])
+    to_goal = np.array([[20.0, 10.0, 2.0, 1.0]])
+    np.testing.assert_allclose(plan_steps(chain, to_goal), [[20.0, 13.0, 9.0, 13.0]])
+
+
+def test_direct_plan_wins_in_the_open(test_env, seen) -> None:
+    """With no wall in the way no sub-goal can make the straight line shorter."""
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=oracle_steps_value(test_env),
+        seen_states=seen,
+        max_segment_steps=50,
+        seed=0,
+        **SMALL_CEM,
+    )
+    obs = {
+        "observation": np.array([-3.0, 3.0]),
+        "achieved_goal": np.array([-3.0, 3.0]),
+        "desired_goal": np.array([3.0, 3.0]),
+    }
+    plan = planner.plan_by_steps(obs)
+    assert len(plan.subgoals) == 0
+    assert plan.reason.startswith("direct")
+    assert plan.direct_steps == pytest.approx(24.0)
+
+
+def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) -> None:
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=oracle_steps_value(test_env),
+        seen_states=seen,
+        is_valid=geometry.is_valid_state,
+        seed=0,
+    )
+    for seed in range(3):
+        obs, _ = test_env.reset(seed=seed)
+        for step in range(100):
+            action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
+            obs, _, _, _, info = test_env.step(action)
+            if info["is_success"]:
+                break
+        assert info["is_success"], f"episode {seed} failed"
+        plans = planner.episode_plans[0]
+        assert 1 <= len(plans[0].subgoals) <= planner.max_subgoals
+        straight = np.linalg.norm(plans[0].goal - plans[0].start) / geometry.MAX_STEP
+        assert plans[0].direct_steps > 1.5 * straight  # going straight runs into the wall
+        assert "sub-goals" in plans[0].reason
+        oracle = geometry.min_steps(plans[0].start, plans[0].goal)
+        assert step + 1 <= 1.5 * oracle
+
+
+def test_reached_subgoal_replans(test_env, seen) -> None:
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=oracle_steps_value(test_env),
+        seen_states=seen,
+        is_valid=geometry.is_valid_state,
+        seed=0,
+        **SMALL_CEM,
+    )
+    obs, _ = test_env.reset(seed=0)
+    for step in range(60):
+        action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
+        obs, _, _, _, _ = test_env.step(action)
+    plans = planner.episode_plans[0]
+    assert len(plans) >= 2
+    # Each replanning happened where the previous plan's first sub-goal was reached.
+    for previous, plan in zip(plans, plans[1:]):
+        if len(previous.subgoals):
+            gap = np.linalg.norm(plan.start - previous.subgoals[0])
+            assert gap <= planner.reach_steps * geometry.MAX_STEP + 1e-6
+
+
+def test_budget_overrun_replans(test_env, seen) -> None:
+    """A policy that never moves overruns every segment's budget: the plan is redone."""
+
+    class Frozen(GreedyController):
+        def predict(self, obs, state=None, episode_start=None, deterministic=False):
+            return np.zeros_like(obs["desired_goal"], dtype=np.float32), state
+
+    planner = PlanningWrapper(
+        Frozen(test_env),
+        value_fn=oracle_steps_value(test_env),
+        seen_states=seen,
+        is_valid=geometry.is_valid_state,
+        budget_factor=1.0,
+        seed=0,
+        **SMALL_CEM,
+    )
+    obs, _ = test_env.reset(seed=0)
+    for step in range(40):
+        planner.predict(obs, episode_start=np.array([step == 0]))
+    plans = planner.episode_plans[0]
+    assert len(plans) >= 2
+    expected = plans[0].segment_steps[0]
+    assert plans[1].step == planner._budget(expected)
+
+
+def test_defaults_follow_the_time_limit_and_horizon() -> None:
+    env = make_vec_env(TRAIN_ID, n_envs=1)
+    model = TDM(
+        "MultiInputPolicy", env, max_tau=25, policy_kwargs=dict(SMALL_NET), buffer_size=1000
+    )
+    planner = PlanningWrapper(model, **SMALL_CEM)
+    assert planner.max_segment_steps == 26 and planner.episode_steps == 100
+    assert planner.max_subgoals == 3  # ceil(100 / 26) - 1
+    long = PlanningWrapper(model, episode_steps=300, **SMALL_CEM)
+    assert long.max_subgoals == 11
+    short_tdm = TDM(
+        "MultiInputPolicy", env, max_tau=99, policy_kwargs=dict(SMALL_NET), buffer_size=1000
+    )
+    assert PlanningWrapper(short_tdm, **SMALL_CEM).max_subgoals == 1
+
+
+@pytest.mark.parametrize("planner_kind", ["cem", "graph"])
+def test_evaluate_policy_runs_on_every_planner(planner_kind: str, seen) -> None:
+    env = make_vec_env(TRAIN_ID, n_envs=1)
+    model = small_tdm(env, seed=0)
+    model.learn(300)
+    venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
+    planner = PlanningWrapper(
+        model, planner=planner_kind, seen_states=seen, n_graph_nodes=40, seed=0, **SMALL_CEM
+    )
+    rewards, lengths = evaluate_policy(
+        planner, venv, n_eval_episodes=2, return_episode_rewards=True
+    )
+    assert lengths == [100, 100]
+    assert planner.stats.plans >= 2
+    assert 0 <= planner.stats.value_seconds <= planner.stats.seconds
+
+
+def test_replay_buffer_gives_the_seen_states() -> None:
+    env = make_vec_env(TRAIN_ID, n_envs=1, seed=0)
+    model = small_tdm(env, seed=0)
+    model.learn(250)
+    planner = PlanningWrapper(model, **SMALL_CEM)
+    assert planner.support is not None
+    stored = model.replay_buffer.observations["achieved_goal"][: model.replay_buffer.pos, 0]
+    assert planner.support(stored).all()
+
+
+def test_no_seen_states_warns(test_env) -> None:
+    model = TDM(
+        "MultiInputPolicy", gym.make(TRAIN_ID), policy_kwargs=dict(SMALL_NET), buffer_size=1000
+    )
+    with pytest.warns(UserWarning, match="no filled replay buffer"):
+        planner = PlanningWrapper(model, **SMALL_CEM)
+    assert planner.support is None
+    with pytest.raises(ValueError, match="replay buffer"):
+        PlanningWrapper(model, planner="graph")
+
+
+# ------------------------------------------------------------------- seen-state support
+def test_seen_states_reject_what_was_never_seen() -> None:
+    rng = np.random.default_rng(0)
+    positions = geometry.sample_valid_states(rng, 4000)
+    support = SeenStates(positions, seed=0)
+    assert 0 < support.radius < 0.2
+    inside_walls = np.array([[-2.0, -1.0], [2.0, -1.0], [0.0, 1.0]])
+    assert not support(inside_walls).any()
+    assert support(support.goals[:100]).all()
+    assert support(np.zeros((3, 4, 2))).shape == (3, 4)
+    assert not support(np.array([[np.nan, 0.0]])).any()
+
+
+def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:
+    """A value that says the inside of the walls is a shortcut lures CEM there unless its
+    sub-goals are kept near seen states (none lies inside a wall)."""
+
+    def shortcut(observation, achieved_goal, desired_goal):
+        into_wall = ~geometry.is_valid_state(desired_goal)
+        out_of_wall = ~geometry.is_valid_state(achieved_goal)
+        return np.where(into_wall, 1.0, np.where(out_of_wall, 10.0, 30.0))
+
+    def planner(keep_near_seen: bool) -> PlanningWrapper:
+        value = FunctionValue(lambda o, a, d, h: -shortcut(o, a, d), test_env.observation_space)
+        value.steps_fn, value.steps_unavailable = shortcut, None
+        return PlanningWrapper(
+            GreedyController(test_env),
+            value_fn=value,
+            seen_states=seen,
+            keep_near_seen=keep_near_seen,
+            max_segment_steps=50,
+            seed=0,
+            **SMALL_CEM,
+        )
+
+    obs = test_env.reset(seed=0)[0]
+    lured = planner(keep_near_seen=False).plan_by_steps(obs)
+    assert len(lured.subgoals) and not geometry.is_valid_state(lured.subgoals).all()
+    kept = planner(keep_near_seen=True)
+    plan = kept.plan_by_steps(obs)
+    # Every sub-goal lies within the radius of a seen state: at most that deep in a wall.
+    offsets = plan.subgoals[:, None] - seen["achieved_goal"][None]
+    assert (np.linalg.norm(offsets, axis=-1).min(axis=1) <= kept.support.radius + 1e-6).all()
+    assert kept.support.radius < 0.2
+
+
+# -------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(objective="fastest"), "objective"),
+        (dict(planner="rrt"), "planner"),
+        (dict(planner="graph", objective="value"), "plans by steps"),
+        (dict(max_subgoals=0), "max_subgoals"),
+        (dict(max_segment_steps=0), "max_segment_steps"),
+        (dict(reach_steps=0.5), "reach_steps"),
+        (dict(budget_factor=0.5), "budget_factor"),
+        (dict(prior_weight=0.1), "prior_weight"),
+    ],
+)
+def test_bad_parameters(test_env, seen, kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        PlanningWrapper(
+            GreedyController(test_env),
+            value_fn=oracle_steps_value(test_env),
+            seen_states=seen,
+            **kwargs,
+        )
+
+
+def test_function_value_without_steps_is_refused(test_env) -> None:
+    with pytest.raises(ValueError, match="no steps_fn"):
+        PlanningWrapper(GreedyController(test_env), value_fn=lambda o, a, d, h: -np.ones(len(o)))
+
+
+def test_nan_steps_raise(test_env, seen) -> None:
+    broken = FunctionValue(
+        lambda o, a, d, h: np.zeros(len(o)),
+        test_env.observation_space,
+        steps_fn=lambda o, a, d: np.full(len(o), np.nan),
+    )
+    planner = PlanningWrapper(GreedyController(test_env), value_fn=broken, seen_states=seen)
+    with pytest.raises(FloatingPointError, match="NaN"):
+        planner.predict(test_env.reset(seed=0)[0])
+
+
+def test_steps_of_wrong_shape_raise(test_env, seen) -> None:
+    broken = FunctionValue(
+        lambda o, a, d, h: np.zeros(len(o)),
+        test_env.observation_space,
+        steps_fn=lambda o, a, d: np.ones(3),
+    )
+    planner = PlanningWrapper(GreedyController(test_env), value_fn=broken, seen_states=seen)
+    with pytest.raises(ValueError, match="steps have shape"):
+        planner.predict(test_env.reset(seed=0)[0])
