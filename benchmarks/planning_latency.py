@@ -62,6 +62,7 @@ def main() -> None:
     model = TDM("MultiInputPolicy", env, policy_kwargs=dict(net_arch=[400, 300]), seed=0)
     planner = PlanningWrapper(
         model,
+        objective="value",
         n_segments=args.segments,
         population_size=args.population,
         n_iterations=args.iterations,

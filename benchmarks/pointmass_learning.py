@@ -55,7 +55,9 @@ class Learner:
 
 def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
     """Planning TDM's settings (SPEC.md): K = 4 segments of T = 25 steps."""
-    planner = PlanningWrapper(model, n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs)
+    planner = PlanningWrapper(
+        model, objective="value", n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs
+    )
     return evaluate_goal_policy(planner, env, n, seed=seed)
 
 

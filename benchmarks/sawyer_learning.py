@@ -29,7 +29,9 @@ def _evaluate(model: Any, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict
 
 
 def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
-    planner = PlanningWrapper(model, n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs)
+    planner = PlanningWrapper(
+        model, objective="value", n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs
+    )
     return _evaluate(planner, env, n, seed)
 
 

@@ -3,8 +3,10 @@
 1. Train a TDM (``max_tau=25``) on the pointmass training distribution
    (``ptp/PointmassUWall-v0``), with a progress bar and TensorBoard logs.
 2. Evaluate it on the long-horizon test task (``ptp/PointmassUWall-Test-v0``) without
-   planning (model-free TDM, tau counting 25..0) and with CEM sub-goal planning
-   (``PlanningWrapper``, K=4 segments of T=25 steps, sub-goals checked for validity).
+   planning (model-free TDM, tau counting 25..0), with CEM sub-goal planning
+   (``PlanningWrapper`` with its defaults: sub-goal counts and segments from the TDM's
+   own step counts, sub-goals near the states in its replay buffer and checked for
+   validity) and with graph search over the replay buffer (``planner="graph"``).
 3. Save a picture of a planned episode (the first success of up to five) with its
    sub-goals and the oracle's shortest path.
 
@@ -89,14 +91,10 @@ def main() -> None:
         tau=SEGMENT_STEPS,
         seed=1000 + args.seed,
     )
-    planner = PlanningWrapper(
-        model,
-        n_segments=4,
-        segment_steps=SEGMENT_STEPS,
-        is_valid=geometry.is_valid_state,
-        seed=args.seed,
-    )
+    planner = PlanningWrapper(model, is_valid=geometry.is_valid_state, seed=args.seed)
     planned = evaluate_goal_policy(planner, test_env, args.episodes, seed=1000 + args.seed)
+    graph = PlanningWrapper(model, planner="graph", seed=args.seed)
+    searched = evaluate_goal_policy(graph, test_env, args.episodes, seed=1000 + args.seed)
 
     # Picture: the first successful one of up to 5 fresh test episodes (or the 5th).
     for attempt in range(5):
@@ -120,10 +118,12 @@ def main() -> None:
         f"  without planning (MF TDM, tau 25..0): success {model_free['success_rate']:.0%}, "
         f"mean final distance {model_free['final_distance']:.2f}"
     )
-    print(
-        f"  with planning (Planning TDM, K=4, T=25): success {planned['success_rate']:.0%}, "
-        f"mean final distance {planned['final_distance']:.2f}"
-    )
+    for name, scores, wrapper in (("CEM", planned, planner), ("graph", searched, graph)):
+        print(
+            f"  with {name} planning: success {scores['success_rate']:.0%}, mean final "
+            f"distance {scores['final_distance']:.2f}, "
+            f"{1000 * wrapper.stats.seconds / wrapper.stats.plans:.0f} ms per plan"
+        )
     print(f"model:       {out / 'tdm_pointmass.zip'}")
     print(f"TensorBoard: {out / 'tensorboard'}")
     print(f"picture:     {picture}")

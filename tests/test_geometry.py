@@ -114,3 +114,19 @@ def test_oracle_policy_solves_the_test_task_near_the_step_bound(seed: int) -> No
     assert info["is_success"]
     # The bound counts path length only; each bend can cost at most one extra step.
     assert path.min_steps() <= steps <= path.min_steps() + bends
+
+
+def test_long_horizon_pairs_are_at_least_as_long_as_asked() -> None:
+    rng = np.random.default_rng(0)
+    starts, goals = geometry.sample_long_horizon_pairs(rng, 200, 9.0)
+    assert starts.shape == goals.shape == (200, 2)
+    assert geometry.is_valid_state(starts).all() and geometry.is_valid_state(goals).all()
+    assert (geometry.geodesic_distance(starts, goals) >= 9.0).all()
+    start = np.array([0.0, -0.25])
+    fixed, goals = geometry.sample_long_horizon_pairs(rng, 20, 9.0, start=start)
+    np.testing.assert_array_equal(fixed, np.tile(start, (20, 1)))
+    assert (geometry.geodesic_distance(fixed, goals) >= 9.0).all()
+    with pytest.raises(ValueError, match="shorter min_length"):
+        geometry.sample_long_horizon_pairs(rng, 5, 30.0)
+    with pytest.raises(ValueError, match="min_length"):
+        geometry.sample_long_horizon_pairs(rng, 5, -1.0)

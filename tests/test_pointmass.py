@@ -107,6 +107,35 @@ def test_test_task_resets_fall_in_the_spec_boxes(env_class) -> None:
         assert geometry.is_valid_state(start) and geometry.is_valid_state(goal)
 
 
+@pytest.mark.parametrize("env_class", [PointmassUWallEnv, PointmassUWallImageEnv])
+@pytest.mark.parametrize("min_length", [8.0, 11.0])
+def test_long_task_pairs_have_long_shortest_paths(env_class, min_length: float) -> None:
+    env = env_class(task="long", min_path_length=min_length)
+    pairs = []
+    for seed in range(30):
+        env.reset(seed=seed)
+        pairs.append((env._position.copy(), env._goal.copy()))
+    starts, goals = map(np.array, zip(*pairs))
+    assert (geometry.geodesic_distance(starts, goals) >= min_length).all()
+    assert len({tuple(start) for start in starts}) == 30  # seeded, not one fixed pair
+    env.reset(seed=3)
+    again = env._position.copy()
+    env.reset(seed=3)
+    np.testing.assert_array_equal(env._position, again)
+    # Only the missing end is drawn, and it keeps the path long.
+    env.reset(seed=0, options={"state": [0.0, -0.25]})
+    assert geometry.geodesic_distance(env._position, env._goal) >= min_length
+    np.testing.assert_allclose(env._position, [0.0, -0.25])
+
+
+def test_long_task_rejects_impossible_lengths() -> None:
+    with pytest.raises(ValueError, match="min_path_length"):
+        PointmassUWallEnv(task="long", min_path_length=20.0)
+    env = PointmassUWallEnv(task="long", min_path_length=12.0)
+    with pytest.raises(ValueError, match="shorter min_length"):
+        env.reset(seed=0, options={"state": [-2.0, 3.0]})  # no goal lies 12 away from there
+
+
 def test_train_resets_cover_the_valid_arena() -> None:
     env = PointmassUWallEnv()
     starts = []

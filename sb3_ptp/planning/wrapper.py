@@ -330,10 +330,18 @@ class PlanningWrapper:
             raise ValueError("planner='graph' plans by steps: use objective='steps'")
         if aggregate not in AGGREGATES:
             raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
-        if objective == "steps" and (prior_weight or advance_distance is not None):
+        value_only = dict(
+            n_segments=n_segments,
+            segment_steps=segment_steps,
+            prior_weight=prior_weight or None,
+            advance_distance=advance_distance,
+            adaptive_horizon=adaptive_horizon or None,
+        )
+        given = sorted(name for name, setting in value_only.items() if setting is not None)
+        if objective == "steps" and given:
             raise ValueError(
-                "prior_weight and advance_distance belong to objective='value' (Eq. 3 with "
-                "fixed segments); objective='steps' ends segments at their sub-goals"
+                f"{', '.join(given)} belong to objective='value' (Eq. 3 with fixed segments); "
+                "objective='steps' chooses sub-goal counts and ends segments at sub-goals"
             )
         if not reach_steps >= 1:
             raise ValueError(f"reach_steps must be >= 1, got {reach_steps}")
@@ -620,21 +628,41 @@ class PlanningWrapper:
         longest = self.max_segment_steps
         return np.where(steps > longest, longest + UNVOUCHED_FACTOR * (steps - longest), steps)
 
+    def _valid_prefixes(self, subgoals: np.ndarray) -> np.ndarray:
+        """Which prefix plans of ``(c, n, goal_dim)`` candidates pass ``is_valid`` and the
+        seen-state support: ``(c, n + 1)``, column ``k`` for the first ``k`` sub-goals (the
+        direct plan, ``k = 0``, always does)."""
+        valid = np.ones(subgoals.shape[:2], dtype=bool)
+        for check in (self.is_valid, self.support):
+            if check is not None:
+                valid &= np.asarray(check(subgoals), dtype=bool).reshape(valid.shape)
+        prefix_valid = np.cumprod(valid, axis=1).astype(bool)
+        return np.concatenate([np.ones((len(valid), 1), dtype=bool), prefix_valid], axis=1)
+
+    def best_prefix_steps(
+        self, observation: dict[str, np.ndarray], subgoals: np.ndarray
+    ) -> np.ndarray:
+        """The step objective of ``(c, n, goal_dim)`` candidates: the total steps of each
+        one's fastest valid prefix plan (:meth:`prefix_steps`), ``(c, n + 1)`` with
+        ``inf`` where a prefix holds an invalid sub-goal."""
+        totals = self.prefix_steps(observation, subgoals)
+        return np.where(self._valid_prefixes(subgoals), totals, np.inf)
+
     def _cem_subgoals(
         self, observation: dict[str, np.ndarray], warm_start: np.ndarray | None
     ) -> np.ndarray:
         """The best ``max_subgoals`` sub-goals by CEM on the step objective (each
-        candidate scored by its best prefix plan)."""
+        candidate scored by its fastest valid prefix plan, so a candidate whose later
+        sub-goals are invalid still counts for its first ones)."""
         n = self.max_subgoals
         shape, dim = (n, self.goal_dim), n * self.goal_dim
         if warm_start is not None:
             padding = np.broadcast_to(observation["desired_goal"], shape)
             warm_start = np.concatenate([warm_start, padding])[:n].reshape(dim)
         result = self._cem(n).optimize(
-            lambda x: -self.prefix_steps(observation, x.reshape(len(x), *shape)).min(axis=1),
+            lambda x: -self.best_prefix_steps(observation, x.reshape(len(x), *shape)).min(1),
             init_mean=warm_start,
             transform=None if self.project is None else self._cem_transform(n),
-            is_valid=self._cem_validity(n),
         )
         return result.solution.reshape(shape)
 
@@ -661,7 +689,7 @@ class PlanningWrapper:
             subgoals, _, reason = self.graph.search(observation, direct)
         else:
             best = self._cem_subgoals(observation, warm_start)
-            totals = self.prefix_steps(observation, best[None])[0]
+            totals = self.best_prefix_steps(observation, best[None])[0]
             k = int(np.argmin(totals))  # the fewest sub-goals among equally fast plans
             subgoals = best[:k]
             reason = (
@@ -834,8 +862,13 @@ class PlanningWrapper:
                 return target, needed
             self._replan(env, observation, len(env.subgoals) - 1)
 
-    def _replan_by_steps(self, env: _EnvPlanState, observation: dict[str, np.ndarray]) -> None:
-        warm = None if env.subgoals is None or not len(env.subgoals) else env.subgoals[1:]
+    def _replan_by_steps(
+        self, env: _EnvPlanState, observation: dict[str, np.ndarray], reached: bool = False
+    ) -> None:
+        """Plan anew, warm-started from the sub-goals still ahead (after the first one if
+        it was ``reached``)."""
+        ahead = None if env.subgoals is None else env.subgoals[int(reached) :]
+        warm = None if ahead is None or not len(ahead) else ahead
         plan = self.plan_by_steps(observation, warm_start=warm, step=env.episode_step)
         env.plans.append(plan)
         self.stats.record(plan)
@@ -866,7 +899,7 @@ class PlanningWrapper:
         if not planned and (
             (len(env.subgoals) and reached) or (env.steps_left <= 0 and not reached)
         ):
-            self._replan_by_steps(env, observation)
+            self._replan_by_steps(env, observation, reached)
             target, steps = self._target_steps(env, observation)
         while len(env.subgoals) and steps <= self.reach_steps:
             env.subgoals = env.subgoals[1:]

@@ -1,0 +1,122 @@
+"""Graph search over seen states: shortest paths on the oracle's distances, fallbacks to
+the direct goal, and bad input."""
+
+import numpy as np
+import pytest
+
+from gym_ptp import geometry
+from sb3_ptp.planning import GraphSearch, all_pairs_shortest_paths
+
+
+def free_segment_steps(observation, achieved_goal, desired_goal):
+    """Oracle edge steps: the straight distance at full speed where no wall is in the way,
+    ``inf`` where one is."""
+    steps = np.linalg.norm(desired_goal - achieved_goal, axis=-1) / geometry.MAX_STEP
+    free = geometry.segments_free(achieved_goal, desired_goal)
+    return np.where(free, np.maximum(steps, 1.0), np.inf)
+
+
+@pytest.fixture(scope="module")
+def states():
+    positions = geometry.sample_valid_states(np.random.default_rng(0), 400)
+    return {"observation": positions, "achieved_goal": positions}
+
+
+def test_all_pairs_shortest_paths_on_a_small_graph() -> None:
+    inf = np.inf
+    edges = np.array(
+        [
+            [0.0, 1.0, 10.0, inf],
+            [inf, 0.0, 2.0, inf],
+            [inf, inf, 0.0, 3.0],
+            [inf, inf, inf, 0.0],
+        ]
+    )
+    distance, after = all_pairs_shortest_paths(edges)
+    assert distance[0, 3] == 6.0 and distance[0, 2] == 3.0
+    assert after[0, 3] == 1 and after[1, 3] == 2 and after[2, 3] == 3
+    assert np.isinf(distance[3, 0]) and after[3, 0] == -1
+
+
+def test_shortest_path_goes_round_the_wall(states) -> None:
+    graph = GraphSearch(free_segment_steps, states, n_nodes=400, max_edge_steps=12, seed=0)
+    start, goal = np.array([0.0, -0.3]), np.array([0.0, 3.0])  # inside the U, above the bar
+    observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
+    waypoints, steps, reason = graph.search(observation, direct_steps=np.inf)
+    assert reason.startswith("graph")
+    chain = np.vstack([start, waypoints, goal])
+    assert geometry.segments_free(chain[:-1], chain[1:]).all()  # never through a wall
+    assert geometry.is_valid_state(waypoints).all()
+    length = np.linalg.norm(np.diff(chain, axis=0), axis=1).sum()
+    assert steps == pytest.approx(length / geometry.MAX_STEP)
+    shortest = geometry.geodesic_distance(start, goal)
+    assert shortest <= length <= 1.1 * shortest  # 400 random nodes: within 10%
+
+
+def test_direct_goal_when_it_is_faster(states) -> None:
+    graph = GraphSearch(free_segment_steps, states, n_nodes=100, max_edge_steps=12, seed=0)
+    start, goal = np.array([-3.0, 3.0]), np.array([-2.0, 3.0])
+    observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
+    waypoints, steps, reason = graph.search(observation, direct_steps=4.0)
+    assert len(waypoints) == 0 and steps == 4.0 and reason.startswith("direct")
+
+
+def test_no_path_falls_back_to_the_direct_goal() -> None:
+    left = np.array([[-3.3, -2.0], [-3.4, -1.0]])
+    observation = {
+        "observation": np.array([-3.3, -2.5]),
+        "achieved_goal": np.array([-3.3, -2.5]),
+        "desired_goal": np.array([3.3, -2.0]),
+    }
+    graph = GraphSearch(
+        free_segment_steps,
+        {"observation": left, "achieved_goal": left},
+        max_edge_steps=8,
+        seed=0,
+    )
+    waypoints, steps, reason = graph.search(observation, direct_steps=99.0)
+    assert len(waypoints) == 0 and steps == 99.0
+    assert "no path through the graph" in reason
+
+
+def test_nodes_memory_and_validity(states) -> None:
+    inside = np.array([[0.0, 1.0], [2.0, -1.0]])
+    mixed = {
+        "observation": np.vstack([states["observation"][:50], inside]),
+        "achieved_goal": np.vstack([states["achieved_goal"][:50], inside]),
+    }
+    graph = GraphSearch(
+        free_segment_steps, mixed, n_nodes=100, is_valid=geometry.is_valid_state, seed=0
+    )
+    assert graph.n_nodes == 50 and geometry.is_valid_state(graph.goals).all()
+    assert graph.nbytes >= graph.distances.nbytes + graph.edge_steps.nbytes
+    assert (graph.edge_steps[np.isfinite(graph.edge_steps)] <= graph.max_edge_steps).all()
+
+
+def test_projection_applies_to_every_node(states) -> None:
+    graph = GraphSearch(
+        free_segment_steps, states, n_nodes=30, project=lambda x: np.round(x * 2) / 2, seed=0
+    )
+    np.testing.assert_array_equal(graph.goals, np.round(graph.goals * 2) / 2)
+    np.testing.assert_array_equal(graph.observations, graph.goals)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(max_edge_steps=0.0), "max_edge_steps"),
+        (dict(max_edge_steps=-1.0), "max_edge_steps"),
+        (dict(n_nodes=1), "n_nodes"),
+    ],
+)
+def test_bad_parameters(states, kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        GraphSearch(free_segment_steps, states, **kwargs)
+
+
+def test_too_few_states() -> None:
+    one = np.zeros((1, 2))
+    with pytest.raises(ValueError, match="at least 2 usable states"):
+        GraphSearch(free_segment_steps, {"observation": one, "achieved_goal": one})
+    with pytest.raises(ValueError, match="'observation' and 'achieved_goal'"):
+        GraphSearch(free_segment_steps, {"achieved_goal": one})
