@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from pointmass_learning import POINTMASS, evaluate, make_envs
+from pointmass_learning import POINTMASS, evaluate, make_envs, saved_runs
 from sawyer_learning import SAWYER
 
 SUITES = {"pointmass": POINTMASS, "sawyer": SAWYER}
@@ -45,19 +45,10 @@ def main() -> None:
     if set(args.evaluations) - set(allowed):
         parser.error(f"the evaluations of {args.learner!r} are {allowed}")
     th.set_num_threads(args.threads)
-    files = [json.loads(Path(path).read_text()) for path in args.runs]
-    records = [
-        run
-        for data in files
-        for run in data["runs"]
-        if run and run["learner"] == args.learner and (not args.seeds or run["seed"] in args.seeds)
-    ]
-    if not records:
-        parser.error(f"no run of {args.learner!r} in {args.runs}")
-    env_kwargs = {json.dumps(data["settings"]["env_kwargs"]) for data in files}
-    if len(env_kwargs) != 1:
-        parser.error(f"the runs were trained with different env settings: {env_kwargs}")
-    settings = files[0]["settings"]
+    try:
+        records, settings = saved_runs(args.runs, args.learner, args.seeds)
+    except ValueError as error:
+        parser.error(str(error))
     results: dict[str, Any] = {"settings": {**settings, **vars(args)}, "runs": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

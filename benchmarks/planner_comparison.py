@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from pointmass_learning import LEARNERS, SHORT_TAU, steps_ratio
+from pointmass_learning import LEARNERS, SHORT_TAU, saved_runs, steps_ratio
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -117,19 +117,11 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown evaluations {sorted(unknown)}; choose from {EVALUATIONS}")
     th.set_num_threads(args.threads)
-    files = [json.loads(Path(path).read_text()) for path in args.runs]
-    records = [
-        run
-        for data in files
-        for run in data["runs"]
-        if run and run["learner"] == args.learner and (not args.seeds or run["seed"] in args.seeds)
-    ]
-    if not records:
-        parser.error(f"no run of {args.learner!r} in {args.runs}")
-    env_kwargs = {json.dumps(data["settings"]["env_kwargs"], sort_keys=True) for data in files}
-    if len(env_kwargs) != 1:
-        parser.error(f"the runs were trained with different env settings: {env_kwargs}")
-    args.env_kwargs = files[0]["settings"]["env_kwargs"]
+    try:
+        records, settings = saved_runs(args.runs, args.learner, args.seeds)
+    except ValueError as error:
+        parser.error(str(error))
+    args.env_kwargs = settings["env_kwargs"]
     results: dict[str, Any] = {"settings": vars(args), "runs": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

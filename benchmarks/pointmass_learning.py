@@ -172,6 +172,29 @@ def make_envs(suite: Suite, seed: int, env_kwargs: dict) -> tuple[VecEnv, VecEnv
     return env, eval_env
 
 
+def saved_runs(
+    paths: list[str], learner: str, seeds: list[int] | None
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The runs of ``learner`` (of ``seeds``, default all) in learning-benchmark JSON files,
+    and the settings they were trained with.
+
+    :raises ValueError: if there is no such run, or the files' env settings differ
+    """
+    files = [json.loads(Path(path).read_text()) for path in paths]
+    records = [
+        run
+        for data in files
+        for run in data["runs"]
+        if run and run["learner"] == learner and (not seeds or run["seed"] in seeds)
+    ]
+    if not records:
+        raise ValueError(f"no run of {learner!r} in {paths}")
+    env_kwargs = {json.dumps(data["settings"]["env_kwargs"], sort_keys=True) for data in files}
+    if len(env_kwargs) != 1:
+        raise ValueError(f"the runs were trained with different env settings: {env_kwargs}")
+    return records, files[0]["settings"]
+
+
 def run(suite: Suite, learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
     """Train ``learner`` with ``seed``, run its evaluations at every checkpoint."""
     spec = suite.learners[learner]

@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
+from planning_helpers import GreedyController
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -31,19 +32,6 @@ SMALL_CEM = dict(population_size=100, n_iterations=3)
 def paper_planner(model, **kwargs) -> PlanningWrapper:
     """The wrapper with the paper's objective and schedule (``objective="value"``)."""
     return PlanningWrapper(model, objective="value", **kwargs)
-
-
-class GreedyController:
-    """Scripted goal-reaching controller: full speed straight at ``desired_goal``."""
-
-    def __init__(self, env: gym.Env) -> None:
-        self.observation_space = env.observation_space
-        self.action_space = env.action_space
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=False):
-        delta = obs["desired_goal"] - obs["achieved_goal"]
-        norm = np.linalg.norm(delta, axis=-1, keepdims=True)
-        return (delta / np.maximum(norm, geometry.MAX_STEP)).astype(np.float32), state
 
 
 def oracle_value(observation, achieved_goal, desired_goal, horizon):

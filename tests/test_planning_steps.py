@@ -5,6 +5,7 @@ sub-goals, the seen-state support, and bad input."""
 import gymnasium as gym
 import numpy as np
 import pytest
+from planning_helpers import GreedyController
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -34,19 +35,6 @@ def small_tdm(env, **kwargs) -> TDM:
     return TDM("MultiInputPolicy", env, policy_kwargs=dict(SMALL_NET), buffer_size=1000, **kwargs)
 
 
-class GreedyController:
-    """Scripted goal-reaching controller: full speed straight at ``desired_goal``."""
-
-    def __init__(self, env: gym.Env) -> None:
-        self.observation_space = env.observation_space
-        self.action_space = env.action_space
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=False):
-        delta = obs["desired_goal"] - obs["achieved_goal"]
-        norm = np.linalg.norm(delta, axis=-1, keepdims=True)
-        return (delta / np.maximum(norm, geometry.MAX_STEP)).astype(np.float32), state
-
-
 def straight_line_steps(observation, achieved_goal, desired_goal):
     """The greedy controller's steps from the shortest-path oracle: at full speed along a
     free straight line; where a wall is in the way (which the controller cannot get round
@@ -67,6 +55,13 @@ def oracle_steps_value(env: gym.Env) -> FunctionValue:
         return -straight_line_steps(observation, achieved_goal, desired_goal)
 
     return FunctionValue(value, env.observation_space, steps_fn=straight_line_steps)
+
+
+def oracle_planner(env: gym.Env, seen: dict, **kwargs) -> PlanningWrapper:
+    """The greedy controller planned for with the oracle's step counts."""
+    return PlanningWrapper(
+        GreedyController(env), value_fn=oracle_steps_value(env), seen_states=seen, **kwargs
+    )
 
 
 @pytest.fixture(scope="module")
@@ -179,14 +174,7 @@ def test_plan_steps_scores_every_prefix() -> None:
 
 def test_direct_plan_wins_in_the_open(test_env, seen) -> None:
     """With no wall in the way no sub-goal can make the straight line shorter."""
-    planner = PlanningWrapper(
-        GreedyController(test_env),
-        value_fn=oracle_steps_value(test_env),
-        seen_states=seen,
-        max_segment_steps=50,
-        seed=0,
-        **SMALL_CEM,
-    )
+    planner = oracle_planner(test_env, seen, max_segment_steps=50, seed=0, **SMALL_CEM)
     obs = {
         "observation": np.array([-3.0, 3.0]),
         "achieved_goal": np.array([-3.0, 3.0]),
@@ -199,13 +187,7 @@ def test_direct_plan_wins_in_the_open(test_env, seen) -> None:
 
 
 def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) -> None:
-    planner = PlanningWrapper(
-        GreedyController(test_env),
-        value_fn=oracle_steps_value(test_env),
-        seen_states=seen,
-        is_valid=geometry.is_valid_state,
-        seed=0,
-    )
+    planner = oracle_planner(test_env, seen, is_valid=geometry.is_valid_state, seed=0)
     for seed in range(3):
         obs, _ = test_env.reset(seed=seed)
         for step in range(100):
@@ -224,14 +206,7 @@ def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) ->
 
 
 def test_reached_subgoal_replans(test_env, seen) -> None:
-    planner = PlanningWrapper(
-        GreedyController(test_env),
-        value_fn=oracle_steps_value(test_env),
-        seen_states=seen,
-        is_valid=geometry.is_valid_state,
-        seed=0,
-        **SMALL_CEM,
-    )
+    planner = oracle_planner(test_env, seen, is_valid=geometry.is_valid_state, seed=0, **SMALL_CEM)
     obs, _ = test_env.reset(seed=0)
     for step in range(60):
         action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
@@ -386,12 +361,7 @@ def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:
 )
 def test_bad_parameters(test_env, seen, kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        PlanningWrapper(
-            GreedyController(test_env),
-            value_fn=oracle_steps_value(test_env),
-            seen_states=seen,
-            **kwargs,
-        )
+        oracle_planner(test_env, seen, **kwargs)
 
 
 def test_function_value_without_steps_is_refused(test_env) -> None:
