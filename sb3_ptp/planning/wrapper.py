@@ -161,6 +161,7 @@ class Plan:
 
 
 def _has_filled_buffer(model: Any) -> bool:
+    """Whether the model has a replay buffer with at least one transition."""
     buffer = getattr(model, "replay_buffer", None)
     return buffer is not None and (buffer.full or buffer.pos > 0)
 
@@ -215,9 +216,9 @@ class PlanningWrapper:
     :param planner: where ``"steps"`` plans come from: ``"cem"`` or ``"graph"`` (shortest
         path over seen states, :class:`~sb3_ptp.planning.graph.GraphSearch`)
     :param max_subgoals: most sub-goals of a ``"steps"`` CEM plan; default: enough
-        segments of the value's longest horizon to cover the episode,
-        ``ceil(episode_steps / max_horizon) - 1`` (TDM: ``max_horizon = max_tau + 1``),
-        or 3 for values without a horizon
+        segments of ``max_segment_steps`` to cover the episode,
+        ``ceil(episode_steps / max_segment_steps) - 1`` (3 for a ``max_tau=25`` TDM, or a
+        HER model, on a 100-step episode)
     :param episode_steps: the episode length the defaults are derived from (default: the
         time limit of the model's env, else 100)
     :param n_segments: K of ``"value"``; default ``max_subgoals + 1``
