@@ -59,7 +59,7 @@ class TinyGoalEnv(gym.Env):
 
 def make_model(**kwargs: Any) -> TDM:
     settings: dict[str, Any] = dict(
-        max_tau=MAX_TAU, policy_kwargs=SMALL, buffer_size=5000, learning_starts=100, seed=0
+        max_tau=MAX_TAU, policy_kwargs=dict(SMALL), buffer_size=5000, learning_starts=100, seed=0
     )
     settings.update(kwargs)
     return TDM("MultiInputPolicy", gym.make(ENV_ID), **settings)
@@ -244,8 +244,8 @@ def test_critic_target_on_a_hand_made_batch_equals_the_formula() -> None:
 
 def test_predict_and_value_take_tau(filled: TDM) -> None:
     obs = filled.get_env().reset()
-    with pytest.raises(ValueError, match="tau"):
-        filled.predict(obs)
+    default, _ = filled.predict(obs, deterministic=True)  # default_tau: max_tau
+    np.testing.assert_array_equal(default, filled.predict(obs, tau=MAX_TAU, deterministic=True)[0])
     batched, _ = filled.predict(obs, tau=3, deterministic=True)
     single, _ = filled.predict({k: v[0] for k, v in obs.items()}, tau=3, deterministic=True)
     with_key, _ = filled.predict({**obs, "tau": np.array([[3.0]])}, deterministic=True)
@@ -280,6 +280,56 @@ def test_save_load_round_trip_and_learn_continues(tmp_path: Any) -> None:
     assert loaded.num_timesteps == 500
     with pytest.raises(ValueError, match="spaces do not match"):
         TDM.load(tmp_path / "tdm", env=TinyGoalEnv())
+
+
+def test_bare_tdm_works_with_sb3_evaluation_and_its_default_tau() -> None:
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    model = make_model(default_tau=2)
+    env = make_vec_env(ENV_ID, n_envs=2, seed=0)
+    rewards, lengths = evaluate_policy(model, env, n_eval_episodes=2, return_episode_rewards=True)
+    assert lengths == [100, 100]
+    obs = env.reset()
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], model.predict(obs, tau=2, deterministic=True)[0]
+    )
+    for bad in (-1, MAX_TAU + 1, 1.5):
+        with pytest.raises(ValueError, match="default_tau"):
+            make_model(default_tau=bad)
+
+
+def test_load_without_env_is_for_inference(tmp_path: Any) -> None:
+    model = make_model()
+    model.learn(150)
+    model.save(tmp_path / "tdm")
+    loaded = TDM.load(tmp_path / "tdm")
+    assert loaded.get_env() is None
+    obs = model.get_env().reset()
+    np.testing.assert_array_equal(
+        model.predict(obs, tau=3, deterministic=True)[0],
+        loaded.predict(obs, tau=3, deterministic=True)[0],
+    )
+    s, g = th.randn(5, 2), th.randn(5, 2)
+    th.testing.assert_close(model.value(s, g, 3), loaded.value(s, g, 3), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="needs an env to learn"):
+        loaded.learn(10)
+    loaded.set_env(make_vec_env(ENV_ID, n_envs=1, seed=1))
+    loaded.learn(150)  # the buffer got the env: relabelling and learning run
+    assert loaded.replay_buffer.env is loaded.get_env()
+
+
+@pytest.mark.parametrize("flushing", [False, True])
+def test_learn_restores_torch_settings(flushing: bool) -> None:
+    from sb3_ptp.tdm.tdm import _flushes_denormals
+
+    threads = th.get_num_threads()
+    th.set_flush_denormal(flushing)
+    try:
+        make_model().learn(120)
+        assert _flushes_denormals() == flushing
+        assert th.get_num_threads() == threads
+    finally:
+        th.set_flush_denormal(False)
 
 
 def test_rollout_tau_counts_down_and_restarts() -> None:

@@ -23,6 +23,13 @@ from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy
 SelfTDM = TypeVar("SelfTDM", bound="TDM")
 
 
+def _flushes_denormals() -> bool:
+    """Whether torch flushes denormal floats to zero now (torch has no getter: a denormal
+    float32 made by a multiplication is zero exactly when flushing is on)."""
+    tiny = th.tensor([1e-30], dtype=th.float32) * th.tensor([1e-10], dtype=th.float32)
+    return bool(tiny.item() == 0.0)
+
+
 class TDM(TD3):
     """Temporal difference model trained with TD3 (finite-horizon, goal- and tau-conditioned).
 
@@ -33,14 +40,21 @@ class TDM(TD3):
     sampled transition by :class:`~sb3_ptp.tdm.buffers.TDMReplayBuffer`.
 
     The remaining horizon reaches the policy as a ``"tau"`` entry of the Dict observation:
-    ``predict(obs, tau=...)`` adds it (or pass a dict that already has it). During
-    ``learn`` it counts down from ``max_tau`` by one per step and restarts at ``max_tau``
-    after 0 and at every episode start.
+    ``predict(obs, tau=...)`` adds it (or pass a dict that already has it); without either,
+    ``predict`` uses ``default_tau``, so SB3's ``evaluate_policy`` and ``EvalCallback`` work
+    on a bare TDM. During ``learn`` it counts down from ``max_tau`` by one per step and
+    restarts at ``max_tau`` after 0 and at every episode start.
+
+    ``TDM.load(path)`` without an env loads for inference (``predict``, ``value``); learning
+    needs an env (``TDM.load(path, env=...)`` or ``set_env``).
 
     :param policy: ``"MultiInputPolicy"`` (:class:`~sb3_ptp.tdm.policies.TDMPolicy`)
     :param env: a goal env (Dict observation with observation / achieved_goal /
         desired_goal and a batched ``compute_reward``)
     :param max_tau: largest remaining horizon (>= 1)
+    :param default_tau: the remaining horizon ``predict`` uses when given none (None:
+        ``max_tau``). For MF TDM that is the policy told, at every step, that the goal is
+        ``max_tau`` steps away: the long-horizon mode capped at ``max_tau``
     :param vectorized: one Q output per goal dimension (vectorized TDM) or a scalar
     :param relabel_ratios: probabilities of the ``rollout``, ``env``, ``buffer`` and
         ``future`` goal strategies (default 0.2 / 0.2 / 0.2 / 0.4)
@@ -85,6 +99,7 @@ class TDM(TD3):
         policy: str | type[TDMPolicy],
         env: GymEnv | str,
         max_tau: int = 25,
+        default_tau: int | None = None,
         vectorized: bool = True,
         relabel_ratios: dict[str, float] | None = None,
         reward_scale: float = 1.0,
@@ -114,9 +129,16 @@ class TDM(TD3):
     ) -> None:
         if int(max_tau) != max_tau or max_tau < 1:
             raise ValueError(f"max_tau must be an integer >= 1, got {max_tau}.")
+        if default_tau is not None and (
+            int(default_tau) != default_tau or not 0 <= default_tau <= max_tau
+        ):
+            raise ValueError(
+                f"default_tau must be an integer in [0, max_tau={max_tau}], got {default_tau}."
+            )
         if relabel_ratios is not None:
             check_relabel_ratios(relabel_ratios)
         self.max_tau = int(max_tau)
+        self.default_tau = None if default_tau is None else int(default_tau)
         self.vectorized = vectorized
         self.n_threads = n_threads
         self.flush_denormal = flush_denormal
@@ -166,11 +188,31 @@ class TDM(TD3):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        if self.env is None and self.replay_buffer is None:
+            # Loaded without an env (inference): the buffer gets the env in set_env.
+            self.replay_buffer = TDMReplayBuffer(
+                self.buffer_size,
+                self.observation_space,  # type: ignore[arg-type]
+                self.action_space,
+                env=None,  # type: ignore[arg-type]
+                device=self.device,
+                n_envs=self.n_envs,
+                **self.replay_buffer_kwargs,
+            )
         super()._setup_model()
         self._actor_params = list(self.actor.parameters())
         self._actor_target_params = list(self.actor_target.parameters())
         self._critic_params = list(self.critic.parameters())
         self._critic_target_params = list(self.critic_target.parameters())
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Set the env (SB3's ``set_env``), check that it is a goal env and give it to the
+        replay buffer if the model was loaded without one."""
+        super().set_env(env, force_reset=force_reset)
+        assert self.env is not None
+        check_goal_env(self.env)
+        if self.replay_buffer is not None and self.replay_buffer.env is None:
+            self.replay_buffer.set_env(self.env)
 
     def _setup_learn(
         self,
@@ -238,8 +280,8 @@ class TDM(TD3):
         """Action of ``pi(s, g, tau)`` for one or a batch of Dict observations.
 
         :param observation: the goal env's Dict observation; may carry a ``"tau"`` entry
-        :param tau: remaining horizon: a scalar or one per observation (required unless
-            the observation has ``"tau"``)
+        :param tau: remaining horizon: a scalar or one per observation (default: the
+            observation's ``"tau"`` entry, else ``default_tau``)
         :return: the action(s) and the (unused) state
         """
         if not isinstance(observation, dict):
@@ -257,9 +299,7 @@ class TDM(TD3):
                 raise ValueError(f"tau must lie in [0, max_tau={self.max_tau}], got {horizon!r}.")
         if TAU_KEY not in observation:
             if tau is None:
-                raise ValueError(
-                    "TDM.predict needs the remaining horizon: pass tau=... or a 'tau' entry."
-                )
+                tau = self.max_tau if self.default_tau is None else self.default_tau
             obs_shape = self.observation_space["observation"].shape  # type: ignore[index]
             batched = np.shape(observation["observation"]) != obs_shape
             n = len(observation["observation"]) if batched else 1
@@ -323,7 +363,13 @@ class TDM(TD3):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfTDM:
+        if self.env is None:
+            raise ValueError(
+                "TDM needs an env to learn: it was loaded without one (for inference); "
+                "pass env= to TDM.load or call set_env(env)"
+            )
         threads = th.get_num_threads()
+        flushing = _flushes_denormals()
         if self.n_threads is not None:
             th.set_num_threads(self.n_threads)
         if self.flush_denormal:
@@ -339,8 +385,7 @@ class TDM(TD3):
             )
         finally:
             th.set_num_threads(threads)
-            if self.flush_denormal:
-                th.set_flush_denormal(False)
+            th.set_flush_denormal(flushing)
 
     def _excluded_save_params(self) -> list[str]:
         return [
