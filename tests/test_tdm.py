@@ -298,6 +298,16 @@ def test_bare_tdm_works_with_sb3_evaluation_and_its_default_tau() -> None:
             make_model(default_tau=bad)
 
 
+def test_many_envs_wait_for_complete_episodes() -> None:
+    """16 envs of 100-step episodes with learning_starts=1000: no episode has ended when
+    updates would begin, and learning waits for one instead of failing."""
+    env = make_vec_env(ENV_ID, n_envs=16, seed=0)
+    model = TDM("MultiInputPolicy", env, max_tau=MAX_TAU, policy_kwargs=dict(SMALL), seed=0)
+    model.learn(1_920)
+    assert model.num_timesteps == 1_920
+    assert model._n_updates > 0  # updates started once the first episodes ended
+
+
 def test_load_without_env_is_for_inference(tmp_path: Any) -> None:
     model = make_model()
     model.learn(150)

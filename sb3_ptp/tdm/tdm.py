@@ -321,7 +321,13 @@ class TDM(TD3):
         return self.policy.value(obs, goal, tau, reduction)
 
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
-        """TD3 updates on relabelled TDM minibatches (fused twin critics, vector targets)."""
+        """TD3 updates on relabelled TDM minibatches (fused twin critics, vector targets).
+
+        Relabelling draws from complete episodes only: until the first one ends (several
+        envs and a short warm-up), the updates wait instead of failing.
+        """
+        if not (self.replay_buffer.ep_length > 0).any():
+            return
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
