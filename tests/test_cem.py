@@ -83,6 +83,30 @@ def test_validity_rejection() -> None:
         assert result.solution[0] > -0.1
 
 
+def test_block_validity_redraws_only_invalid_blocks() -> None:
+    """Ten blocks, each valid half of the time: whole candidates are all valid once in
+    1024 draws, but redrawing only the invalid blocks makes nearly every one valid."""
+    seen: list[np.ndarray] = []
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        seen.append(x)
+        return -np.square(x - 0.5).sum(axis=1)
+
+    def blocks_positive(x: np.ndarray) -> np.ndarray:
+        return x.reshape(len(x), 10, 2)[:, :, 0] > 0
+
+    cem = CEM(20, population_size=100, n_iterations=3, low=-1, high=1, seed=0)
+    result = cem.optimize(objective, is_valid=blocks_positive)
+    scored = np.concatenate(seen)
+    assert blocks_positive(scored).all()
+    assert len(seen[0]) >= 95  # almost the whole first population became valid
+    assert blocks_positive(result.solution[None]).all()
+    with pytest.raises(ValueError, match="blocks dividing"):
+        CEM(20, population_size=10, n_iterations=1).optimize(
+            objective, is_valid=lambda x: np.ones((len(x), 3), dtype=bool)
+        )
+
+
 def test_no_valid_candidate_raises() -> None:
     cem = CEM(2, low=-1, high=1, population_size=20, n_iterations=2, max_resample_rounds=1)
     with pytest.raises(RuntimeError, match="no valid candidate"):

@@ -364,6 +364,15 @@ def test_bad_parameters(test_env, seen, kwargs: dict, match: str) -> None:
         oracle_planner(test_env, seen, **kwargs)
 
 
+def test_no_valid_subgoal_plans_direct(test_env, seen) -> None:
+    planner = oracle_planner(
+        test_env, seen, is_valid=lambda p: np.zeros(p.shape[:-1], dtype=bool), **SMALL_CEM
+    )
+    plan = planner.plan_by_steps(test_env.reset(seed=0)[0])
+    assert len(plan.subgoals) == 0
+    assert plan.reason == "direct: CEM found no candidate with valid sub-goals"
+
+
 def test_function_value_without_steps_is_refused(test_env) -> None:
     with pytest.raises(ValueError, match="no steps_fn"):
         PlanningWrapper(GreedyController(test_env), value_fn=lambda o, a, d, h: -np.ones(len(o)))

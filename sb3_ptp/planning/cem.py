@@ -128,19 +128,28 @@ class CEM:
         is_valid: Validity | None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """A population (transformed) and its validity mask; invalid members are redrawn
-        up to ``max_resample_rounds`` times."""
+        up to ``max_resample_rounds`` times. Where ``is_valid`` judges blocks of a
+        candidate (shape ``(n, blocks)``, e.g. one per sub-goal), only the invalid blocks
+        are redrawn, so long candidates of many blocks still become valid."""
         candidates = self._apply(transform, self._sample(mean, std, self.population_size))
         if is_valid is None:
             return candidates, np.ones(len(candidates), dtype=bool)
         valid = self._validity(is_valid, candidates)
         for _ in range(self.max_resample_rounds):
-            n_invalid = int((~valid).sum())
+            invalid = ~valid if valid.ndim == 1 else ~valid.all(axis=1)
+            n_invalid = int(invalid.sum())
             if n_invalid == 0:
                 break
             redrawn = self._apply(transform, self._sample(mean, std, n_invalid))
-            candidates[~valid] = redrawn
-            valid[~valid] = self._validity(is_valid, redrawn)
-        return candidates, valid
+            if valid.ndim == 2:
+                blocks = valid.shape[1]
+                keep = valid[invalid][:, :, None]
+                old = candidates[invalid].reshape(n_invalid, blocks, -1)
+                redrawn = np.where(keep, old, redrawn.reshape(n_invalid, blocks, -1))
+                redrawn = redrawn.reshape(n_invalid, self.dim)
+            candidates[invalid] = redrawn
+            valid[invalid] = self._validity(is_valid, redrawn)
+        return candidates, valid if valid.ndim == 1 else valid.all(axis=1)
 
     def _apply(self, transform: Transform | None, candidates: np.ndarray) -> np.ndarray:
         if transform is None:
@@ -152,11 +161,15 @@ class CEM:
             )
         return out
 
-    @staticmethod
-    def _validity(is_valid: Validity, candidates: np.ndarray) -> np.ndarray:
+    def _validity(self, is_valid: Validity, candidates: np.ndarray) -> np.ndarray:
         valid = np.asarray(is_valid(candidates), dtype=bool)
-        if valid.shape != (len(candidates),):
-            raise ValueError(f"is_valid must return shape ({len(candidates)},), got {valid.shape}")
+        n = len(candidates)
+        blocks_fit = valid.ndim == 2 and valid.shape[0] == n and self.dim % valid.shape[1] == 0
+        if valid.shape != (n,) and not blocks_fit:
+            raise ValueError(
+                f"is_valid must return shape ({n},), or ({n}, blocks) with blocks dividing "
+                f"dim={self.dim}, got {valid.shape}"
+            )
         return valid
 
     @staticmethod
@@ -189,9 +202,11 @@ class CEM:
         :param init_std: spread of the warm start (default ``prior_std``)
         :param transform: applied to every candidate before it is scored and validated
             (e.g. a projection onto a manifold); the distribution is fitted to its output
-        :param is_valid: maps candidates ``(n, dim)`` to a boolean mask ``(n,)``; invalid
-            candidates are redrawn, and those still invalid are not scored (the objective
-            only ever sees valid ones), never elites and never returned
+        :param is_valid: maps candidates ``(n, dim)`` to a boolean mask ``(n,)``, or
+            ``(n, blocks)`` judging equal blocks of each candidate (only invalid blocks
+            are then redrawn); invalid candidates are redrawn, and those still invalid
+            are not scored (the objective only ever sees valid ones), never elites and
+            never returned
         :return: the best candidate found and the optimizer's final state
         :raises RuntimeError: if no valid candidate was found
         :raises FloatingPointError: if the objective returns NaN
@@ -208,7 +223,7 @@ class CEM:
             candidates, valid = self._draw_valid(mean, std, transform, is_valid)
             if iteration == 0 and mean is not None:
                 start = self._apply(transform, self._clip(mean)[None])
-                if is_valid is None or self._validity(is_valid, start)[0]:
+                if is_valid is None or np.all(self._validity(is_valid, start)[0]):
                     candidates[0], valid[0] = start[0], True
             n_valid = int(valid.sum())
             if n_valid == 0:

@@ -507,22 +507,6 @@ class PlanningWrapper:
 
         return transform
 
-    def _cem_validity(self, n_subgoals: int) -> Callable[[np.ndarray], np.ndarray] | None:
-        """``is_valid`` and the seen-state support on CEM's flat candidates: every
-        sub-goal must pass both (None: nothing to check)."""
-        checks = [check for check in (self.is_valid, self.support) if check is not None]
-        if not checks:
-            return None
-
-        def is_valid(candidates: np.ndarray) -> np.ndarray:
-            points = candidates.reshape(len(candidates), n_subgoals, self.goal_dim)
-            valid = np.ones(len(candidates), dtype=bool)
-            for check in checks:
-                valid &= np.asarray(check(points), dtype=bool).all(axis=1)
-            return valid
-
-        return is_valid
-
     def _project(self, points: np.ndarray) -> np.ndarray:
         """Apply ``project`` to ``(m, goal_dim)`` points, checking what it returns."""
         out = np.asarray(self.project(points))
@@ -629,42 +613,44 @@ class PlanningWrapper:
         longest = self.max_segment_steps
         return np.where(steps > longest, longest + UNVOUCHED_FACTOR * (steps - longest), steps)
 
-    def _valid_prefixes(self, subgoals: np.ndarray) -> np.ndarray:
-        """Which prefix plans of ``(c, n, goal_dim)`` candidates pass ``is_valid`` and the
-        seen-state support: ``(c, n + 1)``, column ``k`` for the first ``k`` sub-goals (the
-        direct plan, ``k = 0``, always does)."""
-        valid = np.ones(subgoals.shape[:2], dtype=bool)
-        for check in (self.is_valid, self.support):
-            if check is not None:
-                valid &= np.asarray(check(subgoals), dtype=bool).reshape(valid.shape)
-        prefix_valid = np.cumprod(valid, axis=1).astype(bool)
-        return np.concatenate([np.ones((len(valid), 1), dtype=bool), prefix_valid], axis=1)
+    def _subgoal_validity(self, n_subgoals: int) -> Callable[[np.ndarray], np.ndarray] | None:
+        """``is_valid`` and the seen-state support per sub-goal of CEM's flat candidates,
+        ``(c, n_subgoals)``; CEM redraws the invalid sub-goals alone (the same distribution
+        as redrawing whole candidates, since the sub-goals are drawn independently, with
+        fewer draws). None: nothing to check."""
+        checks = [check for check in (self.is_valid, self.support) if check is not None]
+        if not checks:
+            return None
 
-    def best_prefix_steps(
-        self, observation: dict[str, np.ndarray], subgoals: np.ndarray
-    ) -> np.ndarray:
-        """The step objective of ``(c, n, goal_dim)`` candidates: the total steps of each
-        one's fastest valid prefix plan (:meth:`prefix_steps`), ``(c, n + 1)`` with
-        ``inf`` where a prefix holds an invalid sub-goal."""
-        totals = self.prefix_steps(observation, subgoals)
-        return np.where(self._valid_prefixes(subgoals), totals, np.inf)
+        def is_valid(candidates: np.ndarray) -> np.ndarray:
+            points = candidates.reshape(len(candidates), n_subgoals, self.goal_dim)
+            valid = np.ones(points.shape[:2], dtype=bool)
+            for check in checks:
+                valid &= np.asarray(check(points), dtype=bool).reshape(valid.shape)
+            return valid
+
+        return is_valid
 
     def _cem_subgoals(
         self, observation: dict[str, np.ndarray], warm_start: np.ndarray | None
-    ) -> np.ndarray:
+    ) -> np.ndarray | None:
         """The best ``max_subgoals`` sub-goals by CEM on the step objective (each
-        candidate scored by its fastest valid prefix plan, so a candidate whose later
-        sub-goals are invalid still counts for its first ones)."""
+        candidate scored by its fastest prefix plan); None if CEM found no candidate
+        whose sub-goals are all valid."""
         n = self.max_subgoals
         shape, dim = (n, self.goal_dim), n * self.goal_dim
         if warm_start is not None:
             padding = np.broadcast_to(observation["desired_goal"], shape)
             warm_start = np.concatenate([warm_start, padding])[:n].reshape(dim)
-        result = self._cem(n).optimize(
-            lambda x: -self.best_prefix_steps(observation, x.reshape(len(x), *shape)).min(1),
-            init_mean=warm_start,
-            transform=None if self.project is None else self._cem_transform(n),
-        )
+        try:
+            result = self._cem(n).optimize(
+                lambda x: -self.prefix_steps(observation, x.reshape(len(x), *shape)).min(1),
+                init_mean=warm_start,
+                transform=None if self.project is None else self._cem_transform(n),
+                is_valid=self._subgoal_validity(n),
+            )
+        except RuntimeError:  # no valid candidate in any iteration
+            return None
         return result.solution.reshape(shape)
 
     def plan_by_steps(
@@ -690,14 +676,18 @@ class PlanningWrapper:
             subgoals, _, reason = self.graph.search(observation, direct)
         else:
             best = self._cem_subgoals(observation, warm_start)
-            totals = self.best_prefix_steps(observation, best[None])[0]
-            k = int(np.argmin(totals))  # the fewest sub-goals among equally fast plans
-            subgoals = best[:k]
-            reason = (
-                f"{k} sub-goals: {totals[k]:.1f} steps against {direct:.1f} going straight"
-                if k
-                else f"direct: {direct:.1f} steps, no plan with sub-goals expected faster"
-            )
+            if best is None:
+                subgoals = np.empty((0, self.goal_dim))
+                reason = "direct: CEM found no candidate with valid sub-goals"
+            else:
+                totals = self.prefix_steps(observation, best[None])[0]
+                k = int(np.argmin(totals))  # the fewest sub-goals among equally fast plans
+                subgoals = best[:k]
+                reason = (
+                    f"{k} sub-goals: {totals[k]:.1f} steps against {direct:.1f} going straight"
+                    if k
+                    else f"direct: {direct:.1f} steps, no plan with sub-goals expected faster"
+                )
         segment_steps = self.chain_steps(observation, subgoals)
         plan = Plan(
             step=step,
@@ -762,7 +752,7 @@ class PlanningWrapper:
                 lambda x: self._score(observation, x.reshape(len(x), *shape)),
                 init_mean=None if warm_start is None else np.asarray(warm_start).reshape(dim),
                 transform=None if self.project is None else self._cem_transform(n_subgoals),
-                is_valid=self._cem_validity(n_subgoals),
+                is_valid=self._subgoal_validity(n_subgoals),
             )
             subgoals = result.solution.reshape(shape)
         values = self.segment_values(observation, subgoals[None])
