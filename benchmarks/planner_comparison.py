@@ -40,7 +40,7 @@ from sb3_ptp.common.evaluation import evaluate_goal_policy
 
 TASKS = {"test": "ptp/PointmassUWall-Test-v0", "long": "ptp/PointmassUWall-Long-v0"}
 EVALUATIONS = ("alone", "cem", "cem_valid", "graph")
-SEEN_STATES = 2000
+SEEN_STATES = 5000
 
 
 def seen_states(seed: int, n: int = SEEN_STATES) -> dict[str, np.ndarray]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 #: seen states kept for the check (drawn uniformly); more is finer and slower
-SUPPORT_STATES = 2000
+SUPPORT_STATES = 5000
 #: default radius: this many times the median distance of a kept state to its nearest
 #: neighbour among them
 RADIUS_FACTOR = 2.0
