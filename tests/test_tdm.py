@@ -202,7 +202,8 @@ def test_batched_mlp_equals_separate_networks() -> None:
 
 
 def test_critic_target_on_a_hand_made_batch_equals_the_formula() -> None:
-    model = make_model(target_policy_noise=0.0, learning_rate=0.0)
+    model = make_model(target_policy_noise=0.0, learning_rate=0.0, learning_starts=10_000)
+    model.learn(100)  # one complete random episode: train() draws from complete episodes
     model.set_logger(configure(None, []))
     n = 6
     obs = {
