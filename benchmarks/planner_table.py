@@ -50,7 +50,7 @@ def main() -> None:
     for (learner, steps, task, name), by_seed in sorted(cells.items()):
         seeds = sorted(by_seed)
         rates = [by_seed[s]["success_rate"] for s in seeds]
-        per_seed = " / ".join(f"{100 * r:.0f}" for r in rates)
+        per_seed = ", ".join(f"s{seed}: {100 * rate:.0f}" for seed, rate in zip(seeds, rates))
         ratio = fmt([by_seed[s]["steps_to_success_over_oracle"] for s in seeds])
         if "plan_ms" in by_seed[seeds[0]]:
             plan = fmt([by_seed[s]["plan_ms"] for s in seeds], digits=0)

@@ -3,10 +3,11 @@
 1. Train a TDM (``max_tau=25``) on the pointmass training distribution
    (``ptp/PointmassUWall-v0``), with a progress bar and TensorBoard logs.
 2. Evaluate it on the long-horizon test task (``ptp/PointmassUWall-Test-v0``) without
-   planning (model-free TDM, tau counting 25..0), with CEM sub-goal planning
-   (``PlanningWrapper`` with its defaults: sub-goal counts and segments from the TDM's
-   own step counts, sub-goals near the states in its replay buffer and checked for
-   validity) and with graph search over the replay buffer (``planner="graph"``).
+   planning (model-free TDM, tau counting 25..0), with the paper's schedule (K=4
+   segments of T=25 steps, Eq. 3), with CEM sub-goal planning at the defaults
+   (sub-goal counts and segments from the TDM's own step counts, sub-goals near the
+   states in its replay buffer and checked for validity) and with graph search over the
+   replay buffer (``planner="graph"``).
 3. Save a picture of a planned episode (the first success of up to five) with its
    sub-goals and the oracle's shortest path.
 
@@ -91,6 +92,15 @@ def main() -> None:
         tau=SEGMENT_STEPS,
         seed=1000 + args.seed,
     )
+    paper = PlanningWrapper(
+        model,
+        objective="value",
+        n_segments=4,
+        segment_steps=SEGMENT_STEPS,
+        is_valid=geometry.is_valid_state,
+        seed=args.seed,
+    )
+    scheduled = evaluate_goal_policy(paper, test_env, args.episodes, seed=1000 + args.seed)
     planner = PlanningWrapper(model, is_valid=geometry.is_valid_state, seed=args.seed)
     planned = evaluate_goal_policy(planner, test_env, args.episodes, seed=1000 + args.seed)
     graph = PlanningWrapper(model, planner="graph", seed=args.seed)
@@ -118,7 +128,12 @@ def main() -> None:
         f"  without planning (MF TDM, tau 25..0): success {model_free['success_rate']:.0%}, "
         f"mean final distance {model_free['final_distance']:.2f}"
     )
-    for name, scores, wrapper in (("CEM", planned, planner), ("graph", searched, graph)):
+    runs = (
+        ("the paper's schedule (K=4, T=25)", scheduled, paper),
+        ("CEM (defaults)", planned, planner),
+        ("graph (defaults)", searched, graph),
+    )
+    for name, scores, wrapper in runs:
         print(
             f"  with {name} planning: success {scores['success_rate']:.0%}, mean final "
             f"distance {scores['final_distance']:.2f}, "
