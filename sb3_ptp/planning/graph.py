@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-StepsFunction = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+from sb3_ptp.planning.values import StepsFunction
+
 PointFunction = Callable[[np.ndarray], np.ndarray]
 #: value rows per batched call while the pairwise steps are computed
 CHUNK_ROWS = 32_768
