@@ -11,7 +11,8 @@ as the replay buffer's states are), since the checkpoints were saved without the
 buffers. Steps to success are compared with the
 shortest-path oracle's on the same start and goal; each planner's replanning latency is
 given next to its compute floor (the time inside the value function). The JSON is
-rewritten after every evaluation.
+rewritten after every evaluation, and a rerun with the same ``--out`` keeps the cells it
+holds and runs only the missing ones (an interrupted comparison resumes).
 
     .venv/bin/python benchmarks/planner_comparison.py \\
         benchmarks/results/pointmass13_tdm_short.json --learner tdm_short --steps 40000 \\
@@ -101,6 +102,24 @@ def evaluate(
     return result
 
 
+def finished_cells(out: Path, learner: str) -> dict[tuple[int, int], dict[str, Any]]:
+    """The evaluations an earlier run with the same ``--out`` finished, by (seed, env steps).
+
+    :raises SystemExit: if that file holds another learner's results
+    """
+    if not out.exists():
+        return {}
+    earlier = json.loads(out.read_text())
+    if earlier["settings"]["learner"] != learner:
+        raise SystemExit(f"{out} holds {earlier['settings']['learner']} results, not {learner}")
+    cells: dict[tuple[int, int], dict[str, Any]] = {}
+    for run in earlier["runs"]:
+        for point in run["checkpoints"]:
+            key = (run["seed"], point["env_steps"])
+            cells[key] = {name: value for name, value in point.items() if "/" in name}
+    return cells
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="pointmass_learning.py JSON files")
@@ -122,8 +141,9 @@ def main() -> None:
     except ValueError as error:
         parser.error(str(error))
     args.env_kwargs = settings["env_kwargs"]
-    results: dict[str, Any] = {"settings": vars(args), "runs": []}
     out = Path(args.out)
+    done = finished_cells(out, args.learner)
+    results: dict[str, Any] = {"settings": vars(args), "runs": []}
     out.parent.mkdir(parents=True, exist_ok=True)
     for record in records:
         seed = record["seed"]
@@ -135,9 +155,12 @@ def main() -> None:
                 continue
             model.set_parameters(point["model"], exact_match=True)
             new: dict[str, Any] = {"env_steps": point["env_steps"], "model": point["model"]}
+            new.update(done.get((seed, point["env_steps"]), {}))
             results["runs"][-1]["checkpoints"].append(new)
             for task in args.tasks:
                 for name in args.evaluations:
+                    if f"{task}/{name}" in new:
+                        continue
                     new[f"{task}/{name}"] = evaluate(
                         name, model, task, args.episodes, seed, args.env_kwargs
                     )

@@ -22,6 +22,7 @@ from sb3_ptp.planning import (
     sparse_reward_steps,
     tdm_steps,
 )
+from sb3_ptp.planning.support import CELL_INDEX_MAX_DIM
 from sb3_ptp.tdm import TDM
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -310,6 +311,33 @@ def test_seen_states_reject_what_was_never_seen() -> None:
     assert support(support.goals[:100]).all()
     assert support(np.zeros((3, 4, 2))).shape == (3, 4)
     assert not support(np.array([[np.nan, 0.0]])).any()
+
+
+@pytest.mark.parametrize("dim", [1, 2, 4, 8])
+def test_seen_states_cell_index_agrees_with_all_pairs(dim: int) -> None:
+    """The grid-cell fast path gives the same answer as comparing every pair, also for
+    clustered states, far-away points and points exactly on a cell border; above
+    CELL_INDEX_MAX_DIM there is no index."""
+    rng = np.random.default_rng(dim)
+    clusters = rng.normal(size=(20, dim)) * 3
+    goals = clusters[rng.integers(20, size=3000)] + 0.1 * rng.normal(size=(3000, dim))
+    support = SeenStates(goals, seed=0)
+    assert (support.cell_index is not None) == (dim <= CELL_INDEX_MAX_DIM)
+    points = np.concatenate(
+        [
+            goals[:200] + support.radius * rng.uniform(-1.5, 1.5, size=(200, dim)),
+            rng.normal(size=(300, dim)) * 4,
+            np.round(goals[:50] / support.radius) * support.radius,
+            np.full((2, dim), 1e30),
+            np.full((2, dim), -1e30),
+        ]
+    )
+    fast, plain = support(points), support.near_all_pairs(points)
+    distances = np.linalg.norm(points[:, None] - support.goals[None], axis=-1).min(axis=1)
+    on_the_edge = np.abs(distances - support.radius) < 1e-9
+    assert 0.05 < fast.mean() < 0.95  # both answers occur often
+    np.testing.assert_array_equal(fast[~on_the_edge], plain[~on_the_edge])
+    np.testing.assert_array_equal(fast[~on_the_edge], (distances <= support.radius)[~on_the_edge])
 
 
 def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:

@@ -5,6 +5,11 @@ was never visited, and its value is whatever the network extrapolates, often tha
 close to everything. CEM then finds exactly those sub-goals. ``SeenStates`` accepts a
 candidate only within ``radius`` of a seen state, so a planner without an ``is_valid``
 of the task's own still plans through places the policy has been.
+
+In a few dimensions the check looks only at the seen states of the neighbouring grid
+cells (:class:`CellIndex`, cells as wide as the radius); elsewhere, and where the cells
+would hold too many states to gain, it compares every point with every seen state.
+Both give the same answer (a test checks it).
 """
 
 from __future__ import annotations
@@ -16,6 +21,69 @@ SUPPORT_STATES = 5000
 #: default radius: this many times the median distance of a kept state to its nearest
 #: neighbour among them
 RADIUS_FACTOR = 2.0
+#: goal spaces of at most this many dimensions get a :class:`CellIndex` (3^dim cells
+#: are looked at per point)
+CELL_INDEX_MAX_DIM = 4
+#: points compared with all seen states at once in the plain path
+NEAREST_CHUNK = 1024
+
+
+class CellIndex:
+    """Exact fixed-radius neighbour test on a grid of cells as wide as the radius: a seen
+    state within ``radius`` of a point lies in the point's cell or a neighbouring one.
+
+    :param goals: ``(m, dim)`` finite seen goals
+    :param radius: the distance that counts as near
+    """
+
+    def __init__(self, goals: np.ndarray, radius: float) -> None:
+        self.radius = radius
+        cells = np.floor(goals / radius).astype(np.int64)
+        # cells are numbered in a box one cell wider than the seen states on every side
+        self._low = cells.min(axis=0) - 1
+        self._shape = cells.max(axis=0) - self._low + 2
+        keys = self._keys(cells)
+        order = np.argsort(keys, kind="stable")
+        self._goals = goals[order]
+        self._cell_keys, self._cell_starts, self._cell_counts = np.unique(
+            keys[order], return_index=True, return_counts=True
+        )
+        dim = goals.shape[1]
+        self._offsets = np.stack(np.meshgrid(*[[-1, 0, 1]] * dim, indexing="ij"), -1).reshape(
+            -1, dim
+        )
+
+    @property
+    def mean_candidates(self) -> float:
+        """Seen states compared per point on average over the seen states themselves."""
+        return float((self._cell_counts**2).sum() / len(self._goals) * len(self._offsets))
+
+    def _keys(self, cells: np.ndarray) -> np.ndarray:
+        """One integer per cell (row-major in the numbered box)."""
+        return np.ravel_multi_index(tuple((cells - self._low).T), tuple(self._shape))
+
+    def near(self, points: np.ndarray) -> np.ndarray:
+        """Whether each finite point ``(n, dim)`` is within ``radius`` of a seen goal."""
+        n = len(points)
+        # far-away points are clipped onto the numbered box's rim, whose cells are empty
+        cells = np.clip(np.floor(points / self.radius), self._low, self._low + self._shape - 1)
+        cells = cells.astype(np.int64)
+        neighbours = (cells[:, None, :] + self._offsets[None]).reshape(-1, points.shape[1])
+        inside = ((neighbours >= self._low) & (neighbours < self._low + self._shape)).all(1)
+        keys = np.zeros(len(neighbours), dtype=np.int64)
+        keys[inside] = self._keys(neighbours[inside])
+        slot = np.minimum(np.searchsorted(self._cell_keys, keys), len(self._cell_keys) - 1)
+        found = inside & (self._cell_keys[slot] == keys)
+        counts = np.where(found, self._cell_counts[slot], 0)
+        # one row per (point, seen state of a neighbouring cell)
+        total = int(counts.sum())
+        pair_point = np.repeat(np.arange(len(neighbours)) // len(self._offsets), counts)
+        first = np.repeat(self._cell_starts[slot] - (np.cumsum(counts) - counts), counts)
+        pair_goal = first + np.arange(total)
+        squared = ((points[pair_point] - self._goals[pair_goal]) ** 2).sum(axis=1)
+        near = np.zeros(n, dtype=bool)
+        near[pair_point[squared <= self.radius**2]] = True
+        return near
 
 
 class SeenStates:
@@ -46,27 +114,49 @@ class SeenStates:
         if len(goals) > max_states:
             goals = goals[rng.choice(len(goals), size=max_states, replace=False)]
         self.goals = goals
-        self._minus_twice_goals_t = (-2.0 * goals.T).astype(np.float32)
-        self._goal_norms = (goals * goals).sum(axis=1).astype(np.float32)[None, :]
+        self._minus_twice_goals_t = -2.0 * goals.T
+        self._goal_norms = (goals * goals).sum(axis=1)[None, :]
         if radius is None:
             radius = RADIUS_FACTOR * float(np.median(self._nearest(goals, exclude_self=True)))
         if not radius > 0:
             raise ValueError(f"radius must be > 0, got {radius}")
         self.radius = float(radius)
+        self.cell_index: CellIndex | None = None
+        if goals.shape[1] <= CELL_INDEX_MAX_DIM:
+            index = CellIndex(goals, self.radius)
+            if index.mean_candidates < len(goals) / 4:  # otherwise comparing all is as fast
+                self.cell_index = index
 
     def _nearest(self, points: np.ndarray, exclude_self: bool = False) -> np.ndarray:
-        """Distance of each point ``(n, goal_dim)`` to its nearest seen goal (one matrix
-        product: ``|p - g|^2 = |p|^2 - 2 p.g + |g|^2``, minimised over ``g``)."""
-        points = np.asarray(points, dtype=np.float32)
-        squared = points @ self._minus_twice_goals_t + self._goal_norms
-        if exclude_self:
-            np.fill_diagonal(squared, np.inf)
-        nearest = squared.min(axis=1) + (points * points).sum(axis=1)
+        """Distance of each point ``(n, goal_dim)`` to its nearest seen goal, by matrix
+        products (``|p - g|^2 = |p|^2 - 2 p.g + |g|^2``, minimised over ``g``) in float64
+        (float32 cancels away distances far below the coordinates) on row chunks."""
+        nearest = np.empty(len(points))
+        for start in range(0, len(points), NEAREST_CHUNK):
+            chunk = points[start : start + NEAREST_CHUNK]
+            squared = chunk @ self._minus_twice_goals_t + self._goal_norms
+            if exclude_self:
+                rows = np.arange(len(chunk))
+                squared[rows, start + rows] = np.inf
+            nearest[start : start + NEAREST_CHUNK] = squared.min(axis=1) + (chunk * chunk).sum(1)
         return np.sqrt(np.maximum(nearest, 0.0))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Whether each point ``(..., goal_dim)`` is within ``radius`` of a seen goal."""
+        return self._near(points, self.cell_index)
+
+    def near_all_pairs(self, points: np.ndarray) -> np.ndarray:
+        """The same test, comparing every point with every seen state (the plain path
+        that :class:`CellIndex` agrees with)."""
+        return self._near(points, None)
+
+    def _near(self, points: np.ndarray, index: CellIndex | None) -> np.ndarray:
         points = np.asarray(points, dtype=float)
         flat = points.reshape(-1, self.goals.shape[1])
-        near = self._nearest(flat) <= self.radius
-        return (near & np.isfinite(flat).all(axis=1)).reshape(points.shape[:-1])
+        finite = np.isfinite(flat).all(axis=1)
+        near = np.zeros(len(flat), dtype=bool)
+        if index is not None:
+            near[finite] = index.near(flat[finite])
+        else:
+            near[finite] = self._nearest(flat[finite]) <= self.radius
+        return near.reshape(points.shape[:-1])
