@@ -44,7 +44,7 @@ def network_floor(model: TDM, rows: int, n_iterations: int, tau: int) -> float:
     start = time.perf_counter()
     with th.inference_mode():
         for features in inputs:
-            policy.critic(features, policy.actor(features))
+            policy.critic.from_features(features, policy.actor.from_features(features))
     return time.perf_counter() - start
 
 

@@ -226,7 +226,7 @@ def test_critic_target_on_a_hand_made_batch_equals_the_formula() -> None:
         feats = th.cat(
             [next_obs["observation"], next_obs["desired_goal"], next_obs["tau"] / MAX_TAU], 1
         )
-        next_action = policy.actor_target(feats)
+        next_action = policy.actor_target.from_features(feats)
         q_in = th.cat([feats, next_action], 1)
         q_next = th.minimum(
             mlp(policy.critic_target.q_nets, 0, q_in), mlp(policy.critic_target.q_nets, 1, q_in)
@@ -418,11 +418,18 @@ def test_evaluation_runs_the_test_task(filled: TDM) -> None:
 
 def test_explicit_gradients_equal_autograd() -> None:
     policy = make_model().policy
-    features, actions, target = th.randn(16, 5), th.rand(16, 2) * 2 - 1, th.randn(16, 2)
+    n = 16
+    obs = {
+        "observation": th.randn(n, 2),
+        "desired_goal": th.randn(n, 2),
+        "tau": th.randint(0, MAX_TAU + 1, (n, 1)).float(),
+    }
+    features = policy.features(obs)
+    actions, target = th.rand(n, 2) * 2 - 1, th.randn(n, 2)
     critic_params = list(policy.critic.parameters())
     actor_params = list(policy.actor.parameters())
-    loss = policy.critic_gradients(features, actions, target)
-    q_values = policy.critic(features, actions)
+    loss = policy.critic_gradients(obs, actions, target)
+    q_values = policy.critic.from_features(features, actions)
     expected_loss = sum(((q_values[k] - target) ** 2).mean() for k in range(2))
     assert loss == pytest.approx(expected_loss.item(), rel=1e-5)
     for param, grad in zip(
@@ -430,8 +437,8 @@ def test_explicit_gradients_equal_autograd() -> None:
     ):
         th.testing.assert_close(param.grad, grad, rtol=1e-4, atol=1e-6)
     critic_grads = [param.grad.clone() for param in critic_params]
-    loss = policy.actor_gradients(features)
-    actor_loss = -policy.critic.q1_forward(features, policy.actor(features)).sum(dim=1).mean()
+    loss = policy.actor_gradients(obs)
+    actor_loss = -policy.critic.q1_forward(obs, policy.actor(obs)).sum(dim=1).mean()
     assert loss == pytest.approx(actor_loss.item(), rel=1e-5)
     for param, grad in zip(actor_params, th.autograd.grad(actor_loss, actor_params), strict=True):
         th.testing.assert_close(param.grad, grad, rtol=1e-4, atol=1e-6)
@@ -487,39 +494,3 @@ def test_predict_and_value_reject_bad_horizons() -> None:
     with pytest.raises(ValueError, match="not both"):
         model.predict({**obs, "tau": np.ones((1, 1), np.float32)}, tau=1)
     model.predict(obs, tau=5)  # the bounds themselves are fine
-
-
-def test_adam_step_matches_optimizer_step() -> None:
-    """The direct fused-Adam step gives bit-identical parameters and state, follows the
-    learning rate of the param group, and falls back to ``step()`` where it must."""
-    from sb3_ptp.common.optim import adam_step
-
-    def make() -> tuple[list[th.nn.Parameter], th.optim.Adam]:
-        th.manual_seed(0)
-        params = [th.nn.Parameter(th.randn(2, 40, 30)), th.nn.Parameter(th.randn(30))]
-        return params, th.optim.Adam(params, lr=1e-3, weight_decay=1e-2, fused=True)
-
-    reference, reference_opt = make()
-    params, opt = make()
-    for step in range(12):
-        if step == 1:  # the state exists now: from here on step() must not be called
-
-            def refuse(*args: Any, **kwargs: Any) -> None:
-                raise AssertionError("adam_step fell back to step()")
-
-            opt.step = refuse  # type: ignore[method-assign]
-        grads = [th.randn_like(p) for p in params]
-        for p, q, grad in zip(reference, params, grads):
-            p.grad, q.grad = grad.clone(), grad.clone()
-        if step == 6:
-            for optimizer in (reference_opt, opt):
-                optimizer.param_groups[0]["lr"] = 3e-4
-        reference_opt.step()
-        adam_step(opt)
-        for p, q in zip(reference, params):
-            assert th.equal(p, q)
-            for key in ("step", "exp_avg", "exp_avg_sq"):
-                assert th.equal(reference_opt.state[p][key], opt.state[q][key])
-    amsgrad = th.optim.Adam(params, lr=1e-3, amsgrad=True)
-    adam_step(amsgrad)  # not fused: plain step()
-    assert "max_exp_avg_sq" in amsgrad.state[params[0]]

@@ -59,6 +59,9 @@ UNREACHABLE_STEPS = 1e6
 UNVOUCHED_FACTOR = 10.0
 #: ``max_segment_steps`` of values without a horizon (HER): the paper's T
 SEGMENT_STEPS_WITHOUT_HORIZON = 25
+#: CEM's first spread around 0 for an unbounded goal space with a projection (a VAE's
+#: latent space: the paper's N(0, 1.5^2 I))
+LATENT_INIT_STD = 1.5
 
 
 def steps_needed(values: np.ndarray, tolerance: float) -> int:
@@ -237,10 +240,12 @@ class PlanningWrapper:
     :param elite_fraction: CEM elite fraction
     :param smoothing: CEM smoothing of the distribution updates
     :param init_std: spread of CEM's Gaussian (warm starts, and the first population
-        when the goal space is unbounded); default: a quarter of the bounds' width, or
-        1.5 without bounds
+        when there are no bounds); default: a quarter of the bounds' width, or
+        :data:`LATENT_INIT_STD` without bounds when ``project`` is given (CEM without
+        bounds, projection or ``init_std`` raises)
     :param goal_low: lower bounds of the sub-goal space (default: the model's
-        ``desired_goal`` space bounds, when finite)
+        ``desired_goal`` space bounds where finite, else the range of the seen states'
+        achieved goals)
     :param goal_high: upper bounds of the sub-goal space
     :param is_valid: validity of sub-goals, ``points (..., goal_dim) -> bool (...)``;
         candidates with an invalid sub-goal are rejected (the paper's state penalty), and
@@ -427,12 +432,20 @@ class PlanningWrapper:
         self.advance_distance = advance_distance
         self.adaptive_horizon = adaptive_horizon
         self.horizon_tolerance = horizon_tolerance
-        if goal_low is None and goal_high is None and goal_space.is_bounded():
-            goal_low, goal_high = goal_space.low, goal_space.high
+        if seen_states is None and (planner == "graph" or _has_filled_buffer(model)):
+            seen_states = replay_buffer_states(model)  # raises for the graph when missing
+        if goal_low is None and goal_high is None:
+            goal_low, goal_high = self._default_goal_bounds(goal_space, seen_states)
         self.goal_low = None if goal_low is None else np.broadcast_to(goal_low, (self.goal_dim,))
         self.goal_high = None if goal_high is None else np.broadcast_to(goal_high, (self.goal_dim,))
         if init_std is None and self.goal_low is None:
-            init_std = 1.5
+            if planner == "cem" and project is None:
+                raise ValueError(
+                    f"the goal space {goal_space} is unbounded and there are no seen states "
+                    "to take bounds from: give goal_low and goal_high (or init_std, the "
+                    "spread of CEM's Gaussian around 0), or seen_states"
+                )
+            init_std = LATENT_INIT_STD
         default_population, default_iterations = DEFAULT_CEM[objective]
         self._cem_kwargs = dict(
             population_size=population_size or default_population,
@@ -445,8 +458,6 @@ class PlanningWrapper:
         self._cems: dict[int, CEM] = {}
         self._envs: list[_EnvPlanState] = []
         self._value_seconds = 0.0
-        if seen_states is None and (planner == "graph" or _has_filled_buffer(model)):
-            seen_states = replay_buffer_states(model)  # raises for the graph when missing
         if keep_near_seen is None:
             keep_near_seen = objective == "steps"
         self.support: SeenStates | None = None
@@ -480,6 +491,23 @@ class PlanningWrapper:
         self.last_episode_plans: list[list[Plan]] = []
         #: totals over every plan made so far
         self.stats = PlanStats()
+
+    @staticmethod
+    def _default_goal_bounds(
+        goal_space: spaces.Box, seen_states: dict[str, np.ndarray] | None
+    ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The goal space's bounds where finite, else the range of the seen goals."""
+        if goal_space.is_bounded():
+            return goal_space.low, goal_space.high
+        if seen_states is None:
+            return None, None
+        seen = np.asarray(seen_states["achieved_goal"], dtype=float)
+        seen = seen[np.isfinite(seen).all(axis=1)]
+        if len(seen) == 0:
+            return None, None
+        low = np.where(np.isfinite(goal_space.low), goal_space.low, seen.min(axis=0))
+        high = np.where(np.isfinite(goal_space.high), goal_space.high, seen.max(axis=0))
+        return low, high
 
     # ------------------------------------------------------------------ planning
     def _cem(self, n_subgoals: int) -> CEM:

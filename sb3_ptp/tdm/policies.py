@@ -1,8 +1,10 @@
 """Actor and fused twin critics of TDM, conditioned on the goal and the remaining horizon tau.
 
-Training computes the gradients of these ReLU networks with explicit matrix products
-into preallocated tensors (:class:`Workspace`) instead of autograd: the same gradients
-(tests compare them), without building a graph or allocating fresh memory at each step.
+For ReLU networks on the default features (observation, goal and tau concatenated),
+training computes the gradients with explicit matrix products into preallocated tensors
+(:class:`Workspace`) instead of autograd: the same gradients (tests compare them),
+without building a graph or allocating fresh memory at each step. Any other
+``activation_fn`` or a ``features_extractor_class`` trains through autograd.
 """
 
 from __future__ import annotations
@@ -14,11 +16,16 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.preprocessing import get_action_dim, preprocess_obs
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_ptp.common.fast_ops import relu_backward_
+
 TAU_KEY = "tau"
+#: the entries of the Dict observation that the networks see
+INPUT_KEYS = ("observation", "desired_goal", TAU_KEY)
 
 
 def as_tau_column(tau: th.Tensor | float | int, batch_size: int, device: th.device) -> th.Tensor:
@@ -41,11 +48,6 @@ class Workspace:
         return tensor
 
 
-def relu_backward_(grad: th.Tensor, output: th.Tensor) -> th.Tensor:
-    """Zero ``grad`` in place where the ReLU ``output`` is 0 (the ReLU derivative)."""
-    return th.ops.aten.threshold_backward.grad_input(grad, output, 0.0, grad_input=grad)
-
-
 def init_grads(module: nn.Module) -> None:
     """Give every parameter a zero ``.grad`` that the explicit backward passes write into."""
     for param in module.parameters():
@@ -53,7 +55,7 @@ def init_grads(module: nn.Module) -> None:
 
 
 class BatchedMLP(nn.Module):
-    """``n_nets`` ReLU MLPs of the same shape run as one network with batched matmuls.
+    """``n_nets`` MLPs of the same shape run as one network with batched matmuls.
 
     Each layer is ``x @ W_k + b_k`` for every net ``k`` at once (``torch.baddbmm``);
     weights and biases are initialised like ``nn.Linear``, so the nets learn what
@@ -63,12 +65,21 @@ class BatchedMLP(nn.Module):
     :param in_dim: input size
     :param out_dim: output size (linear output)
     :param net_arch: hidden layer sizes
+    :param activation_fn: hidden activation (the explicit gradients need ``nn.ReLU``)
     """
 
-    def __init__(self, n_nets: int, in_dim: int, out_dim: int, net_arch: list[int]) -> None:
+    def __init__(
+        self,
+        n_nets: int,
+        in_dim: int,
+        out_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
         super().__init__()
         dims = [in_dim, *net_arch, out_dim]
         self.n_nets = n_nets
+        self.activation = activation_fn()
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in zip(dims[:-1], dims[1:], strict=True):
@@ -88,13 +99,14 @@ class BatchedMLP(nn.Module):
     def activations(
         self, x: th.Tensor, workspace: Workspace | None = None, name: str = ""
     ) -> list[th.Tensor]:
-        """Input and every layer's output (after ReLU) of all nets."""
+        """Input and every layer's output (after the activation) of all nets; with a
+        ``workspace``, ReLU into reused tensors (the explicit-gradient path)."""
         outputs = [x.expand(self.n_nets, *x.shape)]
         last = len(self.weights) - 1
         for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
             if workspace is None:  # autograd-friendly
                 out = th.baddbmm(bias, outputs[-1], weight)
-                out = th.relu(out) if i < last else out
+                out = self.activation(out) if i < last else out
             else:
                 out = workspace.get(f"{name}{i}", x, self.n_nets, x.shape[0], weight.shape[2])
                 th.baddbmm(bias, outputs[-1], weight, out=out)
@@ -106,13 +118,13 @@ class BatchedMLP(nn.Module):
     def activations_one(
         self, x: th.Tensor, index: int, workspace: Workspace | None = None, name: str = ""
     ) -> list[th.Tensor]:
-        """Input and every layer's output (after ReLU) of net ``index``."""
+        """Input and every layer's output (after the activation) of net ``index``."""
         outputs = [x]
         last = len(self.weights) - 1
         for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
             if workspace is None:  # autograd-friendly
                 out = th.addmm(bias[index], outputs[-1], weight[index])
-                out = th.relu(out) if i < last else out
+                out = self.activation(out) if i < last else out
             else:
                 out = workspace.get(f"{name}{i}", x, x.shape[0], weight.shape[2])
                 th.addmm(bias[index], outputs[-1], weight[index], out=out)
@@ -143,29 +155,90 @@ class BatchedMLP(nn.Module):
         return grad
 
 
-class TDMActor(nn.Module):
-    """Deterministic policy ``pi(s, g, tau)``: a ReLU MLP with a tanh output."""
+class TDMFeatures(BaseFeaturesExtractor):
+    """The default network input ``concat(observation, desired_goal, tau / max_tau)``.
 
-    def __init__(self, in_dim: int, action_dim: int, net_arch: list[int]) -> None:
+    :param observation_space: Dict with ``observation``, ``desired_goal`` and ``tau``
+    :param max_tau: largest remaining horizon (scales tau into [0, 1])
+    """
+
+    def __init__(self, observation_space: spaces.Dict, max_tau: int) -> None:
+        dim = sum(observation_space[key].shape[0] for key in INPUT_KEYS)
+        super().__init__(observation_space, features_dim=dim)
+        self.max_tau = max_tau
+
+    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        tau = obs[TAU_KEY] * (1.0 / self.max_tau)
+        return th.cat([obs["observation"], obs["desired_goal"], tau], dim=1).float()
+
+
+class CustomFeatures(nn.Module):
+    """A user's SB3 features extractor on TDM's network inputs (``observation``,
+    ``desired_goal``, ``tau``), preprocessed as SB3 preprocesses its policies' inputs.
+
+    :param extractor: the extractor, built on ``input_space``
+    :param input_space: Dict space of the network inputs
+    :param normalize_images: scale image inputs to [0, 1]
+    """
+
+    def __init__(
+        self, extractor: BaseFeaturesExtractor, input_space: spaces.Dict, normalize_images: bool
+    ) -> None:
         super().__init__()
-        dims = [in_dim, *net_arch, action_dim]
+        self.extractor = extractor
+        self.input_space = input_space
+        self.normalize_images = normalize_images
+        self.features_dim = extractor.features_dim
+
+    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        inputs = {key: obs[key] for key in INPUT_KEYS}
+        return self.extractor(preprocess_obs(inputs, self.input_space, self.normalize_images))
+
+
+class TDMActor(nn.Module):
+    """Deterministic policy ``pi(s, g, tau)``: features, an MLP, a tanh output.
+
+    :param features_extractor: turns the Dict input into a flat feature vector (its
+        ``features_dim`` wide)
+    :param action_dim: action size
+    :param net_arch: hidden layer sizes
+    :param activation_fn: hidden activation
+    """
+
+    def __init__(
+        self,
+        features_extractor: TDMFeatures | CustomFeatures,
+        action_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
+        super().__init__()
+        self.features_extractor = features_extractor
+        dims = [features_extractor.features_dim, *net_arch, action_dim]
+        self.activation = activation_fn()
         self.layers = nn.ModuleList(
             nn.Linear(fan_in, fan_out) for fan_in, fan_out in zip(dims[:-1], dims[1:], strict=True)
         )
 
-    def forward(self, features: th.Tensor) -> th.Tensor:
+    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
+        """The action of each Dict input (observation, desired_goal, tau)."""
+        return self.from_features(self.features_extractor(obs))
+
+    def from_features(self, features: th.Tensor) -> th.Tensor:
+        """The action of each feature vector."""
         return self.activations(features)[-1]
 
     def activations(
         self, x: th.Tensor, workspace: Workspace | None = None, name: str = ""
     ) -> list[th.Tensor]:
-        """Input and every layer's output (ReLU, then tanh for the action)."""
+        """Input and every layer's output (the activation, then tanh for the action);
+        with a ``workspace``, ReLU into reused tensors (the explicit-gradient path)."""
         outputs = [x]
         last = len(self.layers) - 1
         for i, layer in enumerate(self.layers):
             if workspace is None:  # autograd-friendly
                 out = th.addmm(layer.bias, outputs[-1], layer.weight.t())
-                out = th.relu(out) if i < last else th.tanh(out)
+                out = self.activation(out) if i < last else th.tanh(out)
             else:
                 out = workspace.get(f"{name}{i}", x, x.shape[0], layer.out_features)
                 th.addmm(layer.bias, outputs[-1], layer.weight.t(), out=out)
@@ -195,27 +268,56 @@ class TDMCritic(nn.Module):
 
     Vectorized TDM outputs one value per goal dimension (paper Eq. 2 per dimension),
     the scalar variant one value.
+
+    :param features_extractor: turns the Dict input into a flat feature vector (its
+        ``features_dim`` wide)
+    :param action_dim: action size
+    :param out_dim: values per critic
+    :param net_arch: hidden layer sizes
+    :param n_critics: number of critics
+    :param activation_fn: hidden activation
     """
 
-    def __init__(self, in_dim: int, out_dim: int, net_arch: list[int], n_critics: int = 2) -> None:
+    def __init__(
+        self,
+        features_extractor: TDMFeatures | CustomFeatures,
+        action_dim: int,
+        out_dim: int,
+        net_arch: list[int],
+        n_critics: int = 2,
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
         super().__init__()
-        self.q_nets = BatchedMLP(n_critics, in_dim, out_dim, net_arch)
+        self.features_extractor = features_extractor
+        in_dim = features_extractor.features_dim + action_dim
+        self.q_nets = BatchedMLP(n_critics, in_dim, out_dim, net_arch, activation_fn)
 
-    def forward(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """All critics; returns (n_critics, batch, out_dim)."""
+    def forward(self, obs: dict[str, th.Tensor], actions: th.Tensor) -> th.Tensor:
+        """All critics on Dict inputs; returns (n_critics, batch, out_dim)."""
+        features = self.features_extractor(obs)
+        return self.from_features(features, actions)
+
+    def from_features(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """All critics on feature vectors; returns (n_critics, batch, out_dim)."""
         return self.q_nets(th.cat([features, actions], dim=1))
 
-    def q1_forward(self, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def q1_forward(self, obs: dict[str, th.Tensor], actions: th.Tensor) -> th.Tensor:
         """First critic only; returns (batch, out_dim)."""
+        features = self.features_extractor(obs)
         return self.q_nets.forward_one(th.cat([features, actions], dim=1), 0)
 
 
 class TDMPolicy(BasePolicy):
-    """Actor, twin critics and their targets for TDM (ReLU networks).
+    """Actor, twin critics and their targets for TDM.
 
-    The networks see ``concat(observation, desired_goal, tau / max_tau)``. The policy's
-    observation space is the env's Dict space plus a ``"tau"`` Box entry, so
-    ``policy.predict`` takes dicts that carry the remaining horizon.
+    By default the networks see ``concat(observation, desired_goal, tau / max_tau)``
+    (:class:`TDMFeatures`); a ``features_extractor_class`` of SB3's kind is built on the
+    Dict of those three entries instead, one instance per network (not shared, as in
+    TD3). The policy's observation space is the env's Dict space plus a ``"tau"`` Box
+    entry, so ``policy.predict`` takes dicts that carry the remaining horizon.
+
+    Updates use explicit gradients (:attr:`explicit_gradients`) where they are exact:
+    ReLU MLPs on the default features; otherwise autograd.
 
     :param observation_space: the goal env's Dict observation space
     :param action_space: Box action space
@@ -223,10 +325,15 @@ class TDMPolicy(BasePolicy):
     :param max_tau: largest remaining horizon (scales the tau input)
     :param vectorized: one Q output per goal dimension (else one scalar)
     :param net_arch: hidden layers of actor and critics, a list or ``dict(pi=..., qf=...)``
+    :param activation_fn: hidden activation of actor and critics
+    :param features_extractor_class: SB3 features extractor (default: :class:`TDMFeatures`)
+    :param features_extractor_kwargs: its keyword arguments
+    :param normalize_images: scale image inputs of a custom extractor to [0, 1]
     :param optimizer_class: optimizer of actor and critics
     :param optimizer_kwargs: its keyword arguments besides the learning rate (Adam
         defaults to its fused implementation, the same update in fewer kernels)
     :param n_critics: number of critics (2 for TD3)
+    :param share_features_extractor: must be False (each network has its own extractor)
     """
 
     def __init__(
@@ -237,10 +344,18 @@ class TDMPolicy(BasePolicy):
         max_tau: int = 25,
         vectorized: bool = True,
         net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
+        share_features_extractor: bool = False,
     ) -> None:
+        actor_arch, critic_arch = _check_policy_kwargs(
+            net_arch, activation_fn, features_extractor_class, n_critics, share_features_extractor
+        )
         if TAU_KEY not in observation_space.spaces:
             tau_space = spaces.Box(0.0, float(max_tau), (1,), dtype=np.float32)
             observation_space = spaces.Dict({**observation_space.spaces, TAU_KEY: tau_space})
@@ -252,37 +367,38 @@ class TDMPolicy(BasePolicy):
         super().__init__(
             observation_space,
             action_space,
+            features_extractor_class=features_extractor_class or TDMFeatures,
+            features_extractor_kwargs=features_extractor_kwargs,
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
             squash_output=True,
+            normalize_images=normalize_images,
         )
-        if net_arch is None:
-            net_arch = [400, 300]
-        if isinstance(net_arch, dict):
-            actor_arch, critic_arch = net_arch["pi"], net_arch["qf"]
-        else:
-            actor_arch = critic_arch = net_arch
         self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.custom_features = features_extractor_class is not None
         self.max_tau = max_tau
         self.vectorized = vectorized
         self.n_critics = n_critics
-        obs_dim = observation_space["observation"].shape[0]
+        self.input_space = spaces.Dict({key: observation_space[key] for key in INPUT_KEYS})
         goal_dim = observation_space["desired_goal"].shape[0]
-        features_dim = obs_dim + goal_dim + 1
         action_dim = get_action_dim(action_space)
         q_dim = goal_dim if vectorized else 1
 
-        self.actor = TDMActor(features_dim, action_dim, actor_arch)
-        self.actor_target = TDMActor(features_dim, action_dim, actor_arch)
+        def actor() -> TDMActor:
+            return TDMActor(self.make_input_features(), action_dim, actor_arch, activation_fn)
+
+        def critic() -> TDMCritic:
+            features = self.make_input_features()
+            return TDMCritic(features, action_dim, q_dim, critic_arch, n_critics, activation_fn)
+
+        self.actor, self.actor_target = actor(), actor()
         self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critic = TDMCritic(features_dim + action_dim, q_dim, critic_arch, n_critics)
-        self.critic_target = TDMCritic(features_dim + action_dim, q_dim, critic_arch, n_critics)
+        self.critic, self.critic_target = critic(), critic()
         self.critic_target.load_state_dict(self.critic.state_dict())
         for module in (self.actor_target, self.critic_target):
             module.requires_grad_(False)
             module.train(False)
-        init_grads(self.actor)
-        init_grads(self.critic)
         self.actor.optimizer = self.optimizer_class(  # type: ignore[assignment]
             self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
         )
@@ -290,6 +406,41 @@ class TDMPolicy(BasePolicy):
             self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
         )
         self.workspace = Workspace()
+        self._explicit_gradients = False
+        self.explicit_gradients = self.explicit_gradients_exact
+
+    def make_input_features(self) -> TDMFeatures | CustomFeatures:
+        """A new features extractor on the network inputs (default or the user's)."""
+        if not self.custom_features:
+            return TDMFeatures(self.input_space, self.max_tau)
+        extractor = self.features_extractor_class(
+            self.input_space, **self.features_extractor_kwargs
+        )
+        return CustomFeatures(extractor, self.input_space, self.normalize_images)
+
+    @property
+    def explicit_gradients_exact(self) -> bool:
+        """Whether the explicit gradients are exact here: ReLU MLPs on the default features."""
+        return self.activation_fn is nn.ReLU and not self.custom_features
+
+    @property
+    def explicit_gradients(self) -> bool:
+        """Updates by explicit gradients (True) or autograd (False); settable to False to
+        use autograd anyway, to True only where :attr:`explicit_gradients_exact`."""
+        return self._explicit_gradients
+
+    @explicit_gradients.setter
+    def explicit_gradients(self, value: bool) -> None:
+        if value and not self.explicit_gradients_exact:
+            raise ValueError(
+                "explicit gradients are exact only for ReLU networks on the default features "
+                f"(activation_fn={self.activation_fn.__name__}, custom features extractor: "
+                f"{self.custom_features})"
+            )
+        if value and not self._explicit_gradients:
+            init_grads(self.actor)
+            init_grads(self.critic)
+        self._explicit_gradients = bool(value)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -299,6 +450,12 @@ class TDMPolicy(BasePolicy):
                 max_tau=self.max_tau,
                 vectorized=self.vectorized,
                 net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                features_extractor_class=(
+                    self.features_extractor_class if self.custom_features else None
+                ),
+                features_extractor_kwargs=self.features_extractor_kwargs,
+                normalize_images=self.normalize_images,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
                 n_critics=self.n_critics,
@@ -307,7 +464,8 @@ class TDMPolicy(BasePolicy):
         return data
 
     def features(self, obs: PyTorchObs) -> th.Tensor:
-        """Network input ``concat(observation, desired_goal, tau / max_tau)``."""
+        """Default network input ``concat(observation, desired_goal, tau / max_tau)``
+        (what the explicit-gradient path feeds all networks)."""
         assert isinstance(obs, dict)
         tau = obs[TAU_KEY] * (1.0 / self.max_tau)
         return th.cat([obs["observation"], obs["desired_goal"], tau], dim=1).float()
@@ -317,48 +475,66 @@ class TDMPolicy(BasePolicy):
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         # TD3-style policies are deterministic; exploration noise is added by the algorithm.
-        return self.actor(self.features(observation))
+        assert isinstance(observation, dict)
+        return self.actor(observation)
 
+    # ------------------------------------------------------------------ TD3 updates
     @th.no_grad()
-    def critic_gradients(
-        self, features: th.Tensor, actions: th.Tensor, target_q: th.Tensor
-    ) -> float:
-        """Critic loss ``sum_k mean (Q_k(s, a) - y)^2`` (TD3's); its gradient goes to ``.grad``.
+    def target_q_values(self, next_obs: dict[str, th.Tensor], noise: th.Tensor) -> th.Tensor:
+        """``min_k Q_k'(s', pi'(s') + noise)`` of the target networks, (batch, q_dim)."""
+        if self.explicit_gradients:
+            next_features = self.features(next_obs)
+            next_actions = self.actor_target.activations(next_features, self.workspace, "pi'")[-1]
+            next_actions = (next_actions + noise).clamp_(-1.0, 1.0)
+            q_input = th.cat([next_features, next_actions], dim=1)
+            return self.critic_target.q_nets.activations(q_input, self.workspace, "q'")[-1].amin(0)
+        next_actions = (self.actor_target(next_obs) + noise).clamp_(-1.0, 1.0)
+        return self.critic_target(next_obs, next_actions).amin(0)
 
-        :param features: network inputs of the observations, (batch, features_dim)
+    def critic_gradients(
+        self, obs: dict[str, th.Tensor], actions: th.Tensor, target_q: th.Tensor
+    ) -> float:
+        """Critic loss ``sum_k mean (Q_k(s, a) - y)^2`` (TD3's); its gradient goes to the
+        critic's ``.grad``.
+
+        :param obs: network inputs (Dict with observation, desired_goal, tau)
         :param actions: actions taken, (batch, action_dim)
         :param target_q: targets ``y``, (batch, q_dim)
         """
-        outputs = self.critic.q_nets.activations(
-            th.cat([features, actions], dim=1), self.workspace, "q"
-        )
-        error = outputs[-1] - target_q
-        loss = self.n_critics * error.square().mean()
-        error.mul_(2.0 / (target_q.shape[0] * target_q.shape[1]))
-        self.critic.q_nets.backward(outputs, error, self.workspace)
+        if not self.explicit_gradients:
+            self.critic.optimizer.zero_grad()
+            loss = (self.critic(obs, actions) - target_q).square().mean(dim=(1, 2)).sum()
+            loss.backward()
+            return float(loss)
+        with th.no_grad():
+            q_input = th.cat([self.features(obs), actions], dim=1)
+            outputs = self.critic.q_nets.activations(q_input, self.workspace, "q")
+            error = outputs[-1] - target_q
+            loss = self.n_critics * error.square().mean()
+            error.mul_(2.0 / (target_q.shape[0] * target_q.shape[1]))
+            self.critic.q_nets.backward(outputs, error, self.workspace)
         return float(loss)
 
-    @th.no_grad()
-    def actor_gradients(self, features: th.Tensor) -> float:
-        """Actor loss ``-mean sum_j Q_1(s, pi(s))_j``; its gradient goes to the actor's ``.grad``
-        (the critic's gradients are left alone)."""
-        actor_outputs = self.actor.activations(features, self.workspace, "pi")
-        q_outputs = self.critic.q_nets.activations_one(
-            th.cat([features, actor_outputs[-1]], dim=1), 0, self.workspace, "q1"
-        )
-        q_values = q_outputs[-1]
-        grad = th.full_like(q_values, -1.0 / q_values.shape[0])
-        input_grad = self.critic.q_nets.input_grad_one(q_outputs, grad, 0, self.workspace)
-        self.actor.backward(actor_outputs, input_grad[:, features.shape[1] :], self.workspace)
+    def actor_gradients(self, obs: dict[str, th.Tensor]) -> float:
+        """Actor loss ``-mean sum_j Q_1(s, pi(s))_j``; its gradient goes to the actor's
+        ``.grad`` (the critic's are left alone by the explicit path and cleared before
+        the next critic update by autograd's)."""
+        if not self.explicit_gradients:
+            self.actor.optimizer.zero_grad()
+            loss = -self.critic.q1_forward(obs, self.actor(obs)).sum(dim=1).mean()
+            loss.backward()
+            return float(loss)
+        with th.no_grad():
+            features = self.features(obs)
+            actor_outputs = self.actor.activations(features, self.workspace, "pi")
+            q_outputs = self.critic.q_nets.activations_one(
+                th.cat([features, actor_outputs[-1]], dim=1), 0, self.workspace, "q1"
+            )
+            q_values = q_outputs[-1]
+            grad = th.full_like(q_values, -1.0 / q_values.shape[0])
+            input_grad = self.critic.q_nets.input_grad_one(q_outputs, grad, 0, self.workspace)
+            self.actor.backward(actor_outputs, input_grad[:, features.shape[1] :], self.workspace)
         return -float(q_values.sum(dim=1).mean())
-
-    @th.no_grad()
-    def target_q_values(self, next_features: th.Tensor, noise: th.Tensor) -> th.Tensor:
-        """``min_k Q_k'(s', pi'(s') + noise)`` of the target networks, (batch, q_dim)."""
-        next_actions = self.actor_target.activations(next_features, self.workspace, "pi'")[-1]
-        next_actions = (next_actions + noise).clamp_(-1.0, 1.0)
-        q_input = th.cat([next_features, next_actions], dim=1)
-        return self.critic_target.q_nets.activations(q_input, self.workspace, "q'")[-1].amin(0)
 
     @th.no_grad()
     def value(
@@ -387,8 +563,8 @@ class TDMPolicy(BasePolicy):
             and (tau_column <= self.max_tau).all()
         ):
             raise ValueError(f"tau must lie in [0, max_tau={self.max_tau}], got {tau!r}.")
-        features = th.cat([obs, goal, tau_column * (1.0 / self.max_tau)], dim=1)
-        q_values = self.critic(features, self.actor(features)).amin(0)
+        inputs = {"observation": obs, "desired_goal": goal, TAU_KEY: tau_column}
+        q_values = self.critic(inputs, self.actor(inputs)).amin(0)
         if reduction == "sum":
             return q_values.sum(dim=1)
         if reduction == "norm":
@@ -398,9 +574,55 @@ class TDMPolicy(BasePolicy):
         raise ValueError(f"reduction must be 'sum', 'norm' or 'none', not {reduction!r}.")
 
     def set_training_mode(self, mode: bool) -> None:
-        """Store the mode flag only: the networks have no batch norm or dropout, so train
-        and eval mode compute the same (and SB3 switches modes twice per env step)."""
-        self.training = mode
+        """Store the mode flag only for the default networks (no batch norm or dropout,
+        so train and eval mode compute the same, and SB3 switches modes twice per env
+        step); a custom features extractor is switched as in SB3."""
+        if self.custom_features:
+            super().set_training_mode(mode)
+        else:
+            self.training = mode
+
+
+def _check_policy_kwargs(
+    net_arch: list[int] | dict[str, list[int]] | None,
+    activation_fn: type[nn.Module],
+    features_extractor_class: type[BaseFeaturesExtractor] | None,
+    n_critics: int,
+    share_features_extractor: bool,
+) -> tuple[list[int], list[int]]:
+    """The actor's and the critics' hidden layers; clear errors for bad policy_kwargs."""
+    if net_arch is None:
+        net_arch = [400, 300]
+    if isinstance(net_arch, dict):
+        if set(net_arch) != {"pi", "qf"}:
+            raise ValueError(
+                f"net_arch as a dict needs exactly the keys 'pi' and 'qf', got {net_arch}"
+            )
+        actor_arch, critic_arch = list(net_arch["pi"]), list(net_arch["qf"])
+    else:
+        actor_arch = critic_arch = list(net_arch)
+    for arch in (actor_arch, critic_arch):
+        if not all(isinstance(width, int) and width > 0 for width in arch):
+            raise ValueError(f"net_arch layer sizes must be positive integers, got {net_arch}")
+    if not (isinstance(activation_fn, type) and issubclass(activation_fn, nn.Module)):
+        raise TypeError(
+            f"activation_fn must be an nn.Module class (e.g. nn.Tanh), got {activation_fn!r}"
+        )
+    if features_extractor_class is not None and not (
+        isinstance(features_extractor_class, type)
+        and issubclass(features_extractor_class, BaseFeaturesExtractor)
+    ):
+        raise TypeError(
+            "features_extractor_class must be a BaseFeaturesExtractor subclass, got "
+            f"{features_extractor_class!r}"
+        )
+    if int(n_critics) != n_critics or n_critics < 1:
+        raise ValueError(f"n_critics must be an integer >= 1, got {n_critics}")
+    if share_features_extractor:
+        raise ValueError(
+            "TDM gives each network its own features extractor (share_features_extractor=False)"
+        )
+    return actor_arch, critic_arch
 
 
 MultiInputPolicy = TDMPolicy

@@ -15,8 +15,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import obs_as_tensor
 
+from sb3_ptp.common.fast_ops import adam_step, polyak_update_
 from sb3_ptp.common.goal_env import check_goal_env
-from sb3_ptp.common.optim import adam_step
 from sb3_ptp.tdm.buffers import TDMReplayBuffer, check_relabel_ratios
 from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy
 
@@ -248,8 +248,7 @@ class TDM(TD3):
             obs = {key: self._last_obs[key] for key in ("observation", "desired_goal")}
             obs[TAU_KEY] = self._rollout_tau.astype(np.float32)[:, None]
             with th.no_grad():
-                features = self.policy.features(obs_as_tensor(obs, self.device))
-                scaled_action = self.actor(features).cpu().numpy()
+                scaled_action = self.actor(obs_as_tensor(obs, self.device)).cpu().numpy()
         if action_noise is not None:
             scaled_action = np.clip(scaled_action + action_noise(), -1, 1)
         return self.policy.unscale_action(scaled_action), scaled_action
@@ -321,7 +320,8 @@ class TDM(TD3):
         return self.policy.value(obs, goal, tau, reduction)
 
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
-        """TD3 updates on relabelled TDM minibatches (fused twin critics, vector targets).
+        """TD3 updates on relabelled TDM minibatches (fused twin critics, vector targets;
+        explicit gradients or autograd, see :class:`~sb3_ptp.tdm.policies.TDMPolicy`).
 
         Relabelling draws from complete episodes only: until the first one ends (several
         envs and a short warm-up), the updates wait instead of failing.
@@ -339,21 +339,19 @@ class TDM(TD3):
         for data in batches:
             self._n_updates += 1
             with th.no_grad():
-                features = self.policy.features(data.observations)
-                next_features = self.policy.features(data.next_observations)
                 noise = th.randn_like(data.actions).mul_(self.target_policy_noise)
                 noise.clamp_(-self.target_noise_clip, self.target_noise_clip)
-                next_q = self.policy.target_q_values(next_features, noise)
+                next_q = self.policy.target_q_values(data.next_observations, noise)
                 target_q = data.rewards + (1.0 - data.dones) * self.gamma * next_q
-            critic_losses.append(self.policy.critic_gradients(features, data.actions, target_q))
+            obs = data.observations
+            critic_losses.append(self.policy.critic_gradients(obs, data.actions, target_q))
             adam_step(self.critic.optimizer)
 
             if self._n_updates % self.policy_delay == 0:
-                actor_losses.append(self.policy.actor_gradients(features))
+                actor_losses.append(self.policy.actor_gradients(obs))
                 adam_step(self.actor.optimizer)
-                with th.no_grad():
-                    th._foreach_lerp_(self._critic_target_params, self._critic_params, self.tau)
-                    th._foreach_lerp_(self._actor_target_params, self._actor_params, self.tau)
+                polyak_update_(self._critic_target_params, self._critic_params, self.tau)
+                polyak_update_(self._actor_target_params, self._actor_params, self.tau)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if actor_losses:
