@@ -132,13 +132,19 @@ FUSED_ADAM = _checked(
 )
 
 
+def step_is_wrapped(optimizer: th.optim.Optimizer) -> bool:
+    """Whether ``optimizer.step`` is no longer its class's own method (a torch LR
+    scheduler wraps it to count the steps; so may a user's hook)."""
+    return getattr(optimizer.step, "__func__", None) is not type(optimizer).step
+
+
 def _is_plain_fused_adam(optimizer: th.optim.Optimizer) -> bool:
     """Whether ``optimizer`` is a fused Adam whose step is exactly one ``_fused_adam_``
     kernel: one parameter group on one device and dtype, no AMSGrad, hooks or extras, and
     its ``step`` not replaced (a torch LR scheduler wraps it to count the steps)."""
     if type(optimizer) is not th.optim.Adam or len(optimizer.param_groups) != 1:
         return False
-    if getattr(optimizer.step, "__func__", None) is not th.optim.Adam.step:
+    if step_is_wrapped(optimizer):
         return False
     group = optimizer.param_groups[0]
     params = group["params"]

@@ -31,7 +31,7 @@ def replay_buffer_states(model: Any) -> dict[str, np.ndarray]:
     if buffer is None or not isinstance(getattr(buffer, "observations", None), dict):
         raise ValueError(
             "planner='graph' takes its nodes from the model's replay buffer, and this model "
-            "has none (after load, call load_replay_buffer), or give graph_states="
+            "has none (after load, call load_replay_buffer), or give seen_states="
         )
     stored = buffer.buffer_size if buffer.full else buffer.pos
     if stored == 0:

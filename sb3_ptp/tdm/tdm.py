@@ -15,7 +15,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import obs_as_tensor
 
-from sb3_ptp.common.fast_ops import adam_step, polyak_update_
+from sb3_ptp.common.fast_ops import adam_step, polyak_update_, step_is_wrapped
 from sb3_ptp.common.goal_env import check_goal_env
 from sb3_ptp.tdm.buffers import TDMReplayBuffer, check_relabel_ratios
 from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy
@@ -68,7 +68,10 @@ class TDM(TD3):
         again afterwards). Adam's moment estimates of parameters whose gradient is zero
         (dead ReLUs) decay into the denormal range, where CPU arithmetic is many times
         slower; flushing values below 1e-38 to zero does not change what is learnt.
-    :param learning_rate: Adam learning rate (or schedule)
+    :param learning_rate: learning rate, or SB3's schedule (a function of the progress
+        remaining), set before every update; an optimizer that a torch LR scheduler
+        drives (``torch.optim.lr_scheduler`` on ``model.actor.optimizer`` or
+        ``model.critic.optimizer``) keeps the scheduler's rate instead
     :param buffer_size: replay buffer size in transitions (SB3 splits it over the envs)
     :param learning_starts: random-action steps before learning (at least one episode)
     :param batch_size: minibatch size
@@ -329,7 +332,9 @@ class TDM(TD3):
         if not (self.replay_buffer.ep_length > 0).any():
             return
         self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        # SB3's schedule sets the learning rates, except where a torch LR scheduler does
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        self._update_learning_rate([opt for opt in optimizers if not step_is_wrapped(opt)])
         actor_losses, critic_losses = [], []
         # No data arrives between these updates, so their minibatches are drawn (and
         # relabelled) in one call: the same distribution as one draw per update.
