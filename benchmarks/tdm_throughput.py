@@ -1,12 +1,14 @@
 """Env+gradient steps per second of TDM against SB3's TD3 + HerReplayBuffer, in one process.
 
-Both learn on ``ptp/PointmassUWall-v0`` with [400, 300] networks, batch 128 and one
-gradient step per env step. After the random warm-up, the methods take turns learning
-``--steps`` env steps (TDM, TD3+HER, TDM, ...) for ``--rounds`` rounds, so that load from
-other processes hits both alike; the median over rounds is reported. Prints a table and
-writes JSON.
+All learn on ``ptp/PointmassUWall-v0`` with [400, 300] networks, batch 128, one gradient
+step per env step and the same number of envs: TDM on its explicit-gradient fast path,
+the same TDM through autograd (``policy.explicit_gradients = False``, the path of any
+other activation or features extractor) and TD3+HER. After the random warm-up, the
+methods take turns learning ``--steps`` env steps for ``--rounds`` rounds, so that load
+from other processes hits them alike; the median over rounds is reported. Prints a
+table and writes JSON.
 
-    .venv/bin/python benchmarks/tdm_throughput.py --steps 500 --rounds 10
+    .venv/bin/python benchmarks/tdm_throughput.py --steps 500 --rounds 10 --n-envs 1
 """
 
 from __future__ import annotations
@@ -32,8 +34,14 @@ from sb3_ptp.tdm import TDM
 ENV_ID = "ptp/PointmassUWall-v0"
 
 
+def autograd_tdm(model: TDM) -> TDM:
+    """``model`` switched to its autograd path."""
+    model.policy.explicit_gradients = False
+    return model
+
+
 def builders(
-    buffer_size: int, n_envs: int, td3_n_envs: int, threads: int
+    buffer_size: int, n_envs: int, threads: int
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
     """Method name -> ``seed -> model``, all with the same networks, batch and UTD ratio
     (``gradient_steps=-1``: one gradient step per env step, whatever the number of envs)."""
@@ -43,18 +51,22 @@ def builders(
     def env(n: int) -> gym.Env:
         return make_vec_env(ENV_ID, n_envs=n)
 
-    return {
-        "TDM": lambda seed: TDM(
+    def tdm(seed: int) -> TDM:
+        return TDM(
             "MultiInputPolicy",
             env(n_envs),
             max_tau=25,
-            policy_kwargs=arch,
+            policy_kwargs=dict(arch),
             seed=seed,
             n_threads=threads,
             **common,
-        ),
+        )
+
+    return {
+        "TDM": tdm,
+        "TDM (autograd)": lambda seed: autograd_tdm(tdm(seed)),
         "TD3+HER": lambda seed: make_td3_her(
-            env(td3_n_envs), policy_kwargs=arch, seed=seed, **common
+            env(n_envs), policy_kwargs=dict(arch), seed=seed, **common
         ),
     }
 
@@ -86,8 +98,7 @@ def main() -> None:
         help="give TD3+HER TDM's flush-denormal setting too (torch.set_flush_denormal)",
     )
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
-    parser.add_argument("--n-envs", type=int, default=1, help="envs of TDM's VecEnv")
-    parser.add_argument("--td3-n-envs", type=int, default=1, help="envs of TD3+HER's VecEnv")
+    parser.add_argument("--n-envs", type=int, default=1, help="envs of every method's VecEnv")
     parser.add_argument("--out", default="benchmarks/results/tdm_throughput.json")
     args = parser.parse_args()
     args.td3_threads = None if args.td3_threads == -1 else args.td3_threads
@@ -95,29 +106,32 @@ def main() -> None:
         th.set_num_threads(args.td3_threads)
     models = {
         name: build(0)
-        for name, build in builders(
-            args.buffer_size, args.n_envs, args.td3_n_envs, args.threads
-        ).items()
+        for name, build in builders(args.buffer_size, args.n_envs, args.threads).items()
     }
     for name, model in models.items():
-        th.set_flush_denormal(args.td3_flush_denormal and name != "TDM")
+        th.set_flush_denormal(args.td3_flush_denormal and not name.startswith("TDM"))
         model.learn(model.learning_starts + 200)  # warm-up: random steps, then some updates
     rates: dict[str, list[float]] = {name: [] for name in models}
     for round_index in range(args.rounds):
         for name, model in models.items():
-            if name != "TDM":  # TDM.learn sets its own flag and switches it off afterwards
+            if not name.startswith("TDM"):  # TDM.learn sets its flag and restores it after
                 th.set_flush_denormal(args.td3_flush_denormal)
             rates[name].append(measure(model, args.steps))
         print(f"round {round_index}: " + ", ".join(f"{n} {r[-1]:.1f}" for n, r in rates.items()))
     summary = {name: float(np.median(values)) for name, values in rates.items()}
     speedup = summary["TDM"] / summary["TD3+HER"]
-    print(f"median steps/s: {summary}; TDM / TD3+HER = {speedup:.2f}x")
+    autograd_speedup = summary["TDM (autograd)"] / summary["TD3+HER"]
+    print(
+        f"median steps/s: {summary}; TDM / TD3+HER = {speedup:.2f}x, "
+        f"TDM (autograd) / TD3+HER = {autograd_speedup:.2f}x"
+    )
     result = dict(
         env_id=ENV_ID,
         settings=vars(args),
         steps_per_s=rates,
         median_steps_per_s=summary,
         speedup=speedup,
+        autograd_speedup=autograd_speedup,
         torch=th.__version__,
         sb3=stable_baselines3.__version__,
         machine=platform.processor() or platform.machine(),

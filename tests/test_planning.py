@@ -13,6 +13,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from gym_ptp import geometry
+from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.planning import (
     FunctionValue,
     HerValue,
@@ -430,3 +431,25 @@ def test_value_of_wrong_shape_raises(test_env, adaptive: bool) -> None:
     )
     with pytest.raises(ValueError, match="the value function returned shape"):
         planner.predict(test_env.reset(seed=0)[0])
+
+
+@pytest.mark.slow  # about 3 minutes: 20k env steps of TDM training
+def test_trained_tdm_with_the_planner_solves_the_test_task() -> None:
+    """The main job's recipe, measured: a TDM trained for 20k steps alone almost never
+    reaches the goal behind the wall; with the paper's planning schedule it mostly does."""
+    env = make_vec_env("ptp/PointmassUWall-v0", n_envs=1, seed=0)
+    model = TDM("MultiInputPolicy", env, max_tau=25, seed=0)
+    model.learn(20_000)
+    test_env = make_vec_env("ptp/PointmassUWall-Test-v0", n_envs=1, seed=1000)
+    alone = evaluate_goal_policy(model, test_env, 10, tau_mode="fixed", tau=25, seed=1000)
+    planner = PlanningWrapper(
+        model,
+        objective="value",
+        n_segments=4,
+        segment_steps=25,
+        is_valid=geometry.is_valid_state,
+        seed=0,
+    )
+    planned = evaluate_goal_policy(planner, test_env, 10, seed=1000)
+    assert alone["success_rate"] <= 0.2, alone
+    assert planned["success_rate"] >= 0.6, planned

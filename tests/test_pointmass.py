@@ -290,7 +290,7 @@ def test_her_relabelled_image_rewards_equal_true_position_rewards() -> None:
     assert len({d.tobytes() for d in desired}) > 10
 
 
-def test_sb3_her_learns_on_image_goals_through_vec_transpose() -> None:
+def test_sb3_her_relabelled_rewards_survive_vec_transpose_image() -> None:
     """SB3 transposes image observations to channel-first before its HER buffer calls
     compute_reward; the stamped true positions must survive that."""
     from stable_baselines3 import SAC

@@ -457,7 +457,7 @@ def test_bad_image_size_raises() -> None:
 
 
 @pytest.mark.slow  # 9-65 s on the shared 2-core machine, mostly torch
-def test_sb3_sac_her_learns_on_image_env() -> None:
+def test_sb3_sac_her_relabels_channel_first_images() -> None:
     """SB3's HER on the image env: VecTransposeImage stores channel-first images, which
     reach ``compute_reward`` when goals are relabelled."""
     env = gym.make("ptp/SawyerPushAndReach-Image-v0")

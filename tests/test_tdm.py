@@ -409,11 +409,13 @@ def test_training_with_paper_networks_reaches_nearby_goals() -> None:
     assert after >= max(0.85, before + 0.5), (before, after)
 
 
-def test_evaluation_runs_the_test_task(filled: TDM) -> None:
+def test_untrained_tdm_fails_the_test_task(filled: TDM) -> None:
+    """The evaluation runs every episode of the test task to its end, and an untrained
+    TDM stays far from the goal behind the wall."""
     env = DummyVecEnv([lambda: gym.make("ptp/PointmassUWall-Test-v0") for _ in range(2)])
     result = evaluate_goal_policy(filled, env, n_episodes=3, tau_mode="fixed", tau=MAX_TAU, seed=0)
-    assert result["n_episodes"] == 3 and 0.0 <= result["success_rate"] <= 1.0
-    assert "final_distance" in result
+    assert result["n_episodes"] == 3 and result["success_rate"] == 0.0
+    assert result["final_distance"] > 1.0
 
 
 def test_explicit_gradients_equal_autograd() -> None:
@@ -494,3 +496,123 @@ def test_predict_and_value_reject_bad_horizons() -> None:
     with pytest.raises(ValueError, match="not both"):
         model.predict({**obs, "tau": np.ones((1, 1), np.float32)}, tau=1)
     model.predict(obs, tau=5)  # the bounds themselves are fine
+
+
+class StepCountEnv(gym.Env):
+    """Observations say (episode, step): which stored transition a sample came from.
+    Episodes end after ``length`` steps, by termination or by time limit."""
+
+    def __init__(self, length: int, terminate: bool) -> None:
+        box = spaces.Box(-1e6, 1e6, (3,), np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": box, "achieved_goal": box, "desired_goal": box}
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.length, self.terminate = length, terminate
+        self.episode, self.t = -1, 0
+
+    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> np.ndarray:
+        return -np.linalg.norm(achieved - desired, axis=-1)
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[dict, dict]:
+        super().reset(seed=seed)
+        self.episode, self.t = self.episode + 1, 0
+        return self._obs(), {}
+
+    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        self.t += 1
+        end = self.t == self.length
+        return self._obs(), 0.0, end and self.terminate, end and not self.terminate, {}
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        point = np.array([self.episode, self.t, 0.0], np.float32)
+        return {"observation": point, "achieved_goal": point, "desired_goal": -point}
+
+
+def count_model(length: int, terminate: bool, steps: int, buffer_size: int = 5000) -> TDM:
+    env = DummyVecEnv([lambda: StepCountEnv(length, terminate)])
+    model = TDM(
+        "MultiInputPolicy",
+        env,
+        max_tau=MAX_TAU,
+        policy_kwargs=dict(SMALL),
+        buffer_size=buffer_size,
+        learning_starts=10**6,  # random actions, no training: only the buffer matters
+        seed=0,
+    )
+    model.learn(steps)
+    return model
+
+
+def test_real_termination_is_terminal_at_every_tau() -> None:
+    """A true env termination ends the bootstrap whatever tau says; elsewhere only tau = 0
+    does (the time limit of the other episodes is not terminal)."""
+    model = count_model(length=7, terminate=True, steps=70)
+    data = model.replay_buffer.sample(4000)
+    tau = data.observations["tau"].numpy()[:, 0]
+    last = data.next_observations["observation"].numpy()[:, 1] == 7
+    dones = data.dones.numpy()[:, 0]
+    assert last.sum() > 100 and (last & (tau > 0)).sum() > 100
+    np.testing.assert_array_equal(dones[last], 1.0)
+    np.testing.assert_array_equal(dones[~last], tau[~last] == 0)
+    truncated = count_model(length=7, terminate=False, steps=70).replay_buffer.sample(4000)
+    tau = truncated.observations["tau"].numpy()[:, 0]
+    np.testing.assert_array_equal(truncated.dones.numpy()[:, 0], tau == 0)
+
+
+def test_buffer_wrap_around_drops_overwritten_episodes() -> None:
+    """25 slots, 10-step episodes, 37 steps: episode 0 is gone, episode 1 is partly
+    overwritten (so dropped whole), episode 3 is unfinished: every sample, and every
+    future goal, comes from episode 2, the one intact complete episode."""
+    model = count_model(length=10, terminate=False, steps=37, buffer_size=25)
+    buffer = model.replay_buffer
+    buffer.relabel_ratios = {"future": 1.0}
+    buffer._relabel_cdf = np.array([0.0, 0.0, 0.0, 1.0])
+    data = buffer.sample(2000)
+    episode, step = data.observations["observation"].numpy()[:, :2].T
+    np.testing.assert_array_equal(episode, 2)
+    goal = data.observations["desired_goal"].numpy()
+    np.testing.assert_array_equal(goal[:, 0], 2)  # future goals of the same episode
+    assert (goal[:, 1] > step).all() and set(np.unique(step)) == set(range(10))
+
+
+def test_reward_scale_multiplies_the_relabelled_reward() -> None:
+    model = make_model(learning_starts=10_000, reward_scale=10.0)
+    model.learn(300)
+    data = model.replay_buffer.sample(3000)
+    tau = data.observations["tau"].numpy()[:, 0]
+    achieved = data.next_observations["achieved_goal"].numpy()
+    goal = data.observations["desired_goal"].numpy()
+    expected = -10.0 * np.abs(achieved - goal) * (tau == 0)[:, None]
+    np.testing.assert_allclose(data.rewards.numpy(), expected, rtol=1e-5, atol=1e-6)
+    assert np.abs(data.rewards.numpy()).max() > 10.0
+
+
+def test_actor_and_targets_update_every_policy_delay_steps(filled: TDM) -> None:
+    """Update 1 moves the critics only; update 2 also moves the actor, and then every
+    target parameter becomes ``(1 - tau) target + tau online`` (Polyak)."""
+    model, policy = filled, filled.policy
+    model._n_updates = 0
+
+    def snapshot(module: th.nn.Module) -> list[th.Tensor]:
+        return [p.detach().clone() for p in module.parameters()]
+
+    actor, critic = snapshot(policy.actor), snapshot(policy.critic)
+    actor_target, critic_target = snapshot(policy.actor_target), snapshot(policy.critic_target)
+    model.train(gradient_steps=1, batch_size=32)
+    assert all(th.equal(a, b) for a, b in zip(actor, snapshot(policy.actor), strict=True))
+    assert not any(th.equal(a, b) for a, b in zip(critic, snapshot(policy.critic), strict=True))
+    for before, module in (
+        (actor_target, policy.actor_target),
+        (critic_target, policy.critic_target),
+    ):
+        assert all(th.equal(a, b) for a, b in zip(before, snapshot(module), strict=True))
+    model.train(gradient_steps=1, batch_size=32)
+    assert not any(th.equal(a, b) for a, b in zip(actor, snapshot(policy.actor), strict=True))
+    polyak = model.tau
+    for before, online, target in (
+        (actor_target, policy.actor, policy.actor_target),
+        (critic_target, policy.critic, policy.critic_target),
+    ):
+        for old, new, now in zip(before, snapshot(online), snapshot(target), strict=True):
+            th.testing.assert_close(now, (1 - polyak) * old + polyak * new, rtol=1e-6, atol=1e-7)

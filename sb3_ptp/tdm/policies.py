@@ -505,7 +505,7 @@ class TDMPolicy(BasePolicy):
             self.critic.optimizer.zero_grad()
             loss = (self.critic(obs, actions) - target_q).square().mean(dim=(1, 2)).sum()
             loss.backward()
-            return float(loss)
+            return loss.item()
         with th.no_grad():
             q_input = th.cat([self.features(obs), actions], dim=1)
             outputs = self.critic.q_nets.activations(q_input, self.workspace, "q")
@@ -523,7 +523,7 @@ class TDMPolicy(BasePolicy):
             self.actor.optimizer.zero_grad()
             loss = -self.critic.q1_forward(obs, self.actor(obs)).sum(dim=1).mean()
             loss.backward()
-            return float(loss)
+            return loss.item()
         with th.no_grad():
             features = self.features(obs)
             actor_outputs = self.actor.activations(features, self.workspace, "pi")
