@@ -165,9 +165,11 @@ def evaluate(
     }
 
 
-def make_envs(suite: Suite, seed: int, env_kwargs: dict) -> tuple[VecEnv, VecEnv]:
-    """Training and test VecEnvs of one seed (one env each)."""
-    env = make_vec_env(suite.train_id, n_envs=1, seed=seed, env_kwargs=env_kwargs)
+def make_envs(
+    suite: Suite, seed: int, env_kwargs: dict, n_envs: int = 1
+) -> tuple[VecEnv, VecEnv]:
+    """Training VecEnv (``n_envs`` envs) and test VecEnv (one env) of one seed."""
+    env = make_vec_env(suite.train_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
     eval_env = make_vec_env(suite.test_id, n_envs=1, seed=10_000 + seed, env_kwargs=env_kwargs)
     return env, eval_env
 
@@ -198,7 +200,7 @@ def saved_runs(
 def run(suite: Suite, learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
     """Train ``learner`` with ``seed``, run its evaluations at every checkpoint."""
     spec = suite.learners[learner]
-    env, eval_env = make_envs(suite, seed, args.env_kwargs)
+    env, eval_env = make_envs(suite, seed, args.env_kwargs, args.n_envs)
     model = spec.build(env, seed)
     record: dict[str, Any] = {"learner": learner, "seed": seed, "checkpoints": []}
     train_seconds = 0.0
@@ -248,6 +250,12 @@ def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--out", default=f"benchmarks/results/{default_out}")
     parser.add_argument("--save-dir", help="save each learner's model at every checkpoint")
+    parser.add_argument(
+        "--n-envs",
+        type=int,
+        default=1,
+        help="envs of the training VecEnv (learners update once per env step whatever it is)",
+    )
     args = parser.parse_args()
     args.env_kwargs = {"reward_type": args.reward_type}
     th.set_num_threads(args.threads)
