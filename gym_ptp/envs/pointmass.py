@@ -213,9 +213,14 @@ class PointmassUWallEnv(gym.Env):
         self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None
     ) -> np.ndarray:
         """Rewards for any batch of goals (as SB3's HER calls it); ``info`` is unused."""
-        distance = goal_distance(
+        return self.state_reward(
             self.goal_positions(achieved_goal), self.goal_positions(desired_goal)
         )
+
+    def state_reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """The reward of a batch of true goal positions ``(..., 2)`` (paper Eq. 2: minus
+        the distance, or the sparse 0 / -1)."""
+        distance = goal_distance(achieved, desired)
         if self.reward_type == "dense":
             return -distance
         return -(distance >= SUCCESS_DISTANCE).astype(np.float64)

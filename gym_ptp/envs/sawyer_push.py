@@ -343,8 +343,13 @@ class SawyerPushAndReachEnv(gym.Env):
         self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any = None
     ) -> np.ndarray:
         """Rewards for any batch of goals (as SB3's HER calls it); ``info`` is unused."""
-        achieved = self.goal_positions(achieved_goal)
-        desired = self.goal_positions(desired_goal)
+        return self.state_reward(
+            self.goal_positions(achieved_goal), self.goal_positions(desired_goal)
+        )
+
+    def state_reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """The reward of a batch of true goal states ``(..., 4)`` (hand xy, puck xy):
+        minus the hand and puck distances (paper Eq. 2), or the sparse 0 / -1."""
         # Exactly the operations of the step reward (point_distance, then hand + puck),
         # so relabelled rewards equal the returned ones bit for bit.
         hand = goal_distance(achieved[..., 0:2], desired[..., 0:2])

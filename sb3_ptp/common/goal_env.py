@@ -12,6 +12,16 @@ from stable_baselines3.common.vec_env import VecEnv
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 
 ComputeReward = Callable[[np.ndarray, np.ndarray, Any], np.ndarray]
+VectorReward = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def vector_reward_dim(env: VecEnv) -> int | None:
+    """The number of per-dimension rewards the env gives vectorized TDM through its
+    ``vector_reward`` (a latent goal env with true-state rewards), else None."""
+    if not env.has_attr("vector_reward_dim"):
+        return None
+    dim = env.get_attr("vector_reward_dim", indices=[0])[0]
+    return None if dim is None else int(dim)
 
 
 def check_goal_env(env: VecEnv) -> None:
@@ -40,7 +50,10 @@ def check_goal_env(env: VecEnv) -> None:
         raise ValueError(
             "A goal env needs a compute_reward(achieved_goal, desired_goal, info)."
         ) from error
-    goals = np.stack([space.spaces["desired_goal"].sample() for _ in range(3)])
+    if env.has_attr("sample_goals"):  # goals the env can reward (a latent env's own)
+        goals = np.asarray(env.env_method("sample_goals", 3, indices=[0])[0])
+    else:
+        goals = np.stack([space.spaces["desired_goal"].sample() for _ in range(3)])
     try:
         rewards = np.asarray(compute_reward(goals, goals[::-1].copy(), [{} for _ in range(3)]))
     except Exception as error:  # any failure means it cannot relabel batches
@@ -62,6 +75,8 @@ def tdm_reward(
     compute_reward: ComputeReward | None = None,
     infos: list[dict[str, Any]] | None = None,
     reward_scale: float = 1.0,
+    vector_reward: VectorReward | None = None,
+    reward_dim: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """TDM reward ``R(s', g, tau) = -1(tau = 0) d(s', g)`` (paper Eq. 2) and its terminals.
 
@@ -74,11 +89,22 @@ def tdm_reward(
     :param compute_reward: the env's batched ``compute_reward``, needed unless vectorized
     :param infos: info dicts passed to ``compute_reward`` (empty dicts if None)
     :param reward_scale: factor applied to every reward
-    :return: rewards, shape (batch, goal_dim) or (batch, 1), float32, zero where tau > 0;
-        terminals, shape (batch, 1), float32
+    :param vector_reward: for ``vectorized``, the env's per-dimension rewards
+        ``(achieved, desired) -> (n, reward_dim)`` instead of ``-|achieved - desired|``
+        (a latent goal env's true-state distances)
+    :param reward_dim: the number of those rewards (needed with ``vector_reward``)
+    :return: rewards, shape (batch, reward_dim) or (batch, 1), float32, zero where
+        tau > 0; terminals, shape (batch, 1), float32
     """
     terminal = np.asarray(tau).reshape(-1) == 0
-    if vectorized:
+    if vectorized and vector_reward is not None:
+        if reward_dim is None:
+            raise ValueError("tdm_reward with a vector_reward needs its reward_dim")
+        index = np.flatnonzero(terminal)
+        rewards = np.zeros((len(terminal), reward_dim), dtype=np.float32)
+        if len(index) > 0:
+            rewards[index] = vector_reward(achieved_goal[index], desired_goal[index])
+    elif vectorized:
         rewards = -np.abs(achieved_goal - desired_goal).astype(np.float32)
         rewards[~terminal] = 0.0
     else:

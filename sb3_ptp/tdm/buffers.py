@@ -11,7 +11,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 
-from sb3_ptp.common.goal_env import tdm_reward
+from sb3_ptp.common.goal_env import tdm_reward, vector_reward_dim
 from sb3_ptp.tdm.policies import TAU_KEY
 
 #: Relabelling strategies, in the order of their integer codes.
@@ -130,6 +130,8 @@ class TDMReplayBuffer(HerReplayBuffer):
         self.relabel_probs = check_relabel_ratios(self.relabel_ratios)
         self._relabel_cdf = np.cumsum(self.relabel_probs)
         self.reward_scale = reward_scale
+        self._reward_dim: int | None = None
+        self._reward_dim_env: VecEnv | None = None
 
     def _sample_transitions(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``n`` uniform draws among transitions of complete episodes: (batch, env) indices.
@@ -190,6 +192,21 @@ class TDMReplayBuffer(HerReplayBuffer):
             goals[chosen] = self._env_goals(int(chosen.sum()))
         return goals, strategy
 
+    @property
+    def reward_dim(self) -> int | None:
+        """Per-dimension rewards of the env's ``vector_reward`` (None: the goal's own)."""
+        if self.env is None:
+            return None
+        if self._reward_dim_env is not self.env:  # asked once per env
+            self._reward_dim, self._reward_dim_env = vector_reward_dim(self.env), self.env
+        return self._reward_dim
+
+    def _vector_reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """The env's batched ``vector_reward`` (first env; all envs are alike)."""
+        assert self.env is not None, "Call set_env() before sampling."
+        rewards = self.env.env_method("vector_reward", achieved, desired, indices=[0])[0]
+        return np.asarray(rewards, dtype=np.float32)
+
     def _compute_reward(self, achieved: np.ndarray, desired: np.ndarray, infos: Any) -> np.ndarray:
         """The env's batched ``compute_reward`` (first env; all envs are alike)."""
         assert self.env is not None, "Call set_env() before sampling."
@@ -222,6 +239,8 @@ class TDMReplayBuffer(HerReplayBuffer):
             compute_reward=self._compute_reward,
             infos=copy.deepcopy(list(infos)) if infos is not None else None,
             reward_scale=self.reward_scale,
+            vector_reward=self._vector_reward if self.reward_dim is not None else None,
+            reward_dim=self.reward_dim,
         )
         env_done = self.dones[batch_indices, env_indices] * (
             1 - self.timeouts[batch_indices, env_indices]

@@ -334,6 +334,8 @@ class TDMPolicy(BasePolicy):
         defaults to its fused implementation, the same update in fewer kernels)
     :param n_critics: number of critics (2 for TD3)
     :param share_features_extractor: must be False (each network has its own extractor)
+    :param reward_dim: vectorized TDM's outputs per critic when the env gives its own
+        per-dimension rewards (``vector_reward``); default the goal's dimension
     """
 
     def __init__(
@@ -352,6 +354,7 @@ class TDMPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         n_critics: int = 2,
         share_features_extractor: bool = False,
+        reward_dim: int | None = None,
     ) -> None:
         actor_arch, critic_arch = _check_policy_kwargs(
             net_arch, activation_fn, features_extractor_class, n_critics, share_features_extractor
@@ -383,7 +386,8 @@ class TDMPolicy(BasePolicy):
         self.input_space = spaces.Dict({key: observation_space[key] for key in INPUT_KEYS})
         goal_dim = observation_space["desired_goal"].shape[0]
         action_dim = get_action_dim(action_space)
-        q_dim = goal_dim if vectorized else 1
+        q_dim = (reward_dim or goal_dim) if vectorized else 1
+        self.reward_dim = reward_dim
 
         def actor() -> TDMActor:
             return TDMActor(self.make_input_features(), action_dim, actor_arch, activation_fn)
@@ -459,6 +463,7 @@ class TDMPolicy(BasePolicy):
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
                 n_critics=self.n_critics,
+                reward_dim=self.reward_dim,
             )
         )
         return data

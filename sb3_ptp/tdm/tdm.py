@@ -16,7 +16,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import obs_as_tensor
 
 from sb3_ptp.common.fast_ops import adam_step, polyak_update_, step_is_wrapped
-from sb3_ptp.common.goal_env import check_goal_env
+from sb3_ptp.common.goal_env import check_goal_env, vector_reward_dim
 from sb3_ptp.tdm.buffers import TDMReplayBuffer, check_relabel_ratios
 from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy
 
@@ -180,6 +180,8 @@ class TDM(TD3):
         )
         if self.env is not None:
             check_goal_env(self.env)
+            if vectorized:
+                self.policy_kwargs["reward_dim"] = vector_reward_dim(self.env)
             if action_noise is None and exploration_noise > 0:
                 assert isinstance(self.action_space, spaces.Box)
                 n_actions = self.action_space.shape[0]

@@ -1,0 +1,256 @@
+"""The latent goal wrappers: env checkers, both rewards by hand (also for goals that
+TDM's buffer and SB3's HerReplayBuffer relabel, with one env and several), no true state
+in the policy's inputs, one encoding per image, and bad input."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.her import HerReplayBuffer
+
+import gym_ptp  # noqa: F401  (registers the ids)
+from sb3_ptp.tdm import TDM
+from sb3_ptp.vae import ConvVAE, VAEConfig
+from sb3_ptp.vae.wrapper import LatentGoalWrapper, LatentStates, VecLatentGoalWrapper
+
+POINTMASS = "ptp/PointmassUWall-Image-v0"
+IMAGE_IDS = [POINTMASS, "ptp/SawyerPushAndReach-Image-v0"]
+LATENT = 6
+NO_ENV_GOALS = dict(rollout=0.3, env=0.0, buffer=0.3, future=0.4)
+
+
+@pytest.fixture(scope="module")
+def vae() -> ConvVAE:
+    th.manual_seed(0)
+    return ConvVAE(VAEConfig(latent_dim=LATENT)).eval()
+
+
+class StateRecorder(BaseCallback):
+    """Remembers, independently of the wrapper, the true state behind every latent goal
+    the rollouts produced (from the info dicts of the image env)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.states: dict[bytes, np.ndarray] = {}
+
+    def _remember(self, latents: np.ndarray, states: list[np.ndarray]) -> None:
+        for latent, state in zip(np.asarray(latents, np.float32), states, strict=True):
+            self.states.setdefault(latent.tobytes(), np.asarray(state))
+
+    def _on_step(self) -> bool:
+        obs = self.locals["new_obs"]
+        for index, info in enumerate(self.locals["infos"]):
+            # at an episode's end the info describes the final step, whose observation
+            # is the terminal one (new_obs already belongs to the next episode)
+            final = info.get("terminal_observation")
+            seen = final if final is not None else {key: obs[key][index] for key in obs}
+            self._remember(seen["achieved_goal"][None], [info["state_achieved_goal"]])
+            self._remember(seen["desired_goal"][None], [info["state_desired_goal"]])
+        return True
+
+    def lookup(self, latents: np.ndarray) -> np.ndarray:
+        return np.stack([self.states[row.tobytes()] for row in np.asarray(latents, np.float32)])
+
+
+def pointmass_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(a.astype(np.float64) - b.astype(np.float64), axis=-1)
+
+
+def assert_true_state_rewards(rewards: np.ndarray, expected: np.ndarray) -> None:
+    """Equal to the rewards of the true states, except where the renderer drew two states
+    identically (one latent, the state first seen: off by less than a pixel, 0.17)."""
+    close = np.isclose(rewards, expected, rtol=1e-5, atol=1e-6)
+    assert close.mean() > 0.9, close.mean()
+    np.testing.assert_allclose(rewards, expected, atol=0.17)
+
+
+@pytest.mark.parametrize("env_id", IMAGE_IDS)
+@pytest.mark.parametrize("reward", ["state", "latent"])
+def test_wrapper_passes_the_env_checkers(vae: ConvVAE, env_id: str, reward: str) -> None:
+    env = LatentGoalWrapper(gym.make(env_id), vae, reward=reward)
+    gym_check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=False)
+    obs, _ = env.reset(seed=0)
+    assert obs["observation"].shape == (LATENT,) and obs["observation"].dtype == np.float32
+    np.testing.assert_array_equal(obs["observation"], obs["achieved_goal"])
+    env.close()
+
+
+@pytest.mark.parametrize("reward", ["state", "latent"])
+def test_step_rewards_equal_hand_computed_distances(vae: ConvVAE, reward: str) -> None:
+    env = LatentGoalWrapper(gym.make(POINTMASS), vae, reward=reward)
+    obs, _ = env.reset(seed=1)
+    for _ in range(5):
+        obs, step_reward, _, _, info = env.step(env.action_space.sample())
+        if reward == "state":
+            expected = -pointmass_distance(info["state_achieved_goal"], info["state_desired_goal"])
+        else:
+            expected = -np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])
+        assert step_reward == pytest.approx(float(expected), rel=1e-6)
+        relabelled = env.compute_reward(obs["achieved_goal"][None], obs["desired_goal"][None], [{}])
+        assert relabelled[0] == pytest.approx(step_reward, rel=1e-6)
+
+
+def test_one_encoding_per_image(vae: ConvVAE, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[int] = []
+    embed = vae.embed
+    monkeypatch.setattr(vae, "embed", lambda images: calls.append(len(images)) or embed(images))
+    env = LatentGoalWrapper(gym.make(POINTMASS), vae)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    assert calls == [2, 1]  # observation and goal at reset; the new observation per step
+    calls.clear()
+    venv = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=3, seed=0), vae)
+    venv.reset()
+    venv.step(np.zeros((3, 2), np.float32))
+    assert calls == [6, 3]  # all envs' images in one batch
+
+
+def test_stamped_state_does_not_reach_the_latents(vae: ConvVAE) -> None:
+    """The same image with another state stamped into it gives the same latent."""
+    env = LatentGoalWrapper(gym.make(POINTMASS), vae)
+    env.reset(seed=2)
+    image = env.unwrapped.scene.observation(np.array([1.0, 3.0], np.float32))
+    from gym_ptp.envs.state_stamp import stamp_state
+
+    other = stamp_state(image.copy(), np.array([-3.0, -3.0], np.float32))
+    assert not np.array_equal(image, other)
+    np.testing.assert_array_equal(env.goals.encode(image[None]), env.goals.encode(other[None]))
+
+
+def tdm_samples(env: Any, vectorized: bool) -> tuple[Any, StateRecorder]:
+    recorder = StateRecorder()
+    model = TDM(
+        "MultiInputPolicy",
+        env,
+        max_tau=3,
+        vectorized=vectorized,
+        relabel_ratios=NO_ENV_GOALS,
+        learning_starts=10_000,
+        policy_kwargs=dict(net_arch=[8]),
+        seed=0,
+    )
+    model.learn(240, callback=recorder)
+    if vectorized:
+        assert model.policy.critic.q_nets.weights[-1].shape[-1] == 2  # the state's dims
+    return model.replay_buffer.sample(600), recorder
+
+
+@pytest.mark.parametrize("n_envs, vec_wrapper", [(1, False), (2, False), (2, True)])
+@pytest.mark.parametrize("vectorized", [False, True])
+def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
+    vae: ConvVAE, n_envs: int, vec_wrapper: bool, vectorized: bool
+) -> None:
+    if vec_wrapper:
+        env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=n_envs, seed=0), vae)
+    else:
+        states = LatentStates()  # shared by the envs of one process
+        env = make_vec_env(
+            POINTMASS,
+            n_envs=n_envs,
+            seed=0,
+            wrapper_class=LatentGoalWrapper,
+            wrapper_kwargs=dict(vae=vae, states=states),
+        )
+    data, recorder = tdm_samples(env, vectorized)
+    tau = data.observations["tau"].numpy()[:, 0]
+    achieved = recorder.lookup(data.next_observations["achieved_goal"].numpy())
+    desired = recorder.lookup(data.observations["desired_goal"].numpy())
+    if vectorized:
+        expected = -np.abs(achieved - desired) * (tau == 0)[:, None]
+    else:
+        expected = (-pointmass_distance(achieved, desired) * (tau == 0))[:, None]
+    assert (tau == 0).sum() > 50
+    assert_true_state_rewards(data.rewards.numpy(), expected)
+
+
+@pytest.mark.parametrize("n_envs, vec_wrapper", [(1, False), (2, False), (2, True)])
+def test_true_state_rewards_exact_for_goals_relabelled_by_her(
+    vae: ConvVAE, n_envs: int, vec_wrapper: bool
+) -> None:
+    if vec_wrapper:
+        env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=n_envs, seed=0), vae)
+    else:
+        env = make_vec_env(
+            POINTMASS,
+            n_envs=n_envs,
+            seed=0,
+            wrapper_class=LatentGoalWrapper,
+            wrapper_kwargs=dict(vae=vae, states=LatentStates()),
+        )
+    recorder = StateRecorder()
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=10_000,
+        buffer_size=2000,
+        policy_kwargs=dict(net_arch=[8]),
+        seed=0,
+    )
+    model.learn(240, callback=recorder)
+    data = model.replay_buffer.sample(400)
+    achieved = recorder.lookup(data.next_observations["achieved_goal"].numpy())
+    desired = recorder.lookup(data.observations["desired_goal"].numpy())
+    expected = -pointmass_distance(achieved, desired)
+    assert_true_state_rewards(data.rewards.numpy()[:, 0], expected)
+    relabelled = data.observations["desired_goal"] != data.next_observations["desired_goal"]
+    assert not relabelled.any()  # HER hands both the new goal
+
+
+def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:
+    env = make_vec_env(
+        POINTMASS,
+        n_envs=1,
+        seed=0,
+        wrapper_class=LatentGoalWrapper,
+        wrapper_kwargs=dict(vae=vae, reward="latent"),
+    )
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=10_000,
+        buffer_size=1000,
+        policy_kwargs=dict(net_arch=[8]),
+        seed=0,
+    )
+    model.learn(220)
+    data = model.replay_buffer.sample(200)
+    a = data.next_observations["achieved_goal"].numpy()
+    d = data.observations["desired_goal"].numpy()
+    np.testing.assert_allclose(
+        data.rewards.numpy()[:, 0], -np.linalg.norm(a - d, axis=1), rtol=1e-5
+    )
+
+
+def test_bad_input_is_refused(vae: ConvVAE, tmp_path: Any) -> None:
+    with pytest.raises(ValueError, match="image goal env"):
+        LatentGoalWrapper(gym.make("ptp/PointmassUWall-v0"), vae)
+    with pytest.raises(ValueError, match="the VAE takes"):
+        LatentGoalWrapper(gym.make(POINTMASS), ConvVAE(image_size=32))
+    with pytest.raises(ValueError, match="reward must be"):
+        LatentGoalWrapper(gym.make(POINTMASS), vae, reward="pixels")
+    env = LatentGoalWrapper(gym.make(POINTMASS), vae)
+    env.reset(seed=0)
+    with pytest.raises(KeyError, match="no image of this wrapper produced"):
+        env.compute_reward(
+            np.zeros((1, LATENT), np.float32), np.ones((1, LATENT), np.float32), [{}]
+        )
+    model = TDM(
+        "MultiInputPolicy", DummyVecEnv([lambda: env]), max_tau=3, policy_kwargs=dict(net_arch=[8])
+    )
+    model.save(tmp_path / "tdm")
+    other = LatentGoalWrapper(gym.make(POINTMASS), ConvVAE(VAEConfig(latent_dim=LATENT + 2)))
+    with pytest.raises(ValueError, match="Observation spaces do not match"):
+        TDM.load(tmp_path / "tdm", env=DummyVecEnv([lambda: other]))
