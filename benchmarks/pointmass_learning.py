@@ -165,9 +165,7 @@ def evaluate(
     }
 
 
-def make_envs(
-    suite: Suite, seed: int, env_kwargs: dict, n_envs: int = 1
-) -> tuple[VecEnv, VecEnv]:
+def make_envs(suite: Suite, seed: int, env_kwargs: dict, n_envs: int = 1) -> tuple[VecEnv, VecEnv]:
     """Training VecEnv (``n_envs`` envs) and test VecEnv (one env) of one seed."""
     env = make_vec_env(suite.train_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
     eval_env = make_vec_env(suite.test_id, n_envs=1, seed=10_000 + seed, env_kwargs=env_kwargs)

@@ -254,3 +254,52 @@ def test_bad_input_is_refused(vae: ConvVAE, tmp_path: Any) -> None:
     other = LatentGoalWrapper(gym.make(POINTMASS), ConvVAE(VAEConfig(latent_dim=LATENT + 2)))
     with pytest.raises(ValueError, match="Observation spaces do not match"):
         TDM.load(tmp_path / "tdm", env=DummyVecEnv([lambda: other]))
+
+
+def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE) -> None:
+    """PTP's planner: CEM starts from the VAE's latent prior, every candidate is
+    projected before it is scored, so the chosen sub-goals are projections too; they
+    decode to images, and evaluate_policy runs the planner on the latent env."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from sb3_ptp import PlanningWrapper
+
+    env = make_vec_env(
+        POINTMASS, n_envs=1, seed=0, wrapper_class=LatentGoalWrapper, wrapper_kwargs=dict(vae=vae)
+    )
+    model = TDM(
+        "MultiInputPolicy",
+        env,
+        max_tau=5,
+        learning_starts=150,
+        policy_kwargs=dict(net_arch=[16]),
+        seed=0,
+    )
+    model.learn(250)
+    outputs: list[np.ndarray] = []
+
+    def project(latents: np.ndarray) -> np.ndarray:
+        outputs.append(vae.project(latents))
+        return outputs[-1]
+
+    planner = PlanningWrapper(
+        model,
+        project=project,
+        init_mean=vae.prior_mean,
+        init_std=vae.prior_std,
+        population_size=32,
+        n_iterations=2,
+        seed=0,
+    )
+    assert planner.goal_low is None  # a Gaussian start, not the buffer's bounding box
+    obs = env.reset()
+    planner.predict(obs)
+    plan = planner.episode_plans[0][-1]
+    assert outputs  # candidates went through the projection
+    projected = np.concatenate(outputs)
+    for subgoal in plan.subgoals:
+        assert np.isclose(projected, subgoal, atol=1e-6).all(axis=1).any()
+    if len(plan.subgoals):
+        assert vae.decode_images(plan.subgoals).shape == (len(plan.subgoals), 48, 48, 3)
+    mean, _ = evaluate_policy(planner, env, n_eval_episodes=1)
+    assert np.isfinite(mean)

@@ -243,6 +243,8 @@ class PlanningWrapper:
         when there are no bounds); default: a quarter of the bounds' width, or
         :data:`LATENT_INIT_STD` without bounds when ``project`` is given (CEM without
         bounds, projection or ``init_std`` raises)
+    :param init_mean: centre of CEM's first Gaussian where there are no bounds (a VAE's
+        latent prior: ``vae.prior_mean`` with ``init_std=vae.prior_std``)
     :param goal_low: lower bounds of the sub-goal space (default: the model's
         ``desired_goal`` space bounds where finite, else the range of the seen states'
         achieved goals)
@@ -265,9 +267,11 @@ class PlanningWrapper:
         CEM's sub-goals near; default: the model's replay buffer, if it has a filled one
     :param keep_near_seen: reject CEM sub-goals farther from every seen state than the
         states are from each other (:class:`~sb3_ptp.planning.support.SeenStates`): a
-        value is only trustworthy where it was trained. Default: on for ``"steps"``, off
-        for ``"value"`` (the paper's setting); without seen states it is off, with a
-        warning
+        value is only trustworthy where it was trained. Default: on for ``"steps"``
+        without ``project``, off for ``"value"`` (the paper's setting) and with a
+        projection (which moves every candidate to where the encoder's data lie; the
+        seen-state check on top would redraw, and re-project, most candidates); without
+        seen states it is off, with a warning
     :param n_graph_nodes: ``planner="graph"``: nodes drawn from ``seen_states``
     :param max_segment_steps: ``"steps"``: the longest segment the value is trusted for:
         the graph's longest edge, and in CEM plans each step beyond it counts
@@ -311,6 +315,7 @@ class PlanningWrapper:
         elite_fraction: float = 0.05,
         smoothing: float = 0.0,
         init_std: float | np.ndarray | None = None,
+        init_mean: float | np.ndarray = 0.0,
         goal_low: float | np.ndarray | None = None,
         goal_high: float | np.ndarray | None = None,
         is_valid: PointFunction | None = None,
@@ -435,7 +440,11 @@ class PlanningWrapper:
         if seen_states is None and (planner == "graph" or _has_filled_buffer(model)):
             seen_states = replay_buffer_states(model)  # raises for the graph when missing
         if goal_low is None and goal_high is None:
-            goal_low, goal_high = self._default_goal_bounds(goal_space, seen_states)
+            # a projection or a given spread means a Gaussian start (a latent space)
+            gaussian = project is not None or init_std is not None
+            goal_low, goal_high = self._default_goal_bounds(
+                goal_space, None if gaussian else seen_states
+            )
         self.goal_low = None if goal_low is None else np.broadcast_to(goal_low, (self.goal_dim,))
         self.goal_high = None if goal_high is None else np.broadcast_to(goal_high, (self.goal_dim,))
         if init_std is None and self.goal_low is None:
@@ -454,12 +463,14 @@ class PlanningWrapper:
             smoothing=smoothing,
         )
         self._init_std = init_std
+        self._init_mean = init_mean
         self._rng = np.random.default_rng(seed)
         self._cems: dict[int, CEM] = {}
         self._envs: list[_EnvPlanState] = []
         self._value_seconds = 0.0
         if keep_near_seen is None:
-            keep_near_seen = objective == "steps"
+            # a projection is the latent space's own validity check (PTP)
+            keep_near_seen = objective == "steps" and project is None
         self.support: SeenStates | None = None
         if keep_near_seen and planner == "cem":
             if seen_states is None:
@@ -521,6 +532,7 @@ class PlanningWrapper:
                 low=tile(self.goal_low),
                 high=tile(self.goal_high),
                 prior_std=tile(self._init_std),
+                prior_mean=tile(self._init_mean),
                 seed=int(self._rng.integers(2**63)),
                 **self._cem_kwargs,
             )

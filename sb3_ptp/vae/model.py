@@ -208,6 +208,18 @@ class ConvVAE(nn.Module):
         mean, _ = self.encode(self.decode(th.as_tensor(latents, dtype=th.float32)))
         return mean.numpy()
 
+    @property
+    def prior_mean(self) -> np.ndarray:
+        """Mean of the held-out latent means (0 before training): CEM's first centre."""
+        mean = self.config.prior_mean
+        return np.zeros(self.config.latent_dim) if mean is None else np.asarray(mean)
+
+    @property
+    def prior_std(self) -> np.ndarray:
+        """Their standard deviation (the paper's 1.5 before training): CEM's first spread."""
+        std = self.config.prior_std
+        return np.full(self.config.latent_dim, 1.5) if std is None else np.asarray(std)
+
     # ------------------------------------------------------------------ save / load
     def save(self, path: str | Path) -> Path:
         """Write ``<path>.pt`` (state dict) and ``<path>.json`` (config); returns the .pt."""
