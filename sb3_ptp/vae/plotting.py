@@ -70,7 +70,7 @@ def plot_planned_subgoals(
     """The path on the map with the true positions behind each plan's sub-goals, and a
     strip of the decoded sub-goal images of the plans (one row per plan, up to 4)."""
     shown = [plan for plan in plans if len(plan.subgoals)][:4]
-    width = max([len(plan.subgoals) for plan in shown] + [1])
+    width = max([len(plan.subgoals) for plan in shown] + [0])
     fig = plt.figure(figsize=(5 + 1.3 * width, 5))
     grid = fig.add_gridspec(max(len(shown), 1), 1 + width, width_ratios=[4] + [1] * width)
     ax = fig.add_subplot(grid[:, 0])
