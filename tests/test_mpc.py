@@ -1,0 +1,108 @@
+"""Random-shooting MPC with a learned dynamics ensemble (the paper's model-based baseline)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.env_util import make_vec_env
+
+import gym_ptp  # noqa: F401  (registers the ids)
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.mpc import DynamicsConfig, DynamicsEnsemble, RandomShootingMPC, collect_transitions
+
+
+class OpenPointEnv(gym.Env):
+    """A point in an open plane, moved 0.25 per unit of action; goals within reach."""
+
+    def __init__(self) -> None:
+        box = spaces.Box(-10.0, 10.0, (2,), np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": box, "achieved_goal": box, "desired_goal": box}
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.point, self.goal, self.t = np.zeros(2), np.zeros(2), 0
+
+    def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> np.ndarray:
+        return -np.linalg.norm(achieved - desired, axis=-1)
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> tuple[dict, dict]:
+        super().reset(seed=seed)
+        self.point = self.np_random.uniform(-1, 1, 2)
+        self.goal = self.point + self.np_random.uniform(-2, 2, 2)
+        self.t = 0
+        return self._obs(), {"is_success": False}
+
+    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        self.point = self.point + 0.25 * np.clip(action, -1, 1)
+        self.t += 1
+        distance = float(np.linalg.norm(self.point - self.goal))
+        info = {"is_success": distance < 0.2, "distance": distance}
+        return self._obs(), -distance, False, self.t >= 25, info
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        point = self.point.astype(np.float32)
+        return {
+            "observation": point,
+            "achieved_goal": point,
+            "desired_goal": self.goal.astype(np.float32),
+        }
+
+
+@pytest.fixture(scope="module")
+def open_model() -> DynamicsEnsemble:
+    states, actions, next_states = collect_transitions(OpenPointEnv(), 3000, seed=0)
+    model = DynamicsEnsemble(DynamicsConfig(2, 2, n_models=3, net_arch=[64, 64]))
+    losses = model.fit(states, actions, next_states, epochs=30, seed=0)
+    assert losses[-1] < 0.1 * losses[0]
+    return model
+
+
+def test_ensemble_learns_the_dynamics(open_model: DynamicsEnsemble) -> None:
+    states, actions, next_states = collect_transitions(OpenPointEnv(), 500, seed=1)
+    with th.no_grad():
+        predicted = open_model(th.as_tensor(states), th.as_tensor(actions)).numpy()
+    error = np.abs(predicted - next_states).max()
+    assert error < 0.03, error  # steps are up to 0.35 long
+
+
+def test_mpc_reaches_goals_in_the_open(open_model: DynamicsEnsemble) -> None:
+    env = make_vec_env(OpenPointEnv, n_envs=2, seed=3)
+    mpc = RandomShootingMPC(open_model, env.action_space, horizon=8, n_sequences=300, seed=0)
+    result = evaluate_goal_policy(mpc, env, 10, seed=3)
+    # it gets there (it then jitters around the goal: only the final distance is scored)
+    reached = np.mean([step is not None for step in result["first_success_steps"]])
+    assert reached >= 0.8, result
+    single = {key: value[0] for key, value in env.reset().items()}
+    assert mpc.predict(single)[0].shape == (2,)
+
+
+def test_mpc_runs_through_the_shared_evaluation_on_the_pointmass() -> None:
+    states, actions, next_states = collect_transitions(
+        gym.make("ptp/PointmassUWall-v0"), 500, seed=0
+    )
+    model = DynamicsEnsemble(DynamicsConfig(2, 2, n_models=2, net_arch=[16]))
+    model.fit(states, actions, next_states, epochs=2)
+    env = make_vec_env("ptp/PointmassUWall-Test-v0", n_envs=1, seed=0)
+    mpc = RandomShootingMPC(model, env.action_space, horizon=5, n_sequences=50, seed=0)
+    result = evaluate_goal_policy(mpc, env, 1, seed=0)
+    assert result["n_episodes"] == 1 and np.isfinite(result["final_distance"])
+
+
+def test_save_load_and_bad_input(open_model: DynamicsEnsemble, tmp_path: Path) -> None:
+    loaded = DynamicsEnsemble.load(open_model.save(tmp_path / "dynamics"))
+    states, actions = th.randn(5, 2), th.rand(5, 2) * 2 - 1
+    assert th.equal(loaded(states, actions), open_model(states, actions))
+    with pytest.raises(ValueError, match="expected states"):
+        open_model.fit(np.zeros((4, 2)), np.zeros((4, 3)), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="NaN"):
+        open_model.fit(np.full((4, 2), np.nan), np.zeros((4, 2)), np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="does not fit"):
+        RandomShootingMPC(open_model, spaces.Box(-1, 1, (3,)))
+    with pytest.raises(ValueError, match=">= 1"):
+        RandomShootingMPC(open_model, spaces.Box(-1, 1, (2,)), horizon=0)
