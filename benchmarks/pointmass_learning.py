@@ -195,14 +195,49 @@ def saved_runs(
     return records, files[0]["settings"]
 
 
-def run(suite: Suite, learner: str, seed: int, args: argparse.Namespace) -> Iterator[dict]:
-    """Train ``learner`` with ``seed``, run its evaluations at every checkpoint."""
+def buffer_path(save_dir: str, learner: str, seed: int, steps: int) -> Path:
+    """Where the replay buffer of a run's checkpoint is kept (only the latest one is)."""
+    return Path(save_dir) / f"{learner}_seed{seed}_{steps}_buffer.pkl"
+
+
+def resume(
+    model: BaseAlgorithm, previous: dict[str, Any] | None, save_dir: str | None
+) -> tuple[BaseAlgorithm, float] | None:
+    """A model of ``model``'s class loaded from an earlier run's last checkpoint, with its
+    replay buffer and training seconds, when both were saved; else None."""
+    if not previous or not previous["checkpoints"] or not save_dir:
+        return None
+    last = previous["checkpoints"][-1]
+    buffer = buffer_path(save_dir, previous["learner"], previous["seed"], last["env_steps"])
+    if "model" not in last or not Path(last["model"]).exists() or not buffer.exists():
+        return None
+    loaded = type(model).load(last["model"], env=model.get_env())
+    loaded.load_replay_buffer(buffer)
+    return loaded, float(last["train_wall_s"])
+
+
+def run(
+    suite: Suite,
+    learner: str,
+    seed: int,
+    args: argparse.Namespace,
+    previous: dict[str, Any] | None = None,
+) -> Iterator[dict]:
+    """Train ``learner`` with ``seed``, run its evaluations at every checkpoint; with
+    ``previous`` (this run's record in an earlier JSON) and its saved model and buffer,
+    go on from its last checkpoint instead of starting over."""
     spec = suite.learners[learner]
     env, eval_env = make_envs(suite, seed, args.env_kwargs, args.n_envs)
-    model = spec.build(env, seed)
-    record: dict[str, Any] = {"learner": learner, "seed": seed, "checkpoints": []}
-    train_seconds = 0.0
+    model, train_seconds = spec.build(env, seed), 0.0
+    resumed = resume(model, previous, args.save_dir)
+    if resumed is None:
+        previous = None
+    else:
+        model, train_seconds = resumed
+    record: dict[str, Any] = previous or {"learner": learner, "seed": seed, "checkpoints": []}
     for steps in sorted(args.steps):
+        if steps <= model.num_timesteps:
+            continue  # measured before the interruption
         start = time.perf_counter()
         model.learn(steps - model.num_timesteps, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - start
@@ -222,10 +257,15 @@ def run(suite: Suite, learner: str, seed: int, args: argparse.Namespace) -> Iter
         if args.save_dir:
             path = Path(args.save_dir) / f"{learner}_seed{seed}_{model.num_timesteps}.zip"
             model.save(path)
+            model.save_replay_buffer(buffer_path(args.save_dir, learner, seed, model.num_timesteps))
             point["model"] = str(path)
         record["checkpoints"].append(point)
         print(json.dumps({"learner": learner, "seed": seed, **point}), flush=True)
-        yield record
+        yield record  # the caller writes the JSON before asking for the next checkpoint
+        if args.save_dir:  # now the JSON names this checkpoint: older buffers can go
+            for old in Path(args.save_dir).glob(f"{learner}_seed{seed}_*_buffer.pkl"):
+                if old != buffer_path(args.save_dir, learner, seed, model.num_timesteps):
+                    old.unlink()
 
 
 def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json") -> None:
@@ -247,7 +287,16 @@ def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json")
     parser.add_argument("--reward-type", default="dense", choices=["dense", "sparse"])
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--out", default=f"benchmarks/results/{default_out}")
-    parser.add_argument("--save-dir", help="save each learner's model at every checkpoint")
+    parser.add_argument(
+        "--save-dir",
+        help="save each learner's model at every checkpoint (and its latest replay buffer)",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on from the last checkpoint of each run in --out whose model and buffer "
+        "are in --save-dir (a new episode starts there; random streams are not restored)",
+    )
     parser.add_argument(
         "--n-envs",
         type=int,
@@ -259,11 +308,15 @@ def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json")
     th.set_num_threads(args.threads)
     results: dict[str, Any] = {"settings": dict(vars(args)), "runs": []}
     out = Path(args.out)
+    earlier = json.loads(out.read_text())["runs"] if args.resume and out.exists() else []
     out.parent.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
         for learner in args.learners:
-            results["runs"].append(None)
-            for record in run(suite, learner, seed, args):
+            previous = next(
+                (r for r in earlier if r and r["learner"] == learner and r["seed"] == seed), None
+            )
+            results["runs"].append(previous)
+            for record in run(suite, learner, seed, args, previous):
                 results["runs"][-1] = record
                 out.write_text(json.dumps(results, indent=2))
 
