@@ -1,8 +1,11 @@
 """Sawyer push and reach: Planning TDM vs MF TDM vs TD3+HER on the test task (paper
 Section 5.1), success at 0.06 m and final hand and puck distances against env steps.
 
-Same machinery as ``pointmass_learning.py``; TDM uses SPEC.md's reward scale 10 for
-this task. No oracle exists here, so steps to success are reported, not compared.
+Same machinery as ``pointmass_learning.py`` (``--save-dir`` and ``--resume`` to finish a
+long run across sittings); TDM uses SPEC.md's reward scale 10 for this task. No oracle
+exists here, so steps to success are reported, not compared. The HER learners (TD3,
+SAC) can also be evaluated with the planner at its defaults (``cem``, ``graph``), which
+needs them trained with ``--reward-type sparse``.
 
     .venv/bin/python benchmarks/sawyer_learning.py --steps 10000 20000 --seeds 0 \\
         --episodes 20
@@ -17,7 +20,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_ptp import TDM, PlanningWrapper
-from sb3_ptp.common.baselines import make_td3_her
+from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 
 SHORT_TAU = 25
@@ -26,6 +29,11 @@ FINAL_INFO = ("hand_distance", "puck_distance", "is_success_0.08", "is_success_0
 
 def _evaluate(model: Any, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
     return evaluate_goal_policy(model, env, n, seed=seed, final_info_keys=FINAL_INFO, **kwargs)
+
+
+def _default_planner(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
+    """The PlanningWrapper at its defaults (step objective), e.g. ``planner="graph"``."""
+    return _evaluate(PlanningWrapper(model, seed=seed, **kwargs), env, n, seed)
 
 
 def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
@@ -45,7 +53,12 @@ SAWYER = Suite(
             ),
             ("mf_tdm_short", "planning_tdm", "planning_tdm_adaptive"),
         ),
-        "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her",)),
+        "td3_her": Learner(
+            lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", "cem", "graph")
+        ),
+        "sac_her": Learner(
+            lambda env, seed: make_sac_her(env, seed=seed), ("td3_her", "cem", "graph")
+        ),
     },
     evaluations={
         "mf_tdm_short": lambda model, env, n, seed: _evaluate(
@@ -58,6 +71,8 @@ SAWYER = Suite(
             model, env, n, seed, adaptive_horizon=True, horizon_tolerance=0.2
         ),
         "td3_her": lambda model, env, n, seed: _evaluate(model, env, n, seed),
+        "cem": _default_planner,
+        "graph": lambda model, env, n, seed: _default_planner(model, env, n, seed, planner="graph"),
     },
 )
 
