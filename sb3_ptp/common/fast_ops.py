@@ -28,7 +28,7 @@ except ImportError:  # pragma: no cover - depends on the torch version
     _global_optimizer_post_hooks = _global_optimizer_pre_hooks = None
 
 
-def _checked(private: Callable[[], Any] | None, agrees: Callable[[Callable], bool]) -> Any:
+def _checked(private: Callable[..., Any] | None, agrees: Callable[[Callable], bool]) -> Any:
     """``private`` if calling ``agrees(private)`` returns True without raising, else None."""
     if private is None:
         return None
