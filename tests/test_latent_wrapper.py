@@ -62,6 +62,19 @@ class StateRecorder(BaseCallback):
         return np.stack([self.states[row.tobytes()] for row in np.asarray(latents, np.float32)])
 
 
+def relabelling_sac(env: Any, buffer_size: int) -> SAC:
+    """A tiny SAC with SB3's HerReplayBuffer that only collects (random actions)."""
+    return SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=10_000,
+        buffer_size=buffer_size,
+        policy_kwargs=dict(net_arch=[8]),
+        seed=0,
+    )
+
+
 def pointmass_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a.astype(np.float64) - b.astype(np.float64), axis=-1)
 
@@ -189,15 +202,7 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_her(
             wrapper_kwargs=dict(vae=vae, states=LatentStates()),
         )
     recorder = StateRecorder()
-    model = SAC(
-        "MultiInputPolicy",
-        env,
-        replay_buffer_class=HerReplayBuffer,
-        learning_starts=10_000,
-        buffer_size=2000,
-        policy_kwargs=dict(net_arch=[8]),
-        seed=0,
-    )
+    model = relabelling_sac(env, buffer_size=2000)
     model.learn(240, callback=recorder)
     data = model.replay_buffer.sample(400)
     achieved = recorder.lookup(data.next_observations["achieved_goal"].numpy())
@@ -216,15 +221,7 @@ def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:
         wrapper_class=LatentGoalWrapper,
         wrapper_kwargs=dict(vae=vae, reward="latent"),
     )
-    model = SAC(
-        "MultiInputPolicy",
-        env,
-        replay_buffer_class=HerReplayBuffer,
-        learning_starts=10_000,
-        buffer_size=1000,
-        policy_kwargs=dict(net_arch=[8]),
-        seed=0,
-    )
+    model = relabelling_sac(env, buffer_size=1000)
     model.learn(220)
     data = model.replay_buffer.sample(200)
     a = data.next_observations["achieved_goal"].numpy()

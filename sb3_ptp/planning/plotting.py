@@ -79,6 +79,11 @@ def plot_pointmass_plan(
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=3, fontsize=7, markerscale=0.6)
     if title:
         ax.set_title(title)
+    return save_figure(fig, filename)
+
+
+def save_figure(fig: Figure, filename: str | Path | None) -> Figure:
+    """Lay ``fig`` out and, if ``filename`` is given, save it there as PNG and close it."""
     fig.tight_layout()
     if filename is not None:
         Path(filename).parent.mkdir(parents=True, exist_ok=True)

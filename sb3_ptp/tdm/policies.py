@@ -155,6 +155,12 @@ class BatchedMLP(nn.Module):
         return grad
 
 
+def default_features(obs: dict[str, th.Tensor], max_tau: int) -> th.Tensor:
+    """``concat(observation, desired_goal, tau / max_tau)``, the default network input."""
+    tau = obs[TAU_KEY] * (1.0 / max_tau)
+    return th.cat([obs["observation"], obs["desired_goal"], tau], dim=1).float()
+
+
 class TDMFeatures(BaseFeaturesExtractor):
     """The default network input ``concat(observation, desired_goal, tau / max_tau)``.
 
@@ -168,8 +174,7 @@ class TDMFeatures(BaseFeaturesExtractor):
         self.max_tau = max_tau
 
     def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        tau = obs[TAU_KEY] * (1.0 / self.max_tau)
-        return th.cat([obs["observation"], obs["desired_goal"], tau], dim=1).float()
+        return default_features(obs, self.max_tau)
 
 
 class CustomFeatures(nn.Module):
@@ -472,8 +477,7 @@ class TDMPolicy(BasePolicy):
         """Default network input ``concat(observation, desired_goal, tau / max_tau)``
         (what the explicit-gradient path feeds all networks)."""
         assert isinstance(obs, dict)
-        tau = obs[TAU_KEY] * (1.0 / self.max_tau)
-        return th.cat([obs["observation"], obs["desired_goal"], tau], dim=1).float()
+        return default_features(obs, self.max_tau)
 
     def forward(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         return self._predict(obs, deterministic)

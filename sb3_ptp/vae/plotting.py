@@ -14,17 +14,9 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from gym_ptp.plotting import draw_pointmass_map  # noqa: E402
+from sb3_ptp.planning.plotting import save_figure  # noqa: E402
 from sb3_ptp.planning.wrapper import Plan  # noqa: E402
 from sb3_ptp.vae.model import ConvVAE  # noqa: E402
-
-
-def _save(fig: Figure, filename: str | Path | None) -> Figure:
-    fig.tight_layout()
-    if filename is not None:
-        Path(filename).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(filename, dpi=120)
-        plt.close(fig)
-    return fig
 
 
 def plot_reconstructions(
@@ -39,7 +31,7 @@ def plot_reconstructions(
             axes[row, column].axis("off")
     axes[0, 0].set_title("input", fontsize=8, loc="left")
     axes[1, 0].set_title("reconstruction", fontsize=8, loc="left")
-    return _save(fig, filename)
+    return save_figure(fig, filename)
 
 
 def plot_latents_by_position(
@@ -55,7 +47,7 @@ def plot_latents_by_position(
         fig.colorbar(scatter, ax=ax, label=f"true {name}")
         ax.set_xlabel("latent PC 1")
         ax.set_ylabel("latent PC 2")
-    return _save(fig, filename)
+    return save_figure(fig, filename)
 
 
 def plot_planned_subgoals(
@@ -90,4 +82,4 @@ def plot_planned_subgoals(
             image_ax.axis("off")
     if title:
         fig.suptitle(title, fontsize=9)
-    return _save(fig, filename)
+    return save_figure(fig, filename)
