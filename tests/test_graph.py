@@ -53,6 +53,26 @@ def test_shortest_path_goes_round_the_wall(states) -> None:
     assert shortest <= length <= 1.1 * shortest  # 400 random nodes: within 10%
 
 
+def test_cut_edges_are_left_out_of_one_search(states) -> None:
+    """Cutting every edge into the left of the arena sends the path round the right, for
+    that search only."""
+    graph = GraphSearch(free_segment_steps, states, n_nodes=400, max_edge_steps=12, seed=0)
+    start, goal = np.array([0.0, -0.3]), np.array([0.0, 3.0])
+    observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
+
+    def cut_left(sources, targets):
+        return targets[:, 0] < -1.0
+
+    stored = graph.distances.copy()
+    waypoints, _, _ = graph.search(observation, direct_steps=np.inf, cut=cut_left)
+    assert (waypoints[:, 0] >= -1.0).all() and (waypoints[:, 0] > 3.0).any()
+    np.testing.assert_array_equal(graph.distances, stored)  # the stored paths are kept
+    uncut, _, _ = graph.search(observation, direct_steps=np.inf)
+    if (uncut[:, 0] >= -1.0).all():  # round the right anyway: the cut changes nothing
+        np.testing.assert_array_equal(uncut, waypoints)
+    assert graph.search(observation, np.inf, cut=cut_left)[0].tolist() == waypoints.tolist()
+
+
 def test_direct_goal_when_it_is_faster(states) -> None:
     graph = GraphSearch(free_segment_steps, states, n_nodes=100, max_edge_steps=12, seed=0)
     start, goal = np.array([-3.0, 3.0]), np.array([-2.0, 3.0])

@@ -19,6 +19,7 @@ from sb3_ptp.planning import (
     SeenStates,
     TDMValue,
     plan_steps,
+    repeats_failure,
     sparse_reward_steps,
     tdm_steps,
 )
@@ -244,6 +245,80 @@ def test_budget_overrun_replans(test_env, seen) -> None:
     assert len(plans) >= 2
     expected = plans[0].segment_steps[0]
     assert plans[1].step == planner._budget(expected)
+
+
+def test_a_segment_repeats_a_failure_near_both_of_its_ends() -> None:
+    where, subgoal = np.array([0.0, 0.0]), np.array([2.0, 0.0])  # radius 1
+    failures = [(where, subgoal)]
+    targets = np.array([[2.0, 0.0], [2.9, 0.0], [1.0, 0.0], [3.1, 0.0]])
+    sources = np.zeros_like(targets)
+    np.testing.assert_array_equal(
+        repeats_failure(failures, sources, targets), [True, True, True, False]
+    )
+    np.testing.assert_array_equal(repeats_failure(failures, sources + [0.0, 1.5], targets), False)
+    np.testing.assert_array_equal(repeats_failure([], sources, targets), False)
+
+
+def lying_steps(observation, achieved_goal, desired_goal):
+    """The oracle's steps, except that from the upper half of the U's inside it claims a
+    patch left of the left arm as near as in the open (the greedy controller only pushes
+    into the wall)."""
+    steps = straight_line_steps(observation, achieved_goal, desired_goal)
+    inside = (np.abs(achieved_goal[:, 0]) < 1.0) & (achieved_goal[:, 1] > -1.5)
+    patch = (desired_goal[:, 0] < -3.0) & (np.abs(desired_goal[:, 1] + 1.0) < 0.5)
+    straight = np.linalg.norm(desired_goal - achieved_goal, axis=-1) / geometry.MAX_STEP
+    return np.where(inside & patch, np.maximum(straight, 1.0), steps)
+
+
+def in_lying_patch(points: np.ndarray) -> np.ndarray:
+    return (points[..., 0] < -3.0) & (np.abs(points[..., 1] + 1.0) < 0.5)
+
+
+def run_lied_to_episode(test_env, seen, planner_name: str, avoid_failed: bool):
+    """One test-task episode of the greedy controller planned for with ``lying_steps``."""
+    value = FunctionValue(
+        lambda *args: -lying_steps(*args[:3]), test_env.observation_space, steps_fn=lying_steps
+    )
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        planner=planner_name,
+        value_fn=value,
+        seen_states=seen,
+        is_valid=geometry.is_valid_state,
+        avoid_failed=avoid_failed,
+        seed=0,
+    )
+    obs, _ = test_env.reset(seed=0)
+    episode_start, done = True, False
+    while not done:
+        action, _ = planner.predict(obs, episode_start=np.array([episode_start]))
+        obs, _, terminated, truncated, info = test_env.step(action)
+        episode_start, done = False, terminated or truncated
+    return planner.episode_plans[0], info["is_success"]
+
+
+@pytest.mark.parametrize("planner_name", ["cem", "graph"])
+def test_a_sub_goal_that_failed_is_not_tried_again_from_there(test_env, seen, planner_name) -> None:
+    """A value that is wrong about one patch of sub-goals: the policy gets stuck on the
+    way there; the planner then leaves the patch out of plans made near where it failed,
+    and reaches the goal."""
+    plans, success = run_lied_to_episode(test_env, seen, planner_name, avoid_failed=True)
+    failed = plans[0].subgoals[0]
+    assert in_lying_patch(failed)  # the lie is what the planner takes first
+    # the segment began at the episode's start and got stuck where the plan was redone
+    failures = [(plans[0].start, failed), (plans[1].start, failed)]
+    for plan in plans[1:]:
+        chain = np.vstack([plan.start, plan.subgoals])
+        assert not repeats_failure(failures, chain[:-1], chain[1:]).any()
+    assert success
+
+
+def test_without_avoid_failed_the_graph_retries_the_failed_sub_goal(test_env, seen) -> None:
+    """The same episode with ``avoid_failed=False``: the (deterministic) graph keeps
+    sending the policy into the wall."""
+    plans, success = run_lied_to_episode(test_env, seen, "graph", avoid_failed=False)
+    assert all(in_lying_patch(plan.subgoals).any() for plan in plans)
+    assert not success
 
 
 def test_defaults_follow_the_time_limit_and_horizon() -> None:

@@ -19,6 +19,7 @@ from sb3_ptp.planning.wrapper import (
     PlanStats,
     plan_steps,
     planning_objective,
+    repeats_failure,
     steps_needed,
 )
 
@@ -38,6 +39,7 @@ __all__ = [
     "make_value_adapter",
     "plan_steps",
     "planning_objective",
+    "repeats_failure",
     "sparse_reward_steps",
     "steps_needed",
     "tdm_steps",

@@ -18,6 +18,8 @@ import numpy as np
 from sb3_ptp.planning.values import StepsFunction
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
+#: which segments ``sources[i] -> targets[i]`` to leave out, ``(m, d), (m, d) -> (m,)``
+SegmentCut = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: value rows per batched call while the pairwise steps are computed
 CHUNK_ROWS = 32_768
 
@@ -124,6 +126,7 @@ class GraphSearch:
         self.max_edge_steps = float(max_edge_steps)
         self.edge_steps = self._pairwise_steps()
         self.distances, self._after = all_pairs_shortest_paths(self.edge_steps)
+        self._without: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def n_nodes(self) -> int:
@@ -151,19 +154,35 @@ class GraphSearch:
             )
         return self._cut(steps.reshape(n, n))
 
-    def _nodes_between(self, first: int, last: int) -> list[int]:
+    @staticmethod
+    def _nodes_between(first: int, last: int, after: np.ndarray) -> list[int]:
         path = [first]
         while path[-1] != last:
-            path.append(int(self._after[path[-1], last]))
+            path.append(int(after[path[-1], last]))
         return path
 
+    def _shortest_paths_without(self, cut_edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All-pairs shortest paths without the ``cut_edges`` ``(n, n)`` (kept for the
+        next search that cuts the same edges)."""
+        key = np.packbits(cut_edges).tobytes()
+        if key not in self._without:
+            steps = np.where(cut_edges, np.inf, self.edge_steps)
+            self._without = {key: all_pairs_shortest_paths(steps)}
+        return self._without[key]
+
     def search(
-        self, observation: dict[str, np.ndarray], direct_steps: float
+        self,
+        observation: dict[str, np.ndarray],
+        direct_steps: float,
+        cut: SegmentCut | None = None,
     ) -> tuple[np.ndarray, float, str]:
         """Waypoints from one env's state to its ``desired_goal`` through the graph.
 
         :param observation: one env's Dict observation (unbatched)
         :param direct_steps: the steps expected going straight to the goal
+        :param cut: edges it marks (sources ``(m, goal_dim)``, targets ``(m, goal_dim)``
+            -> bool ``(m,)``), from the start and between nodes, are left out of this
+            search (shortest paths are recomputed without them)
         :return: the waypoints ``(m, goal_dim)`` (empty: go straight), the steps the
             path is expected to take, and why it was chosen
         """
@@ -173,7 +192,14 @@ class GraphSearch:
         goal = np.broadcast_to(observation["desired_goal"], self.goals.shape)
         to_nodes = self._cut(np.asarray(self.steps_fn(start_obs, start_goal, self.goals)))
         from_nodes = self._cut(np.asarray(self.steps_fn(self.observations, self.goals, goal)))
-        totals = to_nodes[:, None] + self.distances + from_nodes[None, :]
+        distances, after = self.distances, self._after
+        if cut is not None:
+            to_nodes = np.where(cut(start_goal, self.goals), np.inf, to_nodes)
+            n = self.n_nodes
+            cut_edges = np.asarray(cut(np.repeat(self.goals, n, 0), np.tile(self.goals, (n, 1))))
+            if cut_edges.any():
+                distances, after = self._shortest_paths_without(cut_edges.reshape(n, n))
+        totals = to_nodes[:, None] + distances + from_nodes[None, :]
         first, last = np.unravel_index(np.argmin(totals), totals.shape)
         best = float(totals[first, last])
         empty = np.empty((0, self.goals.shape[1]))
@@ -192,7 +218,7 @@ class GraphSearch:
                 direct_steps,
                 (f"direct: {direct_steps:.1f} steps, the graph's best path {best:.1f}"),
             )
-        waypoints = self.goals[self._nodes_between(int(first), int(last))]
+        waypoints = self.goals[self._nodes_between(int(first), int(last), after)]
         return (
             waypoints,
             best,

@@ -57,6 +57,9 @@ UNREACHABLE_STEPS = 1e6
 #: how much more a step beyond ``max_segment_steps`` costs than one within it: the value
 #: cannot vouch for those, so chains of segments it can judge win
 UNVOUCHED_FACTOR = 10.0
+#: a segment that overran its budget is not planned again: no segment from within this
+#: fraction of its length of where it failed to as near its sub-goal
+FAILED_REGION_FRACTION = 0.5
 #: ``max_segment_steps`` of values without a horizon (HER): the paper's T
 SEGMENT_STEPS_WITHOUT_HORIZON = 25
 #: CEM's first spread around 0 for an unbounded goal space with a projection (a VAE's
@@ -205,6 +208,29 @@ class _EnvPlanState:
     steps_left: int = 0
     episode_step: int = 0
     plans: list[Plan] = field(default_factory=list)
+    #: where the segment to the current target began
+    segment_start: np.ndarray | None = None
+    #: ``(where, subgoal)`` of each segment of this episode that overran its budget
+    failures: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+
+
+def repeats_failure(
+    failures: list[tuple[np.ndarray, np.ndarray]], sources: np.ndarray, targets: np.ndarray
+) -> np.ndarray:
+    """Which segments ``sources[i] -> targets[i]`` (``(m, goal_dim)`` each) repeat one that
+    failed: the source within :data:`FAILED_REGION_FRACTION` of the failed segment's length
+    of where it failed, and the target as near its sub-goal.
+
+    A sub-goal the policy could not reach in its budget is one its value is wrong about
+    from there (it expected the steps, the policy did not take them); the same segment
+    planned again would fail the same way.
+    """
+    repeats = np.zeros(len(targets), dtype=bool)
+    for where, subgoal in failures:
+        radius = FAILED_REGION_FRACTION * float(np.linalg.norm(subgoal - where))
+        near_where = np.linalg.norm(sources - where, axis=-1) <= radius
+        repeats |= near_where & (np.linalg.norm(targets - subgoal, axis=-1) <= radius)
+    return repeats
 
 
 class PlanningWrapper:
@@ -262,6 +288,10 @@ class PlanningWrapper:
         redone from there) once the value expects at most this many steps to it
     :param budget_factor: ``"steps"``: a segment may take this many times the steps
         planned for it (plus one) before the plan is redone
+    :param avoid_failed: ``"steps"``: after a segment overran its budget, no plan for the
+        rest of the episode has a segment from near where it failed to near its sub-goal
+        (:func:`repeats_failure`): the value was wrong about it (the direct plan stays a
+        candidate)
     :param seen_states: states the agent has seen, a dict with ``"observation"`` and
         ``"achieved_goal"`` arrays: the graph's nodes, and what ``keep_near_seen`` keeps
         CEM's sub-goals near; default: the model's replay buffer, if it has a filled one
@@ -323,6 +353,7 @@ class PlanningWrapper:
         subgoal_to_observation: PointFunction | None = None,
         reach_steps: float = 2.0,
         budget_factor: float = 1.5,
+        avoid_failed: bool = True,
         seen_states: dict[str, np.ndarray] | None = None,
         keep_near_seen: bool | None = None,
         n_graph_nodes: int = 300,
@@ -434,6 +465,7 @@ class PlanningWrapper:
         self.reach_steps = float(reach_steps)
         self.max_segment_steps = float(max_segment_steps)
         self.budget_factor = float(budget_factor)
+        self.avoid_failed = avoid_failed
         self.advance_distance = advance_distance
         self.adaptive_horizon = adaptive_horizon
         self.horizon_tolerance = horizon_tolerance
@@ -653,13 +685,20 @@ class PlanningWrapper:
         longest = self.max_segment_steps
         return np.where(steps > longest, longest + UNVOUCHED_FACTOR * (steps - longest), steps)
 
-    def _subgoal_validity(self, n_subgoals: int) -> Callable[[np.ndarray], np.ndarray] | None:
+    def _subgoal_validity(
+        self,
+        n_subgoals: int,
+        start: np.ndarray | None = None,
+        failures: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    ) -> Callable[[np.ndarray], np.ndarray] | None:
         """``is_valid`` and the seen-state support per sub-goal of CEM's flat candidates,
-        ``(c, n_subgoals)``; CEM redraws the invalid sub-goals alone (the same distribution
-        as redrawing whole candidates, since the sub-goals are drawn independently, with
-        fewer draws). None: nothing to check."""
+        ``(c, n_subgoals)``, and, with ``failures``, that the segment ending at each
+        sub-goal (the first from ``start``) repeats none (:func:`repeats_failure`); CEM
+        redraws the invalid sub-goals alone (the same distribution as redrawing whole
+        candidates, since the sub-goals are drawn independently, with fewer draws). None:
+        nothing to check."""
         checks = [check for check in (self.is_valid, self.support) if check is not None]
-        if not checks:
+        if not checks and not failures:
             return None
 
         def is_valid(candidates: np.ndarray) -> np.ndarray:
@@ -667,16 +706,25 @@ class PlanningWrapper:
             valid = np.ones(points.shape[:2], dtype=bool)
             for check in checks:
                 valid &= np.asarray(check(points), dtype=bool).reshape(valid.shape)
+            if failures:
+                first = np.broadcast_to(start, (len(points), 1, self.goal_dim))
+                sources = np.concatenate([first, points[:, :-1]], axis=1)
+                flat = (-1, self.goal_dim)
+                repeated = repeats_failure(failures, sources.reshape(flat), points.reshape(flat))
+                valid &= ~repeated.reshape(valid.shape)
             return valid
 
         return is_valid
 
     def _cem_subgoals(
-        self, observation: dict[str, np.ndarray], warm_start: np.ndarray | None
+        self,
+        observation: dict[str, np.ndarray],
+        warm_start: np.ndarray | None,
+        failures: list[tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> np.ndarray | None:
         """The best ``max_subgoals`` sub-goals by CEM on the step objective (each
-        candidate scored by its fastest prefix plan); None if CEM found no candidate
-        whose sub-goals are all valid."""
+        candidate scored by its fastest prefix plan), repeating none of the ``failures``;
+        None if CEM found no candidate whose sub-goals are all valid."""
         n = self.max_subgoals
         shape, dim = (n, self.goal_dim), n * self.goal_dim
         if warm_start is not None:
@@ -687,7 +735,7 @@ class PlanningWrapper:
                 lambda x: -self.prefix_steps(observation, x.reshape(len(x), *shape)).min(1),
                 init_mean=warm_start,
                 transform=None if self.project is None else self._cem_transform(n),
-                is_valid=self._subgoal_validity(n),
+                is_valid=self._subgoal_validity(n, observation["achieved_goal"], failures),
             )
         except RuntimeError:  # no valid candidate in any iteration
             return None
@@ -698,12 +746,15 @@ class PlanningWrapper:
         observation: dict[str, np.ndarray],
         warm_start: np.ndarray | None = None,
         step: int = 0,
+        failures: list[tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> Plan:
         """The fastest plan by the policy's own step counts from one env's ``observation``
         (unbatched): CEM's best prefix of ``max_subgoals`` sub-goals, or the graph's
         shortest path; the direct plan whenever nothing is expected to be faster.
 
         :param warm_start: ``(m, goal_dim)`` sub-goals of the previous plan (CEM only)
+        :param failures: ``(where, subgoal)`` of segments that overran their budgets: the
+            plan repeats none of them (:func:`repeats_failure`)
         """
         started = time.perf_counter()
         self._value_seconds = 0.0
@@ -713,9 +764,15 @@ class PlanningWrapper:
         )
         direct = float(self._cost(direct_steps)[0])
         if self.graph is not None:
-            subgoals, _, reason = self.graph.search(observation, direct)
+            cut = None
+            if failures:
+
+                def cut(sources: np.ndarray, targets: np.ndarray) -> np.ndarray:
+                    return repeats_failure(failures, sources, targets)
+
+            subgoals, _, reason = self.graph.search(observation, direct, cut)
         else:
-            best = self._cem_subgoals(observation, warm_start)
+            best = self._cem_subgoals(observation, warm_start, failures)
             if best is None:
                 subgoals = np.empty((0, self.goal_dim))
                 reason = "direct: CEM found no candidate with valid sub-goals"
@@ -894,17 +951,20 @@ class PlanningWrapper:
             self._replan(env, observation, len(env.subgoals) - 1)
 
     def _replan_by_steps(
-        self, env: _EnvPlanState, observation: dict[str, np.ndarray], reached: bool = False
+        self, env: _EnvPlanState, observation: dict[str, np.ndarray], passed: bool = False
     ) -> None:
         """Plan anew, warm-started from the sub-goals still ahead (after the first one if
-        it was ``reached``)."""
-        ahead = None if env.subgoals is None else env.subgoals[int(reached) :]
+        it was ``passed``: reached, or failed)."""
+        ahead = None if env.subgoals is None else env.subgoals[int(passed) :]
         warm = None if ahead is None or not len(ahead) else ahead
-        plan = self.plan_by_steps(observation, warm_start=warm, step=env.episode_step)
+        plan = self.plan_by_steps(
+            observation, warm_start=warm, step=env.episode_step, failures=env.failures
+        )
         env.plans.append(plan)
         self.stats.record(plan)
         env.subgoals = plan.subgoals
         env.steps_left = self._budget(plan.segment_steps[0])
+        env.segment_start = plan.start
 
     def _budget(self, steps: float) -> int:
         """Steps a segment expected to take ``steps`` may run before the plan is redone."""
@@ -927,15 +987,19 @@ class PlanningWrapper:
         the state has already reached are skipped."""
         target, steps = self._target_steps(env, observation)
         reached = steps <= self.reach_steps
-        if not planned and (
-            (len(env.subgoals) and reached) or (env.steps_left <= 0 and not reached)
-        ):
-            self._replan_by_steps(env, observation, reached)
+        overran = env.steps_left <= 0 and not reached
+        if not planned and ((len(env.subgoals) and reached) or overran):
+            failed = overran and self.avoid_failed and len(env.subgoals) > 0
+            if failed:  # from where the segment began, and from where it got stuck
+                stuck = np.array(observation["achieved_goal"], dtype=float)
+                env.failures += [(env.segment_start, target), (stuck, target)]
+            self._replan_by_steps(env, observation, reached or failed)
             target, steps = self._target_steps(env, observation)
         while len(env.subgoals) and steps <= self.reach_steps:
             env.subgoals = env.subgoals[1:]
             target, steps = self._target_steps(env, observation)
             env.steps_left = self._budget(steps)
+            env.segment_start = np.array(observation["achieved_goal"], dtype=float)
         told = math.ceil(min(steps, self.value.max_horizon or self.episode_steps))
         return target, max(told, 1)
 
