@@ -11,8 +11,9 @@ as the replay buffer's states are), since the checkpoints were saved without the
 buffers. Steps to success are compared with the
 shortest-path oracle's on the same start and goal; each planner's replanning latency is
 given next to its compute floor (the time inside the value function). The JSON is
-rewritten after every evaluation, and a rerun with the same ``--out`` keeps the cells it
-holds and runs only the missing ones (an interrupted comparison resumes).
+rewritten after every evaluation, and a rerun with the same ``--out`` keeps every cell it
+holds (those of other seeds and budgets too) and runs only the missing ones (an
+interrupted comparison resumes).
 
     .venv/bin/python benchmarks/planner_comparison.py \\
         benchmarks/results/pointmass13_tdm_short.json --learner tdm_short --steps 40000 \\
@@ -102,8 +103,9 @@ def evaluate(
     return result
 
 
-def finished_cells(out: Path, learner: str) -> dict[tuple[int, int], dict[str, Any]]:
-    """The evaluations an earlier run with the same ``--out`` finished, by (seed, env steps).
+def finished_points(out: Path, learner: str) -> dict[tuple[int, int], dict[str, Any]]:
+    """The checkpoints (model and finished evaluations) an earlier run with the same
+    ``--out`` holds, by (seed, env steps).
 
     :raises SystemExit: if that file holds another learner's results
     """
@@ -112,12 +114,22 @@ def finished_cells(out: Path, learner: str) -> dict[tuple[int, int], dict[str, A
     earlier = json.loads(out.read_text())
     if earlier["settings"]["learner"] != learner:
         raise SystemExit(f"{out} holds {earlier['settings']['learner']} results, not {learner}")
-    cells: dict[tuple[int, int], dict[str, Any]] = {}
-    for run in earlier["runs"]:
-        for point in run["checkpoints"]:
-            key = (run["seed"], point["env_steps"])
-            cells[key] = {name: value for name, value in point.items() if "/" in name}
-    return cells
+    return {
+        (run["seed"], point["env_steps"]): point
+        for run in earlier["runs"]
+        for point in run["checkpoints"]
+    }
+
+
+def write_points(
+    out: Path, settings: dict[str, Any], learner: str, points: dict[tuple[int, int], dict]
+) -> None:
+    """Write every checkpoint's results, the earlier run's included, grouped by seed."""
+    runs: dict[int, dict[str, Any]] = {}
+    for (seed, _), point in sorted(points.items()):
+        runs.setdefault(seed, {"learner": learner, "seed": seed, "checkpoints": []})
+        runs[seed]["checkpoints"].append(point)
+    out.write_text(json.dumps({"settings": settings, "runs": list(runs.values())}, indent=2))
 
 
 def main() -> None:
@@ -142,21 +154,24 @@ def main() -> None:
         parser.error(str(error))
     args.env_kwargs = settings["env_kwargs"]
     out = Path(args.out)
-    done = finished_cells(out, args.learner)
-    results: dict[str, Any] = {"settings": vars(args), "runs": []}
+    points = finished_points(out, args.learner)  # kept, also those not rerun now
     out.parent.mkdir(parents=True, exist_ok=True)
     for record in records:
         seed = record["seed"]
         env = make_vec_env("ptp/PointmassUWall-v0", n_envs=1, seed=seed, env_kwargs=args.env_kwargs)
         model = LEARNERS[args.learner].build(env, seed)
-        results["runs"].append({"learner": args.learner, "seed": seed, "checkpoints": []})
         for point in record["checkpoints"]:
             if point["env_steps"] not in args.steps:
                 continue
+            key = (seed, point["env_steps"])
+            new = points.setdefault(key, {"env_steps": point["env_steps"]})
+            if new.get("model", point["model"]) != point["model"]:
+                raise SystemExit(
+                    f"{out} holds seed {seed} at {key[1]} steps for {new['model']}, "
+                    f"not {point['model']}: use another --out"
+                )
+            new["model"] = point["model"]
             model.set_parameters(point["model"], exact_match=True)
-            new: dict[str, Any] = {"env_steps": point["env_steps"], "model": point["model"]}
-            new.update(done.get((seed, point["env_steps"]), {}))
-            results["runs"][-1]["checkpoints"].append(new)
             for task in args.tasks:
                 for name in args.evaluations:
                     if f"{task}/{name}" in new:
@@ -176,7 +191,7 @@ def main() -> None:
                         ),
                         flush=True,
                     )
-                    out.write_text(json.dumps(results, indent=2))
+                    write_points(out, vars(args), args.learner, points)
 
 
 if __name__ == "__main__":
