@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Prepare everything the two README commands need, idempotently:
 # a virtual environment in .venv, the pinned CPU build of torch, this package with its
-# dev extras, and headless GL (Mesa EGL) for MuJoCo's renderer.
+# dev and ray extras (the tests run the experiment runner on a local Ray), and headless
+# GL (Mesa EGL) for MuJoCo's renderer.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
@@ -40,8 +41,8 @@ fi
 # Reinstall the package only when its metadata changed since the last install.
 STAMP="$VENV/.ptp-installed"
 if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
-    echo "[setup] installing gym_ptp / sb3_ptp (editable, with dev extras)"
-    "$PY" -m pip install -q -e ".[dev]"
+    echo "[setup] installing gym_ptp / sb3_ptp (editable, with dev and ray extras)"
+    "$PY" -m pip install -q -e ".[dev,ray]"
     touch "$STAMP"
 fi
 

@@ -1,0 +1,56 @@
+"""``python -m sb3_ptp.experiments run NAME`` / ``plot NAME``: see ``docs/experiments.md``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sb3_ptp.experiments.config import ConfigError
+from sb3_ptp.experiments.experiment import BACKENDS, DEFAULT_ROOT, RunsFailed, run_experiment
+from sb3_ptp.experiments.plots import plot_experiment
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sb3_ptp.experiments", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True)
+    run = commands.add_parser("run", help="run (or resume) an experiment's grid")
+    run.add_argument("name", help="a packaged experiment (e.g. pointmass_fig1) or a .yml path")
+    run.add_argument("--backend", default="local", choices=BACKENDS)
+    run.add_argument("--workers", type=int, default=1, help="runs at a time")
+    run.add_argument("--address", help="--backend ray: address of a running Ray cluster")
+    run.add_argument("--root", default=DEFAULT_ROOT, help="folder of the run directories")
+    run.add_argument("--learners", nargs="+", help="only these learners of the grid")
+    run.add_argument("--envs", nargs="+", help="only these env ids of the grid")
+    run.add_argument("--seeds", nargs="+", type=int, help="only these seeds of the grid")
+    plot = commands.add_parser("plot", help="plot an experiment's CSVs (and a planned GIF)")
+    plot.add_argument("name", help="the experiment's name")
+    plot.add_argument("--root", default=DEFAULT_ROOT, help="folder of the run directories")
+    plot.add_argument("--no-gif", action="store_true", help="skip the planned-episode GIFs")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "run":
+            for result in run_experiment(
+                args.name,
+                args.root,
+                args.backend,
+                args.workers,
+                args.address,
+                args.learners,
+                args.envs,
+                args.seeds,
+            ):
+                print(
+                    f"{result.name}: {result.env_steps} env steps (from {result.resumed_from}), "
+                    f"{result.wall_s:.1f} s"
+                )
+        else:
+            for path in plot_experiment(args.name, args.root, gif=not args.no_gif):
+                print(path)
+    except (ConfigError, RunsFailed) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

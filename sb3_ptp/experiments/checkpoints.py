@@ -1,0 +1,147 @@
+"""A run's directory: its fingerprint, its evaluation CSV, its checkpoints and the state
+that says which checkpoint is the last complete one (the only thing a resume trusts)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sb3_ptp.experiments.config import ConfigError, RunSpec
+from sb3_ptp.experiments.metrics import METRICS
+from sb3_ptp.experiments.registry import METHODS
+
+#: The columns of ``evaluations.csv``.
+CSV_COLUMNS = ("env_steps", "evaluation", "n_episodes", *METRICS, "train_wall_s", "eval_wall_s")
+
+
+@dataclass(frozen=True)
+class RunState:
+    """The last complete checkpoint: its env steps and the training seconds up to it."""
+
+    env_steps: int
+    train_wall_s: float
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write atomically (a killed process leaves the old file or the new one)."""
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
+    os.replace(tmp, path)
+
+
+class RunDirectory:
+    """``<root>/<experiment>/<learner>/<env>/seed<k>/`` of one run:
+
+    - ``fingerprint.json``: the config it runs with (:meth:`RunSpec.fingerprint`)
+    - ``evaluations.csv``: one row per evaluation and checkpoint (:data:`CSV_COLUMNS`)
+    - ``checkpoints/<env steps>/``: the model at each evaluation point (and ``state.json``)
+    - ``replay_buffer_<env steps>.*``: the buffer of the last checkpoint only
+    - ``state.json``: the last complete checkpoint, written last
+    - ``tensorboard/``: SB3's training logs and the evaluations
+
+    :param spec: the run
+    """
+
+    def __init__(self, spec: RunSpec) -> None:
+        self.spec = spec
+        self.path = spec.run_dir
+        self.method = METHODS[spec.method]
+        self.csv_path = self.path / "evaluations.csv"
+        self.state_path = self.path / "state.json"
+        self.fingerprint_path = self.path / "fingerprint.json"
+        self.tensorboard_dir = self.path / "tensorboard"
+
+    # ---------------------------------------------------------------------- reading
+    def state(self) -> RunState | None:
+        """The last complete checkpoint, None before the first."""
+        if not self.state_path.exists():
+            return None
+        data = json.loads(self.state_path.read_text())
+        return RunState(int(data["env_steps"]), float(data["train_wall_s"]))
+
+    def check_fingerprint(self) -> None:
+        """:raises ConfigError: if the directory holds a run of another experiment or config"""
+        if not self.fingerprint_path.exists():
+            return
+        found = json.loads(self.fingerprint_path.read_text())
+        wanted = json.loads(json.dumps(self.spec.fingerprint()))  # tuples as lists
+        if found != wanted:
+            differ = sorted(
+                key for key in found.keys() | wanted.keys() if found.get(key) != wanted.get(key)
+            )
+            raise ConfigError(
+                f"{self.path} holds a run of another config (differs in {differ}: found "
+                f"{ {key: found.get(key) for key in differ} }, this grid has "
+                f"{ {key: wanted.get(key) for key in differ} }); use another --root or remove it"
+            )
+        state = self.state()
+        if state is not None and state.env_steps not in self.spec.eval_steps:
+            raise ConfigError(
+                f"{self.path}: its last checkpoint is at {state.env_steps} env steps, not one of "
+                f"this grid's eval_steps {list(self.spec.eval_steps)}"
+            )
+
+    def rows(self) -> list[dict[str, str]]:
+        """The CSV's rows (as text)."""
+        if not self.csv_path.exists():
+            return []
+        with self.csv_path.open(newline="") as file:
+            return list(csv.DictReader(file))
+
+    def model_path(self, env_steps: int) -> Path:
+        return self.checkpoint_dir(env_steps) / self.method.model_file
+
+    def checkpoint_dir(self, env_steps: int) -> Path:
+        return self.path / "checkpoints" / str(env_steps)
+
+    def buffer_path(self, env_steps: int) -> Path:
+        return self.path / f"replay_buffer_{env_steps}{self.method.buffer_suffix}"
+
+    # ---------------------------------------------------------------------- writing
+    def start(self) -> RunState | None:
+        """Check or write the fingerprint, drop what a kill left after the last complete
+        checkpoint (CSV rows, a newer buffer) and return that checkpoint."""
+        self.check_fingerprint()
+        self.path.mkdir(parents=True, exist_ok=True)
+        _write_json(self.fingerprint_path, self.spec.fingerprint())
+        state = self.state()
+        done = state.env_steps if state else 0
+        rows = self.rows()
+        kept = [row for row in rows if int(row["env_steps"]) <= done]
+        if len(kept) != len(rows) or not self.csv_path.exists():
+            self._write_rows(kept)
+        self._remove_buffers(keep=done)
+        return state
+
+    def commit(self, model: Any, rows: list[dict[str, Any]], train_wall_s: float) -> Path:
+        """Save a checkpoint at ``model.num_timesteps``: model, buffer, CSV rows and, last,
+        the state naming it; then remove the older buffer. Returns the checkpoint's folder."""
+        steps = int(model.num_timesteps)
+        folder = self.checkpoint_dir(steps)
+        folder.mkdir(parents=True, exist_ok=True)
+        model.save(self.model_path(steps))
+        model.save_replay_buffer(self.buffer_path(steps))
+        with self.csv_path.open("a", newline="") as file:
+            csv.DictWriter(file, CSV_COLUMNS).writerows(rows)
+        state = {"env_steps": steps, "train_wall_s": round(train_wall_s, 2)}
+        _write_json(folder / "state.json", state)
+        _write_json(self.state_path, state)
+        self._remove_buffers(keep=steps)
+        return folder
+
+    def _write_rows(self, rows: list[dict[str, Any]]) -> None:
+        tmp = self.csv_path.with_suffix(".tmp")
+        with tmp.open("w", newline="") as file:
+            writer = csv.DictWriter(file, CSV_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        os.replace(tmp, self.csv_path)
+
+    def _remove_buffers(self, keep: int) -> None:
+        for path in self.path.glob(f"replay_buffer_*{self.method.buffer_suffix}"):
+            if path != self.buffer_path(keep):
+                path.unlink()

@@ -1,0 +1,29 @@
+description: >
+  Paper Figure 1, pointmass from state: Planning TDM (with and without the validity
+  check, the paper's "state penalty"), MF TDM (short and long horizon) on the same TDM
+  models, TD3 + HER alone and planned, and random-shooting MPC; 3 seeds. Sized for about
+  90 minutes on 2 cores (docs/experiments.md).
+envs: [ptp/PointmassUWall-v0]
+seeds: [0, 1, 2]
+budget: 40000
+eval_steps: [10000, 20000, 30000, 40000]
+episodes: 10
+# Planning TDM as SPEC.md gives it: K = 4 segments of T = 25 steps (Eq. 3).
+planner:
+  objective: value
+  n_segments: 4
+  segment_steps: 25
+learners:
+  tdm:
+    method: tdm
+    evaluations: [mf_tdm_short, mf_tdm_long, planning_tdm, planning_tdm_valid]
+    hyperparams:
+      buffer_size: 40000  # the whole budget: nothing is evicted, as with 1M
+  td3_her:
+    method: td3_her
+    evaluations: [td3_her, planning_td3_her_valid]
+    hyperparams:
+      buffer_size: 40000
+  mpc:
+    method: mpc
+    evaluations: [mpc]

@@ -1,0 +1,64 @@
+"""The Python API of the runner: check a grid, then run it on a backend."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+from sb3_ptp.experiments.checks import check_grid
+from sb3_ptp.experiments.config import ConfigError, load_experiment
+from sb3_ptp.experiments.runner import RunResult
+
+BACKENDS = ("local", "ray")
+DEFAULT_ROOT = "runs"
+
+
+class RunsFailed(RuntimeError):
+    """Some runs of a grid failed (the others finished); the message names each."""
+
+
+def run_experiment(
+    name: str | Path,
+    root: str | Path = DEFAULT_ROOT,
+    backend: str = "local",
+    workers: int = 1,
+    address: str | None = None,
+    learners: list[str] | None = None,
+    envs: list[str] | None = None,
+    seeds: list[int] | None = None,
+) -> list[RunResult]:
+    """Run the grid of experiment ``name`` (or the chosen learners, envs and seeds of it)
+    under ``<root>/<name>/``, resuming every run from its last checkpoint.
+
+    :param name: a packaged experiment (``configs/experiments/<name>.yml``) or a YAML path
+    :param root: the folder of the run directories
+    :param backend: ``"local"`` (a process pool) or ``"ray"`` (Ray Tune, the ``ray`` extra)
+    :param workers: runs at a time (local processes, or the CPUs of a local Ray)
+    :param address: ``"ray"``: the address of a running Ray cluster to join
+    :raises ConfigError: for bad input, before any run starts
+    :raises RunsFailed: after the grid, if some runs failed
+    """
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; choose from {list(BACKENDS)}")
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    if address and backend != "ray":
+        raise ConfigError("--address joins a Ray cluster: use it with --backend ray")
+    if backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise ConfigError("--backend ray needs Ray: pip install -e '.[ray]'")
+    specs = load_experiment(name).runs(root, learners, envs, seeds)
+    check_grid(specs)
+    if backend == "ray":
+        from sb3_ptp.experiments.ray_tune import run_ray
+
+        results, errors = run_ray(specs, workers, address)
+    else:
+        from sb3_ptp.experiments.local import run_local
+
+        results, errors = run_local(specs, workers)
+    if errors:
+        raise RunsFailed(
+            f"{len(errors)} of {len(specs)} runs failed:\n"
+            + "\n".join(f"  {run}: {error}" for run, error in sorted(errors.items()))
+        )
+    return sorted(results, key=lambda result: result.name)

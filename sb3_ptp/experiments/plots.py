@@ -1,0 +1,143 @@
+"""Plots of an experiment like the paper's, from its CSVs alone: each metric against env
+steps, mean and min-max over seeds, one PNG per env and metric with every evaluation on
+it; and a GIF of one planned test episode per env from a saved checkpoint."""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v3 as iio
+import matplotlib.pyplot as plt
+import numpy as np
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_ptp.experiments.config import RunSpec
+from sb3_ptp.experiments.registry import ENVS, EVALUATIONS, METHODS
+from sb3_ptp.experiments.runner import TEST_SEED_OFFSET
+from sb3_ptp.planning.plotting import save_figure
+
+#: The metrics plotted (CSV columns) and their axis labels.
+PLOTTED = {
+    "success_final": "test-task success rate (final step)",
+    "final_distance": "final distance to the goal",
+}
+GIF_FPS = 10
+
+#: (env dir, curve label) -> seed -> env steps -> value
+Curves = dict[tuple[str, str], dict[int, dict[int, float]]]
+
+
+def _run_dirs(root: Path, name: str) -> list[Path]:
+    return sorted(path.parent for path in (root / name).glob("*/*/seed*/evaluations.csv"))
+
+
+def read_curves(root: str | Path, name: str, metric: str) -> Curves:
+    """Every run's values of ``metric`` by env, evaluation and seed. An evaluation that
+    several learners run is labelled ``learner/evaluation``."""
+    runs = _run_dirs(Path(root), name)
+    learners_of: dict[str, set[str]] = defaultdict(set)
+    rows_of = {}
+    for run in runs:
+        with (run / "evaluations.csv").open(newline="") as file:
+            rows_of[run] = list(csv.DictReader(file))
+        for row in rows_of[run]:
+            learners_of[row["evaluation"]].add(run.parent.parent.name)
+    curves: Curves = defaultdict(lambda: defaultdict(dict))
+    for run, rows in rows_of.items():
+        learner, env, seed = run.parent.parent.name, run.parent.name, int(run.name[4:])
+        for row in rows:
+            evaluation = row["evaluation"]
+            label = evaluation if len(learners_of[evaluation]) == 1 else f"{learner}/{evaluation}"
+            if row[metric] != "":
+                curves[env, label][seed][int(row["env_steps"])] = float(row[metric])
+    return curves
+
+
+def plot_metric(curves: Curves, env: str, metric: str, path: Path) -> Path:
+    """One panel: every evaluation's mean over seeds (line) and min-max (band)."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for (curve_env, label), seeds in sorted(curves.items()):
+        if curve_env != env:
+            continue
+        steps = sorted({step for values in seeds.values() for step in values})
+        values = [[run[s] for run in seeds.values() if s in run] for s in steps]
+        mean = [np.mean(v) for v in values]
+        (line,) = ax.plot(steps, mean, marker="o", label=f"{label} ({len(seeds)} seeds)")
+        ax.fill_between(
+            steps,
+            [min(v) for v in values],
+            [max(v) for v in values],
+            color=line.get_color(),
+            alpha=0.2,
+        )
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(PLOTTED[metric])
+    ax.set_title(env.replace("_", "/", 1))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure(fig, path)
+    return path
+
+
+def planned_episode_gif(run: Path, path: Path) -> Path | None:
+    """A GIF of one test episode of the run's first planned evaluation on its last
+    checkpoint (None when the run has none)."""
+    spec = RunSpec(**json.loads((run / "fingerprint.json").read_text()), eval_steps=(), root="")
+    planned = [name for name in spec.evaluations if EVALUATIONS[name].planned]
+    state_path = run / "state.json"
+    if not planned or not state_path.exists():
+        return None
+    steps = json.loads(state_path.read_text())["env_steps"]
+    method, suite = METHODS[spec.method], ENVS[spec.env_id]
+    model = method.load(
+        str(run / "checkpoints" / str(steps) / method.model_file),
+        make_vec_env(spec.env_id, n_envs=1, seed=spec.seed),
+        None,
+    )
+    model.load_replay_buffer(run / f"replay_buffer_{steps}{method.buffer_suffix}")
+    seed = TEST_SEED_OFFSET + spec.seed
+    policy, _ = EVALUATIONS[planned[0]].policy(model, suite, spec.planner, seed)
+    env = gym.make(suite.test_id, render_mode="rgb_array")
+    obs, _ = env.reset(seed=seed)
+    frames, done, start = [env.render()], False, True
+    while not done:
+        action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
+        obs, _, terminated, truncated, _ = env.step(action)
+        frames.append(env.render())
+        done, start = terminated or truncated, False
+    env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(path, np.stack(frames)[:, ::2, ::2], duration=1000 // GIF_FPS, loop=0)
+    return path
+
+
+def plot_experiment(
+    name: str, root: str | Path, out: str | Path | None = None, gif: bool = True
+) -> list[Path]:
+    """Every panel of experiment ``name`` under ``root`` (and, with ``gif``, a planned
+    episode per env), written to ``out`` (default ``<root>/<name>/plots``).
+
+    :raises FileNotFoundError: if the experiment has no CSV under ``root``
+    """
+    root = Path(root)
+    runs = _run_dirs(root, name)
+    if not runs:
+        raise FileNotFoundError(f"no evaluations.csv under {root / name}")
+    out = Path(out) if out is not None else root / name / "plots"
+    written = []
+    for metric in PLOTTED:
+        curves = read_curves(root, name, metric)
+        for env in sorted({env for env, _ in curves}):
+            written.append(plot_metric(curves, env, metric, out / f"{env}_{metric}.png"))
+    if gif:
+        for env in sorted({run.parent.name for run in runs}):
+            for run in (r for r in runs if r.parent.name == env):
+                made = planned_episode_gif(run, out / f"{env}_planned_episode.gif")
+                if made is not None:
+                    written.append(made)
+                    break
+    return written

@@ -1,0 +1,112 @@
+"""One run of a grid: train in chunks between the evaluation points, evaluate every
+evaluation of the learner on the same model there, checkpoint, and go on from the last
+checkpoint when the run was interrupted."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.experiments.checkpoints import RunDirectory
+from sb3_ptp.experiments.config import RunSpec
+from sb3_ptp.experiments.metrics import METRICS, summarize
+from sb3_ptp.experiments.registry import ENVS, EVALUATIONS, METHODS
+
+#: Offset of the test envs' seeds from the run's seed (as the benchmarks use).
+TEST_SEED_OFFSET = 10_000
+
+#: ``on_checkpoint(rows, checkpoint_dir)``, called after each checkpoint is complete.
+CheckpointHook = Callable[[list[dict[str, Any]], Path], None]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a run did in this process.
+
+    :param name: ``learner/env/seed<k>``
+    :param resumed_from: env steps of the checkpoint it started from (0: from scratch)
+    :param env_steps: env steps of its last checkpoint
+    :param wall_s: seconds this process spent on it
+    """
+
+    name: str
+    resumed_from: int
+    env_steps: int
+    wall_s: float
+
+
+def evaluate(
+    spec: RunSpec, name: str, model: Any, eval_env: VecEnv, train_wall_s: float
+) -> dict[str, Any]:
+    """One CSV row: evaluation ``name`` of ``model`` on the test task."""
+    suite = ENVS[spec.env_id]
+    seed = TEST_SEED_OFFSET + spec.seed
+    policy, kwargs = EVALUATIONS[name].policy(model, suite, spec.planner, seed)
+    start = time.perf_counter()
+    scores = evaluate_goal_policy(
+        policy, eval_env, spec.episodes, seed=seed, final_info_keys=(suite.distance_key,), **kwargs
+    )
+    return {
+        "env_steps": int(model.num_timesteps),
+        "evaluation": name,
+        "n_episodes": scores["n_episodes"],
+        **summarize(scores, suite.distance_key, suite.oracle_steps),
+        "train_wall_s": round(train_wall_s, 2),
+        "eval_wall_s": round(time.perf_counter() - start, 2),
+    }
+
+
+def run_one(spec: RunSpec, on_checkpoint: CheckpointHook | None = None) -> RunResult:
+    """Train and evaluate one run up to its budget, from its last checkpoint if it has one.
+
+    Each chunk is ``model.learn(steps, reset_num_timesteps=False)`` up to the next
+    evaluation point, so a checkpoint holds every transition of the env steps it claims
+    and a resumed run repeats none (a new episode starts there; random streams are not
+    restored).
+    """
+    started = time.perf_counter()
+    run = RunDirectory(spec)
+    state = run.start()
+    method = METHODS[spec.method]
+    env = make_vec_env(spec.env_id, n_envs=1, seed=spec.seed)
+    eval_env = make_vec_env(ENVS[spec.env_id].test_id, n_envs=1, seed=TEST_SEED_OFFSET + spec.seed)
+    log = str(run.tensorboard_dir)
+    if state is None:
+        model, train_wall_s = method.build(env, spec.seed, log, **spec.hyperparams), 0.0
+    else:
+        model = method.load(str(run.model_path(state.env_steps)), env, log)
+        model.load_replay_buffer(run.buffer_path(state.env_steps))
+        train_wall_s = state.train_wall_s
+    resumed_from = int(model.num_timesteps)
+    logger = configure(str(run.tensorboard_dir / "evaluation"), ["tensorboard"])
+    for steps in spec.eval_steps:
+        if steps <= model.num_timesteps:
+            continue  # evaluated before the interruption
+        start = time.perf_counter()
+        model.learn(steps - model.num_timesteps, reset_num_timesteps=False)
+        train_wall_s += time.perf_counter() - start
+        if model.num_timesteps != steps:
+            raise RuntimeError(f"{spec.name}: trained to {model.num_timesteps}, not {steps}")
+        rows = [evaluate(spec, name, model, eval_env, train_wall_s) for name in spec.evaluations]
+        folder = run.commit(model, rows, train_wall_s)
+        for row in rows:
+            for metric in METRICS:
+                if row[metric] is not None:
+                    logger.record(f"{row['evaluation']}/{metric}", row[metric])
+        logger.dump(steps)
+        if on_checkpoint is not None:
+            on_checkpoint(rows, folder)
+    logger.close()
+    env.close()
+    eval_env.close()
+    return RunResult(
+        spec.name, resumed_from, int(model.num_timesteps), time.perf_counter() - started
+    )
