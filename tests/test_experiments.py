@@ -1,0 +1,238 @@
+"""The experiment runner: the smoke grid locally and on a local Ray, a killed run resumed
+from its checkpoint, plots from CSVs, the metrics, and bad input refused before any run."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections import namedtuple
+from pathlib import Path
+from typing import Any
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+import ray
+import yaml
+from stable_baselines3.common.save_util import load_from_pkl
+
+from sb3_ptp import TDM
+from sb3_ptp.experiments import (
+    ConfigError,
+    load_experiment,
+    plot_experiment,
+    run_experiment,
+    run_one,
+    summarize,
+)
+from sb3_ptp.experiments.config import CONFIG_DIR
+
+FIXTURES = Path(__file__).parent / "fixtures" / "experiments"
+ENV_DIR = "ptp_PointmassUWall-v0"
+SMOKE = yaml.safe_load((CONFIG_DIR / "experiments" / "smoke.yml").read_text())
+
+
+def experiment_file(tmp_path: Path, name: str, **changes: Any) -> Path:
+    """The smoke experiment with top-level ``changes``, as ``<tmp_path>/<name>.yml``."""
+    path = tmp_path / f"{name}.yml"
+    path.write_text(yaml.safe_dump({**SMOKE, **changes}))
+    return path
+
+
+def rows(run_dir: Path) -> list[dict[str, str]]:
+    with (run_dir / "evaluations.csv").open(newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def assert_complete_grid(root: Path, name: str = "smoke") -> None:
+    """Every run of the smoke grid wrote each evaluation once at each evaluation point,
+    a checkpoint at each point and only its latest replay buffer."""
+    for learner, settings in SMOKE["learners"].items():
+        run_dir = root / name / learner / ENV_DIR / "seed0"
+        found = [(int(row["env_steps"]), row["evaluation"]) for row in rows(run_dir)]
+        wanted = [(s, e) for s in SMOKE["eval_steps"] for e in settings["evaluations"]]
+        assert found == wanted
+        assert all(0 <= float(row["success_final"]) <= 1 for row in rows(run_dir))
+        for steps in SMOKE["eval_steps"]:
+            assert any((run_dir / "checkpoints" / str(steps)).glob("model.*"))
+        assert [p.name for p in run_dir.glob("replay_buffer_*")] == [
+            f"replay_buffer_300.{'npz' if learner == 'mpc' else 'pkl'}"
+        ]
+        assert list((run_dir / "tensorboard").rglob("events.out.tfevents.*"))
+
+
+def test_smoke_grid_runs_locally_and_plots(tmp_path: Path) -> None:
+    results = run_experiment("smoke", root=tmp_path, workers=3)
+    assert [(r.name, r.resumed_from, r.env_steps) for r in results] == [
+        (f"{learner}/ptp/PointmassUWall-v0/seed0", 0, 300) for learner in sorted(SMOKE["learners"])
+    ]
+    assert_complete_grid(tmp_path)
+    # A finished run resumes at its end: it trains and evaluates nothing more.
+    spec = load_experiment("smoke").runs(tmp_path, learners=["tdm"])[0]
+    before = rows(spec.run_dir)
+    assert run_one(spec).resumed_from == 300
+    assert rows(spec.run_dir) == before
+    written = plot_experiment("smoke", tmp_path)
+    assert {p.name for p in written} == {
+        f"{ENV_DIR}_success_final.png",
+        f"{ENV_DIR}_final_distance.png",
+        f"{ENV_DIR}_planned_episode.gif",
+    }
+    assert all(p.stat().st_size > 10_000 for p in written if p.suffix == ".png")
+    frames = iio.imread(tmp_path / "smoke" / "plots" / f"{ENV_DIR}_planned_episode.gif", index=None)
+    assert frames.shape[1:] == (240, 240, 3) and len(frames) > 1  # equal frames are merged
+
+
+def test_smoke_grid_on_a_local_ray(tmp_path: Path) -> None:
+    ray.init(num_cpus=3, include_dashboard=False)
+    try:
+        results = run_experiment("smoke", root=tmp_path, backend="ray", workers=3)
+    finally:
+        ray.shutdown()
+    assert sorted(r.env_steps for r in results) == [300, 300, 300]
+    assert_complete_grid(tmp_path)
+    reported = list((tmp_path / "smoke" / "ray").rglob("checkpoint_*/state.json"))
+    assert len(reported) == len(SMOKE["learners"])  # Tune keeps the latest of each trial
+
+
+def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
+    budget = 1500
+    tdm = {**SMOKE["learners"]["tdm"], "evaluations": ["mf_tdm_short"]}
+    tdm["hyperparams"] = {**tdm["hyperparams"], "buffer_size": 2000}
+    path = experiment_file(
+        tmp_path,
+        "killed",
+        budget=budget,
+        eval_steps=list(range(150, budget + 1, 150)),
+        learners={"tdm": tdm},
+    )
+    spec = load_experiment(path).runs(tmp_path)[0]
+    state = spec.run_dir / "state.json"
+    runner = subprocess.Popen(
+        [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path), "--root", str(tmp_path)],
+        start_new_session=True,  # its pool's worker too is killed with its process group
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 120
+    while not state.exists() and runner.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(runner.pid, signal.SIGKILL)
+    runner.wait()
+    killed_at = json.loads(state.read_text())["env_steps"]
+    assert 150 <= killed_at < budget
+    before = [row for row in rows(spec.run_dir) if int(row["env_steps"]) <= killed_at]
+
+    result = run_one(spec)
+    assert (result.resumed_from, result.env_steps) == (killed_at, budget)
+    after = rows(spec.run_dir)
+    assert [int(row["env_steps"]) for row in after] == list(range(150, budget + 1, 150))
+    assert after[: len(before)] == before  # the finished evaluations were not rerun
+    assert (
+        TDM.load(spec.run_dir / "checkpoints" / str(budget) / "model.zip").num_timesteps == budget
+    )
+    buffer = load_from_pkl(spec.run_dir / f"replay_buffer_{budget}.pkl")
+    assert buffer.pos == budget and not buffer.full  # each step's transition once: none lost
+
+
+def test_plots_from_fixture_csvs(tmp_path: Path) -> None:
+    written = plot_experiment("fixture_grid", FIXTURES, out=tmp_path, gif=False)
+    assert sorted(p.name for p in written) == [
+        f"{ENV_DIR}_final_distance.png",
+        f"{ENV_DIR}_success_final.png",
+    ]
+    assert all(p.stat().st_size > 10_000 for p in written)  # not blank
+    with pytest.raises(FileNotFoundError, match="no evaluations.csv"):
+        plot_experiment("no_such_grid", FIXTURES, out=tmp_path)
+
+
+def test_metrics_are_computed_once_from_the_episodes() -> None:
+    scores = {
+        "success_rate": 0.5,
+        "mean_steps_to_success": 30.0,
+        "first_success_steps": [20, None, 40, None],
+        "starts": [np.zeros(2)] * 4,
+        "goals": [np.ones(2)] * 4,
+        "final_distance": 1.25,
+    }
+    metrics = summarize(scores, "distance", oracle_steps=lambda start, goal: 10)
+    assert metrics == {
+        "success_final": 0.5,
+        "success_any": 0.5,
+        "steps_to_success": 30.0,
+        "steps_over_oracle": 3.0,
+        "final_distance": 1.25,
+    }
+    assert summarize(scores, "distance")["steps_over_oracle"] is None
+
+
+def tdm_with(**settings: Any) -> dict[str, Any]:
+    return {"tdm": {**SMOKE["learners"]["tdm"], **settings}}
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"learners": tdm_with(method="dqn")}, r"unknown method \['dqn'\]"),
+        ({"learners": tdm_with(evaluations=["mf_tdm_shrt"])}, r"unknown evaluation"),
+        ({"learners": tdm_with(evaluations=["td3_her"])}, r"runs on \['td3_her'\] models"),
+        ({"learners": tdm_with(hyperparams={"max_taux": 5})}, r"tdm does not take \['max_taux'\]"),
+        ({"learners": tdm_with(hyperparams={"seed": 5})}, r"tdm does not take \['seed'\]"),
+        ({"learners": {"../tdm": SMOKE["learners"]["tdm"]}}, r"a learner name is"),
+        ({"envs": ["ptp/NoSuchEnv-v0"]}, r"unknown env \['ptp/NoSuchEnv-v0'\]"),
+        ({"eval_steps": [150, 250]}, r"up to the budget \(300\)"),
+        ({"seeds": [0, 0]}, r"seeds repeats"),
+        ({"episodes": 0}, r"episodes must be an integer >= 1"),
+        ({"planner": {"populaton_size": 3}}, r"unknown planner argument"),
+        ({"budgets": 300}, r"unknown key \['budgets'\]"),
+    ],
+)
+def test_bad_configs_fail_before_running(
+    tmp_path: Path, changes: dict[str, Any], message: str
+) -> None:
+    with pytest.raises(ConfigError, match=message):
+        run_experiment(experiment_file(tmp_path, "bad", **changes), root=tmp_path / "runs")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_bad_names_fail_before_running(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"unknown experiment 'nope'"):
+        run_experiment("nope", root=tmp_path)
+    with pytest.raises(ConfigError, match=r"unknown learner \['tdm2'\]"):
+        run_experiment("smoke", root=tmp_path, learners=["tdm2"])
+    with pytest.raises(ConfigError, match=r"unknown backend"):
+        run_experiment("smoke", root=tmp_path, backend="slurm")
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_grid_too_large_for_the_disk_fails_before_running(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage(10**6, 10**6 - 1000, 1000))
+    with pytest.raises(ConfigError, match=r"checkpoints need about .* GB free"):
+        run_experiment("smoke", root=tmp_path / "runs")
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("experiment", "another_experiment"), ("hyperparams", {"max_tau": 3})]
+)
+def test_resuming_another_experiments_or_configs_run_fails_before_running(
+    tmp_path: Path, field: str, value: Any
+) -> None:
+    spec = load_experiment("smoke").runs(tmp_path, learners=["mpc"])[0]
+    spec.run_dir.mkdir(parents=True)
+    foreign = {**json.loads(json.dumps(spec.fingerprint())), field: value}
+    (spec.run_dir / "fingerprint.json").write_text(json.dumps(foreign))
+    with pytest.raises(
+        ConfigError, match=rf"holds a run of another config \(differs in \['{field}'\]"
+    ):
+        run_experiment("smoke", root=tmp_path)
+    assert not (tmp_path / "smoke" / "tdm").exists()  # no other run started either
