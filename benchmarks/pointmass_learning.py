@@ -306,9 +306,12 @@ def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json")
     args = parser.parse_args()
     args.env_kwargs = {"reward_type": args.reward_type}
     th.set_num_threads(args.threads)
-    results: dict[str, Any] = {"settings": dict(vars(args)), "runs": []}
     out = Path(args.out)
     earlier = json.loads(out.read_text())["runs"] if args.resume and out.exists() else []
+    chosen = {(learner, seed) for seed in args.seeds for learner in args.learners}
+    # the earlier runs this invocation does not redo are kept as they are
+    kept = [r for r in earlier if r and (r["learner"], r["seed"]) not in chosen]
+    results: dict[str, Any] = {"settings": dict(vars(args)), "runs": kept}
     out.parent.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
         for learner in args.learners:
