@@ -2,12 +2,12 @@ description: >
   Paper Figure 1, pointmass from state: Planning TDM (with and without the validity
   check, the paper's "state penalty"), MF TDM (short and long horizon) on the same TDM
   models, TD3 + HER alone and planned, and random-shooting MPC; 3 seeds. Sized for about
-  90 minutes on 2 cores (docs/experiments.md).
+  65-75 minutes with --workers 2 on 2 busy cores (measured rates in docs/experiments.md).
 envs: [ptp/PointmassUWall-v0]
 seeds: [0, 1, 2]
 budget: 40000
 eval_steps: [10000, 20000, 30000, 40000]
-episodes: 10
+episodes: 20
 # Planning TDM as SPEC.md gives it: K = 4 segments of T = 25 steps (Eq. 3).
 planner:
   objective: value
