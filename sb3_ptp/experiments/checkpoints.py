@@ -73,10 +73,11 @@ class RunDirectory:
             differ = sorted(
                 key for key in found.keys() | wanted.keys() if found.get(key) != wanted.get(key)
             )
+            theirs = {key: found.get(key) for key in differ}
+            ours = {key: wanted.get(key) for key in differ}
             raise ConfigError(
                 f"{self.path} holds a run of another config (differs in {differ}: found "
-                f"{ {key: found.get(key) for key in differ} }, this grid has "
-                f"{ {key: wanted.get(key) for key in differ} }); use another --root or remove it"
+                f"{theirs}, this grid has {ours}); use another --root or remove it"
             )
         state = self.state()
         if state is not None and state.env_steps not in self.spec.eval_steps:

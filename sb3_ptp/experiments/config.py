@@ -107,6 +107,12 @@ class RunSpec:
     planner: dict[str, Any]
     root: str
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunSpec:
+        """The spec of :func:`dataclasses.asdict` output that went through JSON or Ray."""
+        sequences = {key: tuple(data[key]) for key in ("evaluations", "eval_steps")}
+        return cls(**{**data, **sequences})
+
     @property
     def run_dir(self) -> Path:
         """``<root>/<experiment>/<learner>/<env>/seed<k>``."""

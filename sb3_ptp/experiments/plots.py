@@ -86,7 +86,8 @@ def plot_metric(curves: Curves, env: str, metric: str, path: Path) -> Path:
 def planned_episode_gif(run: Path, path: Path) -> Path | None:
     """A GIF of one test episode of the run's first planned evaluation on its last
     checkpoint (None when the run has none)."""
-    spec = RunSpec(**json.loads((run / "fingerprint.json").read_text()), eval_steps=(), root="")
+    fingerprint = json.loads((run / "fingerprint.json").read_text())
+    spec = RunSpec.from_dict({**fingerprint, "eval_steps": [], "root": ""})
     planned = [name for name in spec.evaluations if EVALUATIONS[name].planned]
     state_path = run / "state.json"
     if not planned or not state_path.exists():

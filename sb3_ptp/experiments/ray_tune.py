@@ -25,7 +25,7 @@ def _trainable(config: dict[str, Any]) -> None:
     from ray import tune
 
     th.set_num_threads(1)
-    spec = RunSpec(**{**config["run"], "evaluations": tuple(config["run"]["evaluations"])})
+    spec = RunSpec.from_dict(config["run"])
 
     def report(rows: list[dict[str, Any]], folder: Path) -> None:
         metrics = {"env_steps": rows[0]["env_steps"]}
@@ -56,7 +56,6 @@ def run_ray(
     """Run ``specs`` through Ray Tune, on the cluster at ``address`` or on a local Ray
     started with ``workers`` CPUs; returns the results and the errors by run name."""
     import ray
-    from ray import tune
 
     started_here = not ray.is_initialized()
     if started_here:
@@ -64,31 +63,14 @@ def run_ray(
             ray.init(address=address)
         else:
             ray.init(num_cpus=workers, include_dashboard=False)
-    storage = Path(specs[0].root) / specs[0].experiment / "ray"
-    name = grid_name(specs)
-    trainable = tune.with_resources(_trainable, {"cpu": 1})
-    if tune.Tuner.can_restore(str(storage / name)):
-        tuner = tune.Tuner.restore(str(storage / name), trainable, resume_errored=True)
-    else:
-        tuner = tune.Tuner(
-            trainable,
-            param_space={"run": tune.grid_search([asdict(spec) for spec in specs])},
-            tune_config=tune.TuneConfig(
-                max_concurrent_trials=workers,
-                trial_name_creator=trial_name,
-                trial_dirname_creator=trial_name,
-            ),
-            run_config=tune.RunConfig(
-                name=name,
-                storage_path=str(storage),
-                checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
-                verbose=1,
-            ),
-        )
-    grid = tuner.fit()
+    try:
+        grid = _tuner(specs, workers).fit()
+    finally:
+        if started_here:
+            ray.shutdown()
     results, errors = [], {}
     for result in grid:
-        spec = RunSpec(**result.config["run"])
+        spec = RunSpec.from_dict(result.config["run"])
         if result.error is not None:
             errors[spec.name] = str(result.error)
         else:
@@ -101,6 +83,30 @@ def run_ray(
                     float(metrics.get("wall_s", 0.0)),
                 )
             )
-    if started_here:
-        ray.shutdown()
     return results, errors
+
+
+def _tuner(specs: list[RunSpec], workers: int) -> Any:
+    """A new ``tune.Tuner`` of the grid, or the restored one of an interrupted run of it."""
+    from ray import tune
+
+    storage = Path(specs[0].root) / specs[0].experiment / "ray"
+    name = grid_name(specs)
+    trainable = tune.with_resources(_trainable, {"cpu": 1})
+    if tune.Tuner.can_restore(str(storage / name)):
+        return tune.Tuner.restore(str(storage / name), trainable, resume_errored=True)
+    return tune.Tuner(
+        trainable,
+        param_space={"run": tune.grid_search([asdict(spec) for spec in specs])},
+        tune_config=tune.TuneConfig(
+            max_concurrent_trials=workers,
+            trial_name_creator=trial_name,
+            trial_dirname_creator=trial_name,
+        ),
+        run_config=tune.RunConfig(
+            name=name,
+            storage_path=str(storage),
+            checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
+            verbose=1,
+        ),
+    )
