@@ -146,6 +146,8 @@ class Suite:
     learners: dict[str, Learner]
     evaluations: dict[str, Evaluation]
     steps_ratio: Callable[[dict[str, Any]], float | None] | None = None
+    #: applied to the training and the test VecEnv (e.g. a latent goal wrapper)
+    wrap: Callable[[VecEnv], VecEnv] | None = None
 
 
 POINTMASS = Suite(TRAIN_ID, TEST_ID, LEARNERS, EVALUATIONS, steps_ratio)
@@ -169,6 +171,8 @@ def make_envs(suite: Suite, seed: int, env_kwargs: dict, n_envs: int = 1) -> tup
     """Training VecEnv (``n_envs`` envs) and test VecEnv (one env) of one seed."""
     env = make_vec_env(suite.train_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
     eval_env = make_vec_env(suite.test_id, n_envs=1, seed=10_000 + seed, env_kwargs=env_kwargs)
+    if suite.wrap is not None:
+        env, eval_env = suite.wrap(env), suite.wrap(eval_env)
     return env, eval_env
 
 
@@ -268,8 +272,14 @@ def run(
                     old.unlink()
 
 
-def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json") -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(
+    suite: Suite = POINTMASS,
+    default_out: str = "pointmass_learning.json",
+    argv: list[str] | None = None,
+    description: str | None = None,
+) -> None:
+    """Parse ``argv`` (default: the command line) and run the benchmark on ``suite``."""
+    parser = argparse.ArgumentParser(description=description or __doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, nargs="+", default=[20_000, 40_000])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     learners, evaluations = list(suite.learners), list(suite.evaluations)
@@ -303,7 +313,7 @@ def main(suite: Suite = POINTMASS, default_out: str = "pointmass_learning.json")
         default=1,
         help="envs of the training VecEnv (learners update once per env step whatever it is)",
     )
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     args.env_kwargs = {"reward_type": args.reward_type}
     th.set_num_threads(args.threads)
     out = Path(args.out)

@@ -77,4 +77,4 @@ SAWYER = Suite(
 )
 
 if __name__ == "__main__":
-    main(SAWYER, "sawyer_learning.json")
+    main(SAWYER, "sawyer_learning.json", description=__doc__.splitlines()[0])

@@ -283,6 +283,27 @@ def test_save_load_round_trip_and_learn_continues(tmp_path: Any) -> None:
         TDM.load(tmp_path / "tdm", env=TinyGoalEnv())
 
 
+def test_the_saved_replay_buffer_holds_no_env(tmp_path: Any) -> None:
+    """An env that cannot be pickled (a latent wrapper holds a VAE and renderers) does not
+    stop the buffer from being saved, and the buffer file holds no copy of the env."""
+    import pickle
+
+    from stable_baselines3.common.save_util import load_from_pkl
+
+    model = make_model()
+    model.learn(300)
+
+    class Unpicklable:
+        def __reduce__(self):
+            raise pickle.PicklingError("this env cannot be pickled")
+
+    model.get_env().unpicklable = Unpicklable()
+    model.save_replay_buffer(tmp_path / "buffer")
+    saved = load_from_pkl(tmp_path / "buffer")
+    assert saved.env is None and saved._reward_dim_env is None
+    assert saved.pos == model.replay_buffer.pos
+
+
 def test_bare_tdm_works_with_sb3_evaluation_and_its_default_tau() -> None:
     from stable_baselines3.common.evaluation import evaluate_policy
 

@@ -133,6 +133,13 @@ class TDMReplayBuffer(HerReplayBuffer):
         self._reward_dim: int | None = None
         self._reward_dim_env: VecEnv | None = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """The buffer without its env (as ``HerReplayBuffer`` saves itself): envs need
+        not pickle, and a saved buffer is loaded with ``set_env``."""
+        state = super().__getstate__()
+        state["_reward_dim_env"] = None
+        return state
+
     def _sample_transitions(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``n`` uniform draws among transitions of complete episodes: (batch, env) indices.
 

@@ -1,0 +1,120 @@
+"""Planning from pixels on the image pointmass (paper Section 5.2, Figure 2): PTP against
+planning without projection, graph search, MF TDM and TD3+HER, all on VAE latents, on the
+image test task, against env steps.
+
+Every learner sees latents (``VecLatentGoalWrapper``); the reward is the true-state
+distance (``--latent-reward state``, Eq. 2) or the latent distance (``latent``, Eq. 4).
+The VAE is read from ``--vae`` (a path given to ``ConvVAE.save``), or, when it is not
+there, trained first on ``--samples`` new image triples with ``--dynamics-weight`` (Eq. 5)
+and saved there, so the grid's cells with and without the dynamics term are two VAEs.
+Success is the env's true-state threshold. The rest (checkpoints, ``--save-dir``,
+``--resume``) is ``pointmass_learning.py``'s.
+
+    .venv/bin/python benchmarks/ptp_learning.py --vae outputs/ptp13/vae_dyn1 \\
+        --latent-reward state --reward-type sparse --learners tdm_short --steps 25000 50000 \\
+        --seeds 0 --episodes 20 --save-dir outputs/ptp13 \\
+        --out benchmarks/results/ptp_state_dyn1.json
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+from pointmass_learning import SHORT_TAU, Learner, Suite, main
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
+
+import gym_ptp  # noqa: F401  (registers the ids)
+from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.common.baselines import make_td3_her
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
+from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
+
+TRAIN_ID = "ptp/PointmassUWall-Image-v0"
+TEST_ID = "ptp/PointmassUWall-Image-Test-v0"
+
+
+def trained_vae(path: Path, samples: int, epochs: int, dynamics_weight: float) -> ConvVAE:
+    """The VAE saved at ``path``, or a new one trained on ``samples`` fresh triples."""
+    if path.with_suffix(".pt").exists():
+        return ConvVAE.load(path)
+    env = gym.make(TRAIN_ID)
+    dataset = collect_dataset(env, samples, seed=0)
+    env.close()
+    vae = ConvVAE(VAEConfig(action_dim=dataset.action_dim, dynamics_weight=dynamics_weight))
+    train_vae(vae, dataset, epochs=epochs, tensorboard_log=path.parent / "tensorboard")
+    vae.save(path)
+    return vae
+
+
+def latent_suite(vae: ConvVAE, reward: str) -> Suite:
+    """Learners and evaluations on the latents of ``vae``."""
+
+    def planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
+        planner = PlanningWrapper(
+            model, init_mean=vae.prior_mean, init_std=vae.prior_std, seed=seed, **kwargs
+        )
+        return evaluate_goal_policy(planner, env, n, seed=seed)
+
+    evaluations = {
+        "mf_tdm_short": lambda model, env, n, seed: evaluate_goal_policy(
+            model, env, n, tau_mode="fixed", tau=SHORT_TAU, seed=seed
+        ),
+        "td3_her": lambda model, env, n, seed: evaluate_goal_policy(model, env, n, seed=seed),
+        # the step planner from the latent prior, every candidate projected (PTP) or not
+        "ptp": lambda model, env, n, seed: planned(model, env, n, seed, project=vae.project),
+        # the paper's ablation: no projection and no check of the sub-goals at all
+        "no_projection": lambda model, env, n, seed: planned(
+            model, env, n, seed, keep_near_seen=False
+        ),
+        # shortest paths over the replay buffer's latents, nodes projected
+        "graph": lambda model, env, n, seed: evaluate_goal_policy(
+            PlanningWrapper(model, planner="graph", project=vae.project, seed=seed),
+            env,
+            n,
+            seed=seed,
+        ),
+    }
+    planners = ("ptp", "no_projection", "graph")
+    learners = {
+        "tdm_short": Learner(
+            lambda env, seed: TDM("MultiInputPolicy", env, max_tau=SHORT_TAU, seed=seed),
+            ("mf_tdm_short", *planners),
+        ),
+        "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", *planners)),
+    }
+    return Suite(
+        TRAIN_ID,
+        TEST_ID,
+        learners,
+        evaluations,
+        wrap=lambda venv: VecLatentGoalWrapper(venv, vae, reward=reward),
+    )
+
+
+def run() -> None:
+    parser = argparse.ArgumentParser(
+        description="The VAE's options; every other option is pointmass_learning.py's "
+        "(--steps, --seeds, --learners, --evaluations, --episodes, --save-dir, --resume, ...)"
+    )
+    parser.add_argument("--vae", required=True, help="VAE path (trained there if missing)")
+    parser.add_argument("--latent-reward", default="state", choices=["state", "latent"])
+    parser.add_argument("--samples", type=int, default=10_000, help="VAE data (if trained)")
+    parser.add_argument("--vae-epochs", type=int, default=15)
+    parser.add_argument("--dynamics-weight", type=float, default=1.0)
+    known, rest = parser.parse_known_args()
+    vae = trained_vae(Path(known.vae), known.samples, known.vae_epochs, known.dynamics_weight)
+    main(
+        latent_suite(vae, known.latent_reward),
+        "ptp_learning.json",
+        argv=rest,
+        description=__doc__.splitlines()[0],
+    )
+
+
+if __name__ == "__main__":
+    run()
