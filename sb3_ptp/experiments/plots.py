@@ -76,6 +76,8 @@ def plot_metric(curves: Curves, env: str, metric: str, path: Path) -> Path:
         )
     ax.set_xlabel("env steps")
     ax.set_ylabel(PLOTTED[metric])
+    if metric.startswith("success"):
+        ax.set_ylim(-0.03, 1.03)
     ax.set_title(env.replace("_", "/", 1))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
