@@ -19,6 +19,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from stable_baselines3.her import HerReplayBuffer
 
 import gym_ptp  # noqa: F401  (registers the ids)
+from gym_ptp import geometry
 from sb3_ptp.tdm import TDM
 from sb3_ptp.vae import ConvVAE, VAEConfig
 from sb3_ptp.vae.wrapper import LatentGoalWrapper, LatentStates, VecLatentGoalWrapper
@@ -103,8 +104,12 @@ def test_wrapper_passes_the_env_checkers(vae: ConvVAE, env_id: str, reward: str)
 def test_step_rewards_equal_hand_computed_distances(vae: ConvVAE, reward: str) -> None:
     env = LatentGoalWrapper(gym.make(POINTMASS), vae, reward=reward)
     obs, _ = env.reset(seed=1)
-    for _ in range(5):
-        obs, step_reward, _, _, info = env.step(env.action_space.sample())
+    # full steps (1.5 pixels): states that render identically (documented in LatentStates,
+    # moves under a third of a pixel) would share a latent and its first state
+    angles = np.random.default_rng(0).uniform(0, 2 * np.pi, size=5)
+    for angle in angles:
+        action = np.array([np.cos(angle), np.sin(angle)], dtype=np.float32)
+        obs, step_reward, _, _, info = env.step(action)
         if reward == "state":
             expected = -pointmass_distance(info["state_achieved_goal"], info["state_desired_goal"])
         else:
@@ -112,6 +117,25 @@ def test_step_rewards_equal_hand_computed_distances(vae: ConvVAE, reward: str) -
         assert step_reward == pytest.approx(float(expected), rel=1e-6)
         relabelled = env.compute_reward(obs["achieved_goal"][None], obs["desired_goal"][None], [{}])
         assert relabelled[0] == pytest.approx(step_reward, rel=1e-6)
+
+
+def test_relabelling_goals_come_from_a_pool_encoded_once(
+    vae: ConvVAE, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls: list[int] = []
+    embed = vae.embed
+    monkeypatch.setattr(vae, "embed", lambda images: calls.append(len(images)) or embed(images))
+    env = LatentGoalWrapper(gym.make(POINTMASS), vae, goal_pool_size=20)
+    env.reset(seed=0)
+    calls.clear()
+    goals = np.concatenate([env.sample_goals(50), env.sample_goals(50)])
+    assert calls == [20]  # rendered and encoded once, on the first draw
+    assert goals.shape == (100, LATENT) and goals.dtype == np.float32
+    assert len({goal.tobytes() for goal in goals}) <= 20
+    states = env.goals.states.lookup(goals)  # each with the true state behind it
+    assert geometry.is_valid_state(states).all()
+    with pytest.raises(ValueError, match="goal_pool_size"):
+        LatentGoalWrapper(gym.make(POINTMASS), vae, goal_pool_size=0)
 
 
 def test_one_encoding_per_image(vae: ConvVAE, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -164,8 +188,10 @@ def tdm_samples(env: Any, vectorized: bool) -> tuple[Any, StateRecorder]:
 def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
     vae: ConvVAE, n_envs: int, vec_wrapper: bool, vectorized: bool
 ) -> None:
+    pool = 50  # goals of TDM's "env" relabelling, encoded once
     if vec_wrapper:
-        env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=n_envs, seed=0), vae)
+        venv = make_vec_env(POINTMASS, n_envs=n_envs, seed=0)
+        env = VecLatentGoalWrapper(venv, vae, goal_pool_size=pool)
     else:
         states = LatentStates()  # shared by the envs of one process
         env = make_vec_env(
@@ -173,7 +199,7 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
             n_envs=n_envs,
             seed=0,
             wrapper_class=LatentGoalWrapper,
-            wrapper_kwargs=dict(vae=vae, states=states),
+            wrapper_kwargs=dict(vae=vae, states=states, goal_pool_size=pool),
         )
     data, recorder = tdm_samples(env, vectorized)
     tau = data.observations["tau"].numpy()[:, 0]

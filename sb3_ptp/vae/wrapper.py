@@ -34,6 +34,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from sb3_ptp.vae.model import ConvVAE
 
 REWARDS = ("state", "latent")
+#: goals rendered and encoded once for relabelling (:class:`LatentGoals`)
+GOAL_POOL_SIZE = 2000
 
 
 class LatentStates:
@@ -98,10 +100,19 @@ class LatentGoals:
         of images, its ``state_reward`` rewards true states)
     :param reward: ``"state"`` (Eq. 2) or ``"latent"`` (Eq. 4)
     :param states: the table to fill (share one among envs of one process)
+    :param goal_pool_size: goals of the env's distribution rendered and encoded once, on
+        the first ``sample_goals``, which then draws from them (as the authors' presampled
+        goals): a relabelled minibatch would otherwise render and encode a goal image per
+        relabelled row, several times an env step's cost
     """
 
     def __init__(
-        self, vae: ConvVAE, task: gym.Env, reward: str, states: LatentStates | None = None
+        self,
+        vae: ConvVAE,
+        task: gym.Env,
+        reward: str,
+        states: LatentStates | None = None,
+        goal_pool_size: int = GOAL_POOL_SIZE,
     ) -> None:
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
@@ -118,6 +129,10 @@ class LatentGoals:
         #: per-dimension rewards for vectorized TDM: the state's dimensions, or None
         #: (latent reward: TDM takes the latents' own dimensions)
         self.vector_reward_dim = self.state_dim if reward == "state" else None
+        if int(goal_pool_size) != goal_pool_size or goal_pool_size < 1:
+            raise ValueError(f"goal_pool_size must be an integer >= 1, got {goal_pool_size}")
+        self.goal_pool_size = int(goal_pool_size)
+        self._goal_pool: np.ndarray | None = None
 
     def encode(self, images: np.ndarray) -> np.ndarray:
         """Latents of a batch of images, remembered with their stamped true states."""
@@ -138,8 +153,11 @@ class LatentGoals:
         return -np.abs(self.states.lookup(achieved) - self.states.lookup(desired))
 
     def sample_goals(self, n: int) -> np.ndarray:
-        """Latents of ``n`` goal images of the env's goal distribution."""
-        return self.encode(np.asarray(self.task.sample_goals(n)))
+        """Latents of ``n`` goal images of the env's goal distribution, drawn (with
+        replacement, from numpy's global generator, which SB3 seeds) from the pool."""
+        if self._goal_pool is None:
+            self._goal_pool = self.encode(np.asarray(self.task.sample_goals(self.goal_pool_size)))
+        return self._goal_pool[np.random.randint(len(self._goal_pool), size=n)]
 
 
 class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -152,6 +170,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param vae: the trained VAE (its image size must match the env's)
     :param reward: ``"state"`` (Eq. 2) or ``"latent"`` (Eq. 4)
     :param states: the latent-to-state table, to share among the envs of a ``DummyVecEnv``
+    :param goal_pool_size: goals encoded once for ``sample_goals`` (:class:`LatentGoals`)
     """
 
     def __init__(
@@ -160,11 +179,14 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         vae: ConvVAE,
         reward: str = "state",
         states: LatentStates | None = None,
+        goal_pool_size: int = GOAL_POOL_SIZE,
     ) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, vae=vae, reward=reward, states=states)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, vae=vae, reward=reward, states=states, goal_pool_size=goal_pool_size
+        )
         gym.Wrapper.__init__(self, env)
         _check_image_env(env.observation_space, vae)
-        self.goals = LatentGoals(vae, env.unwrapped, reward, states)
+        self.goals = LatentGoals(vae, env.unwrapped, reward, states, goal_pool_size)
         self.observation_space = latent_goal_space(vae.config.latent_dim)
         self.vector_reward_dim = self.goals.vector_reward_dim
         self._goal_latent: np.ndarray | None = None
@@ -217,15 +239,22 @@ class VecLatentGoalWrapper(VecEnvWrapper):
     :param venv: a VecEnv of ``ptp/...-Image`` envs (not image-transposed)
     :param vae: the trained VAE
     :param reward: ``"state"`` (Eq. 2) or ``"latent"`` (Eq. 4)
+    :param goal_pool_size: goals encoded once for ``sample_goals`` (:class:`LatentGoals`)
     """
 
     HANDLED = ("compute_reward", "vector_reward", "sample_goals")
 
-    def __init__(self, venv: VecEnv, vae: ConvVAE, reward: str = "state") -> None:
+    def __init__(
+        self,
+        venv: VecEnv,
+        vae: ConvVAE,
+        reward: str = "state",
+        goal_pool_size: int = GOAL_POOL_SIZE,
+    ) -> None:
         _check_image_env(venv.observation_space, vae)
         task = _LocalTask(venv)
         super().__init__(venv, observation_space=latent_goal_space(vae.config.latent_dim))
-        self.goals = LatentGoals(vae, task, reward)  # type: ignore[arg-type]
+        self.goals = LatentGoals(vae, task, reward, goal_pool_size=goal_pool_size)  # type: ignore[arg-type]
         self.vector_reward_dim = self.goals.vector_reward_dim
         self._goal_latents = np.zeros((venv.num_envs, vae.config.latent_dim), np.float32)
 
