@@ -110,7 +110,7 @@ class DynamicsEnsemble(nn.Module):
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
-                total += float(loss) * len(rows)
+                total += loss.item() * len(rows)
             losses.append(total / n / len(self.members))
         return losses
 
