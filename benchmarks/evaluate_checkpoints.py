@@ -3,7 +3,8 @@
 Reads the JSON of ``pointmass_learning.py`` / ``sawyer_learning.py`` runs made with
 ``--save-dir``, loads the model of each chosen checkpoint into a freshly built learner
 (``set_parameters``) and runs the given evaluations on the test task, exactly as the
-learning benchmark would have. Writes JSON in the same format (with the training
+learning benchmark would have (with the checkpoint's replay buffer where it was kept, the
+latest one). Writes JSON in the same format (with the training
 wall-clock of the original run), so ``learning_table.py`` reads it.
 
     .venv/bin/python benchmarks/evaluate_checkpoints.py \\
@@ -20,16 +21,18 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from pointmass_learning import POINTMASS, evaluate, make_envs, saved_runs
+from pointmass_learning import POINTMASS, Suite, buffer_path, evaluate, make_envs, saved_runs
 from sawyer_learning import SAWYER
 
 SUITES = {"pointmass": POINTMASS, "sawyer": SAWYER}
 
 
-def main() -> None:
+def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> None:
+    """Parse ``argv`` (default: the command line) and evaluate the checkpoints of a run
+    of one of ``suites``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="learning-benchmark JSON files")
-    parser.add_argument("--suite", default="pointmass", choices=list(SUITES))
+    parser.add_argument("--suite", default=next(iter(suites)), choices=list(suites))
     parser.add_argument("--learner", required=True)
     parser.add_argument("--steps", type=int, nargs="+", required=True)
     parser.add_argument("--seeds", type=int, nargs="*", help="default: every seed found")
@@ -37,8 +40,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     parser.add_argument("--out", required=True)
-    args = parser.parse_args()
-    suite = SUITES[args.suite]
+    args = parser.parse_args(argv)
+    suite = suites[args.suite]
     if args.learner not in suite.learners:
         parser.error(f"unknown learner {args.learner!r}; choose from {list(suite.learners)}")
     allowed = suite.learners[args.learner].evaluations
@@ -63,6 +66,11 @@ def main() -> None:
             if "model" not in point:
                 raise SystemExit(f"{point['env_steps']} steps of seed {seed}: no saved model")
             model.set_parameters(point["model"], exact_match=True)
+            saved_buffer = buffer_path(
+                str(Path(point["model"]).parent), args.learner, seed, point["env_steps"]
+            )
+            if saved_buffer.exists():  # kept for the latest checkpoint (graph nodes)
+                model.load_replay_buffer(saved_buffer)
             new = {key: point[key] for key in ("env_steps", "train_wall_s", "model")}
             for name in args.evaluations:
                 new[name] = evaluate(suite, name, model, eval_env, args.episodes, seed)

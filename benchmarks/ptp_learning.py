@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+from evaluate_checkpoints import main as evaluate_checkpoints
 from pointmass_learning import SHORT_TAU, Learner, Suite, main
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
@@ -31,6 +32,8 @@ import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.planning import calibrated_tolerances
+from sb3_ptp.planning.graph import replay_buffer_states
 from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
 from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
@@ -60,6 +63,14 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         )
         return evaluate_goal_policy(planner, env, n, seed=seed)
 
+    def calibrated(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
+        """The planner with TDM's tolerances scaled to its own error floor on latents."""
+        tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
+        planner = PlanningWrapper(
+            model, horizon_tolerance=tolerance, reach_tolerance=reach, seed=seed, **kwargs
+        )
+        return evaluate_goal_policy(planner, env, n, seed=seed)
+
     evaluations = {
         "mf_tdm_short": lambda model, env, n, seed: evaluate_goal_policy(
             model, env, n, tau_mode="fixed", tau=SHORT_TAU, seed=seed
@@ -78,12 +89,24 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
             n,
             seed=seed,
         ),
+        "graph_calibrated": lambda model, env, n, seed: calibrated(
+            model, env, n, seed, planner="graph", project=vae.project
+        ),
+        "ptp_calibrated": lambda model, env, n, seed: calibrated(
+            model,
+            env,
+            n,
+            seed,
+            project=vae.project,
+            init_mean=vae.prior_mean,
+            init_std=vae.prior_std,
+        ),
     }
     planners = ("ptp", "no_projection", "graph")
     learners = {
         "tdm_short": Learner(
             lambda env, seed: TDM("MultiInputPolicy", env, max_tau=SHORT_TAU, seed=seed),
-            ("mf_tdm_short", *planners),
+            ("mf_tdm_short", *planners, "graph_calibrated", "ptp_calibrated"),
         ),
         "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", *planners)),
     }
@@ -106,14 +129,18 @@ def run() -> None:
     parser.add_argument("--samples", type=int, default=10_000, help="VAE data (if trained)")
     parser.add_argument("--vae-epochs", type=int, default=15)
     parser.add_argument("--dynamics-weight", type=float, default=1.0)
+    parser.add_argument(
+        "--reevaluate",
+        action="store_true",
+        help="evaluate saved checkpoints again instead (evaluate_checkpoints.py's options)",
+    )
     known, rest = parser.parse_known_args()
     vae = trained_vae(Path(known.vae), known.samples, known.vae_epochs, known.dynamics_weight)
-    main(
-        latent_suite(vae, known.latent_reward),
-        "ptp_learning.json",
-        argv=rest,
-        description=__doc__.splitlines()[0],
-    )
+    suite = latent_suite(vae, known.latent_reward)
+    if known.reevaluate:
+        evaluate_checkpoints({"latent": suite}, argv=rest)
+    else:
+        main(suite, "ptp_learning.json", argv=rest, description=__doc__.splitlines()[0])
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ sub-goals, the seen-state support, and bad input."""
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from planning_helpers import GreedyController
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
@@ -18,6 +19,7 @@ from sb3_ptp.planning import (
     PlanningWrapper,
     SeenStates,
     TDMValue,
+    calibrated_tolerances,
     plan_steps,
     repeats_failure,
     sparse_reward_steps,
@@ -245,6 +247,25 @@ def test_budget_overrun_replans(test_env, seen) -> None:
     assert len(plans) >= 2
     expected = plans[0].segment_steps[0]
     assert plans[1].step == planner._budget(expected)
+
+
+def test_calibrated_tolerances_scale_with_the_tdms_error_floor(seen) -> None:
+    env = make_vec_env(TRAIN_ID, n_envs=1, seed=0)
+    model = small_tdm(env, seed=0)
+    states = {key: value[:200] for key, value in seen.items()}
+    last_biases = model.policy.critic.q_nets.biases[-1]
+    with th.no_grad():  # an untrained TDM values its own state about 0: give it an error
+        last_biases.sub_(0.5)
+    tolerance, reach = calibrated_tolerances(model, states)
+    goals = th.as_tensor(states["achieved_goal"])
+    floor = float(th.median(-model.value(goals, goals, model.max_tau)))
+    assert tolerance == pytest.approx(0.8 * floor, rel=1e-3)
+    assert reach == pytest.approx(4.0 * floor, rel=1e-3)
+    with th.no_grad():  # a TDM that leaves more value at its goal gets larger tolerances
+        last_biases.sub_(1.0)
+    assert calibrated_tolerances(model, states)[1] > reach + 1.0
+    with pytest.raises(ValueError, match="at least one seen state"):
+        calibrated_tolerances(model, {key: value[:0] for key, value in seen.items()})
 
 
 def test_a_segment_repeats_a_failure_near_both_of_its_ends() -> None:

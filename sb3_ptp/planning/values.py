@@ -393,6 +393,36 @@ class TDMValue(_TorchValue):
         return policy_obs
 
 
+#: :func:`calibrated_tolerances`: multiples of a TDM's error floor
+TOLERANCE_PER_FLOOR = 0.8
+REACH_PER_FLOOR = 4.0
+
+
+def calibrated_tolerances(
+    model: TDM, seen_states: dict[str, np.ndarray], max_states: int = 2000
+) -> tuple[float, float]:
+    """``(horizon_tolerance, reach_tolerance)`` for ``model`` on its own scale.
+
+    A TDM at its goal should value it 0 at every horizon; the median of what it leaves
+    instead, ``-V(s, s, H)`` over seen states, is its error floor, and both tolerances of
+    :func:`tdm_steps` are multiples of it (:data:`TOLERANCE_PER_FLOOR`,
+    :data:`REACH_PER_FLOOR`). On the pointmass the state TDM's floor is about 0.25, which
+    gives the defaults 0.2 and 1.0; a TDM on VAE latents leaves about twice as much, and
+    with the defaults counts most reachable goals as out of reach.
+
+    :param seen_states: dict with ``"observation"`` and ``"achieved_goal"`` arrays
+    :param max_states: at most this many of them are used (the first ones)
+    """
+    observations = np.asarray(seen_states["observation"])[:max_states]
+    goals = np.asarray(seen_states["achieved_goal"])[:max_states]
+    if len(goals) == 0:
+        raise ValueError("calibrated_tolerances needs at least one seen state")
+    value = TDMValue(model)
+    floor = float(np.median(-value.values(observations, goals, goals, value.max_horizon)))
+    floor = max(floor, 1e-6)
+    return TOLERANCE_PER_FLOOR * floor, REACH_PER_FLOOR * floor
+
+
 def make_value_adapter(model: Any, **kwargs: Any) -> ValueAdapter:
     """The value adapter for ``model``: TDM, or TD3 / DDPG / SAC trained with HER.
 
