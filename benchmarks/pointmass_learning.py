@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
@@ -36,6 +35,7 @@ from gym_ptp import geometry
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.experiments.metrics import pointmass_oracle_steps, steps_over_oracle
 
 TRAIN_ID = "ptp/PointmassUWall-v0"
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -113,27 +113,9 @@ LEARNERS: dict[str, Learner] = {
 }
 
 
-def oracle_steps_to_success(start: np.ndarray, goal: np.ndarray) -> int:
-    """Steps the shortest-path oracle needs from ``start`` until the success distance."""
-    env = gym_ptp.envs.pointmass.PointmassUWallEnv()
-    obs, info = env.reset(options={"state": start, "goal": goal})
-    steps = 0
-    while not info["is_success"]:
-        obs, _, _, _, info = env.step(geometry.oracle_action(obs["observation"], goal))
-        steps += 1
-    return steps
-
-
 def steps_ratio(scores: dict[str, Any]) -> float | None:
     """Mean over successful episodes of steps to success / the oracle's steps."""
-    ratios = [
-        steps / oracle_steps_to_success(start, goal)
-        for steps, start, goal in zip(
-            scores["first_success_steps"], scores["starts"], scores["goals"]
-        )
-        if steps is not None
-    ]
-    return float(np.mean(ratios)) if ratios else None
+    return steps_over_oracle(scores, pointmass_oracle_steps)
 
 
 @dataclass

@@ -33,6 +33,21 @@ def pointmass_oracle_steps(start: np.ndarray, goal: np.ndarray) -> int:
     return steps
 
 
+def steps_over_oracle(
+    scores: dict[str, Any], oracle_steps: Callable[[np.ndarray, np.ndarray], int]
+) -> float | None:
+    """Mean over the successful episodes of steps to success / the oracle's fewest steps
+    (None without a successful episode)."""
+    ratios = [
+        steps / oracle_steps(start, goal)
+        for steps, start, goal in zip(
+            scores["first_success_steps"], scores["starts"], scores["goals"]
+        )
+        if steps is not None
+    ]
+    return float(np.mean(ratios)) if ratios else None
+
+
 def summarize(
     scores: dict[str, Any],
     distance_key: str,
@@ -46,14 +61,8 @@ def summarize(
     :param oracle_steps: fewest steps from a start to its goal, where an oracle exists
     """
     first = scores["first_success_steps"]
-    reached = [i for i, step in enumerate(first) if step is not None]
-    ratio = None
-    if oracle_steps is not None and reached:
-        ratio = float(
-            np.mean(
-                [first[i] / oracle_steps(scores["starts"][i], scores["goals"][i]) for i in reached]
-            )
-        )
+    reached = [step for step in first if step is not None]
+    ratio = None if oracle_steps is None else steps_over_oracle(scores, oracle_steps)
     return {
         "success_final": scores["success_rate"],
         "success_any": len(reached) / len(first),

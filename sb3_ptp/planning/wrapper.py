@@ -22,6 +22,7 @@ Two objectives:
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -764,12 +765,7 @@ class PlanningWrapper:
         )
         direct = float(self._cost(direct_steps)[0])
         if self.graph is not None:
-            cut = None
-            if failures:
-
-                def cut(sources: np.ndarray, targets: np.ndarray) -> np.ndarray:
-                    return repeats_failure(failures, sources, targets)
-
+            cut = functools.partial(repeats_failure, failures) if failures else None
             subgoals, _, reason = self.graph.search(observation, direct, cut)
         else:
             best = self._cem_subgoals(observation, warm_start, failures)
