@@ -73,6 +73,22 @@ def test_cut_edges_are_left_out_of_one_search(states) -> None:
     assert graph.search(observation, np.inf, cut=cut_left)[0].tolist() == waypoints.tolist()
 
 
+def test_cut_edges_into_the_goal_are_left_out(states) -> None:
+    """The shortest path reaches the goal from its right; cutting every edge into the goal
+    from the right makes the last waypoint lie left of it."""
+    graph = GraphSearch(free_segment_steps, states, n_nodes=400, max_edge_steps=12, seed=0)
+    start, goal = np.array([0.0, -0.3]), np.array([0.0, 3.0])
+    observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
+
+    def cut_from_right(sources, targets):
+        return (sources[:, 0] > 0.0) & (np.linalg.norm(targets - goal, axis=-1) < 1e-9)
+
+    uncut, _, _ = graph.search(observation, direct_steps=np.inf)
+    assert uncut[-1, 0] > 0.0
+    waypoints, _, _ = graph.search(observation, direct_steps=np.inf, cut=cut_from_right)
+    assert len(waypoints) and waypoints[-1, 0] <= 0.0
+
+
 def test_direct_goal_when_it_is_faster(states) -> None:
     graph = GraphSearch(free_segment_steps, states, n_nodes=100, max_edge_steps=12, seed=0)
     start, goal = np.array([-3.0, 3.0]), np.array([-2.0, 3.0])

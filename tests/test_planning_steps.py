@@ -26,6 +26,7 @@ from sb3_ptp.planning import (
     tdm_steps,
 )
 from sb3_ptp.planning.support import CELL_INDEX_MAX_DIM
+from sb3_ptp.planning.wrapper import _EnvPlanState
 from sb3_ptp.tdm import TDM
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -190,6 +191,24 @@ def test_direct_plan_wins_in_the_open(test_env, seen) -> None:
     assert plan.direct_steps == pytest.approx(24.0)
 
 
+@pytest.mark.parametrize("planner_name", ["cem", "graph"])
+def test_a_direct_plan_that_failed_from_here_gives_way_to_sub_goals(
+    test_env, seen, planner_name
+) -> None:
+    """In the open the direct plan wins, until going straight failed from here: then a
+    plan whose last segment starts away from the failure wins."""
+    planner = oracle_planner(
+        test_env, seen, planner=planner_name, max_segment_steps=50, seed=0, **SMALL_CEM
+    )
+    start, goal = np.array([-3.0, 3.0]), np.array([3.0, 3.0])
+    obs = {"observation": start, "achieved_goal": start, "desired_goal": goal}
+    failures = [(start, goal)]  # radius 3 round the start and the goal
+    plan = planner.plan_by_steps(obs, failures=failures)
+    assert len(plan.subgoals) >= 1
+    chain = np.vstack([start, plan.subgoals, goal])
+    assert not repeats_failure(failures, chain[:-1], chain[1:]).any()
+
+
 def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) -> None:
     planner = oracle_planner(test_env, seen, is_valid=geometry.is_valid_state, seed=0)
     for seed in range(3):
@@ -342,6 +361,40 @@ def test_without_avoid_failed_the_graph_retries_the_failed_sub_goal(test_env, se
     assert not success
 
 
+def test_a_reached_sub_goal_is_not_passed_for_a_target_that_failed_from_here(
+    test_env, seen
+) -> None:
+    """The value calls a sub-goal round the corner one step away (it is not): passing it
+    would aim the policy, from where it got stuck, at the target it failed to reach from
+    there; the sub-goal is pursued instead. Away from the failure, it is passed."""
+    here, corner, beyond = np.array([-3.0, -2.5]), np.array([-2.4, -3.4]), np.array([-1.4, -3.2])
+
+    def steps(observation, achieved_goal, desired_goal):
+        straight = np.linalg.norm(desired_goal - achieved_goal, axis=-1) / geometry.MAX_STEP
+        lie = (np.linalg.norm(achieved_goal - here, axis=-1) < 0.3) & (
+            np.linalg.norm(desired_goal - corner, axis=-1) < 0.3
+        )
+        return np.where(lie, 1.0, np.maximum(straight, 1.0))
+
+    value = FunctionValue(lambda *args: -steps(*args[:3]), test_env.observation_space, steps)
+    planner = PlanningWrapper(GreedyController(test_env), value_fn=value, seen_states=seen)
+    goal = np.array([0.0, -1.0])
+
+    def target_from(point: np.ndarray, failures: list) -> np.ndarray:
+        state = _EnvPlanState(goal=goal, subgoals=np.array([corner, beyond]), steps_left=5)
+        state.segment_start, state.failures = point, failures
+        observation = {"observation": point, "achieved_goal": point, "desired_goal": goal}
+        return planner._pursuit_by_steps(state, observation, planned=True)[0]
+
+    failed_here = [(here, beyond)]
+    np.testing.assert_array_equal(target_from(here, []), beyond)  # the lie passes it
+    np.testing.assert_array_equal(target_from(here, failed_here), corner)
+    elsewhere = here + [0.0, 0.05]  # still the lie, within the failure's region
+    np.testing.assert_array_equal(target_from(elsewhere, failed_here), corner)
+    with_failure_far = [(np.array([3.0, 3.0]), beyond)]
+    np.testing.assert_array_equal(target_from(here, with_failure_far), beyond)
+
+
 def test_defaults_follow_the_time_limit_and_horizon() -> None:
     env = make_vec_env(TRAIN_ID, n_envs=1)
     model = TDM(
@@ -492,9 +545,16 @@ def test_no_valid_subgoal_plans_direct(test_env, seen) -> None:
     planner = oracle_planner(
         test_env, seen, is_valid=lambda p: np.zeros(p.shape[:-1], dtype=bool), **SMALL_CEM
     )
-    plan = planner.plan_by_steps(test_env.reset(seed=0)[0])
+    obs = test_env.reset(seed=0)[0]
+    plan = planner.plan_by_steps(obs)
     assert len(plan.subgoals) == 0
     assert plan.reason == "direct: CEM found no candidate with valid sub-goals"
+    # going straight failed from here before: still the fallback, and the reason says so
+    failed = planner.plan_by_steps(obs, failures=[(obs["achieved_goal"], obs["desired_goal"])])
+    assert len(failed.subgoals) == 0
+    assert failed.reason.endswith(
+        "(going straight failed from here before; no plan avoids the failures)"
+    )
 
 
 def test_function_value_without_steps_is_refused(test_env) -> None:

@@ -181,8 +181,8 @@ class GraphSearch:
         :param observation: one env's Dict observation (unbatched)
         :param direct_steps: the steps expected going straight to the goal
         :param cut: edges it marks (sources ``(m, goal_dim)``, targets ``(m, goal_dim)``
-            -> bool ``(m,)``), from the start and between nodes, are left out of this
-            search (shortest paths are recomputed without them)
+            -> bool ``(m,)``), from the start, between nodes and to the goal, are left out
+            of this search (shortest paths are recomputed without them)
         :return: the waypoints ``(m, goal_dim)`` (empty: go straight), the steps the
             path is expected to take, and why it was chosen
         """
@@ -195,6 +195,7 @@ class GraphSearch:
         distances, after = self.distances, self._after
         if cut is not None:
             to_nodes = np.where(cut(start_goal, self.goals), np.inf, to_nodes)
+            from_nodes = np.where(cut(self.goals, goal), np.inf, from_nodes)
             n = self.n_nodes
             cut_edges = np.asarray(cut(np.repeat(self.goals, n, 0), np.tile(self.goals, (n, 1))))
             if cut_edges.any():

@@ -290,9 +290,11 @@ class PlanningWrapper:
     :param budget_factor: ``"steps"``: a segment may take this many times the steps
         planned for it (plus one) before the plan is redone
     :param avoid_failed: ``"steps"``: after a segment overran its budget, no plan for the
-        rest of the episode has a segment from near where it failed to near its sub-goal
-        (:func:`repeats_failure`): the value was wrong about it (the direct plan stays a
-        candidate)
+        rest of the episode has a segment from near where it failed to near its target
+        (:func:`repeats_failure`): the value was wrong about it. A failed last segment (or
+        direct plan) counts as never reaching the goal, so the direct plan stays the
+        fallback; a sub-goal the value calls reached is still pursued if going on from
+        there would repeat a failure
     :param seen_states: states the agent has seen, a dict with ``"observation"`` and
         ``"achieved_goal"`` arrays: the graph's nodes, and what ``keep_near_seen`` keeps
         CEM's sub-goals near; default: the model's replay buffer, if it has a filled one
@@ -654,10 +656,16 @@ class PlanningWrapper:
             )
         return np.minimum(steps, UNREACHABLE_STEPS)
 
-    def prefix_steps(self, observation: dict[str, np.ndarray], subgoals: np.ndarray) -> np.ndarray:
+    def prefix_steps(
+        self,
+        observation: dict[str, np.ndarray],
+        subgoals: np.ndarray,
+        failures: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    ) -> np.ndarray:
         """Total steps of the plans made of each candidate's first ``k = 0 .. n`` sub-goals
         (:func:`plan_steps`), for ``c`` candidates ``(c, n, goal_dim)`` from one env's
-        ``observation``, in one batched call; shape ``(c, n + 1)``."""
+        ``observation``, in one batched call; shape ``(c, n + 1)``. A last segment (to the
+        goal) that repeats one of the ``failures`` counts as never reaching."""
         c, n = subgoals.shape[:2]
         obs = observation["observation"]
         flat = subgoals.reshape(c * n, self.goal_dim)
@@ -678,6 +686,11 @@ class PlanningWrapper:
         to_goal = np.concatenate(
             [np.full((c, 1), cost[-1]), cost[c * n : 2 * c * n].reshape(c, n)], axis=1
         )
+        if failures:
+            last_starts = np.concatenate([start_goal, subgoals], axis=1).reshape(-1, self.goal_dim)
+            goals = np.broadcast_to(observation["desired_goal"], last_starts.shape)
+            repeated = repeats_failure(failures, last_starts, goals)
+            to_goal = np.where(repeated.reshape(c, n + 1), UNREACHABLE_STEPS, to_goal)
         return plan_steps(chain, to_goal)
 
     def _cost(self, steps: np.ndarray) -> np.ndarray:
@@ -733,7 +746,9 @@ class PlanningWrapper:
             warm_start = np.concatenate([warm_start, padding])[:n].reshape(dim)
         try:
             result = self._cem(n).optimize(
-                lambda x: -self.prefix_steps(observation, x.reshape(len(x), *shape)).min(1),
+                lambda x: (
+                    -self.prefix_steps(observation, x.reshape(len(x), *shape), failures).min(1)
+                ),
                 init_mean=warm_start,
                 transform=None if self.project is None else self._cem_transform(n),
                 is_valid=self._subgoal_validity(n, observation["achieved_goal"], failures),
@@ -764,6 +779,10 @@ class PlanningWrapper:
             single["observation"], single["achieved_goal"], single["desired_goal"]
         )
         direct = float(self._cost(direct_steps)[0])
+        start, goal = single["achieved_goal"], single["desired_goal"]
+        direct_failed = bool(failures) and bool(repeats_failure(failures, start, goal)[0])
+        if direct_failed:  # still the fallback when every other plan repeats a failure
+            direct = UNREACHABLE_STEPS
         if self.graph is not None:
             cut = functools.partial(repeats_failure, failures) if failures else None
             subgoals, _, reason = self.graph.search(observation, direct, cut)
@@ -773,7 +792,7 @@ class PlanningWrapper:
                 subgoals = np.empty((0, self.goal_dim))
                 reason = "direct: CEM found no candidate with valid sub-goals"
             else:
-                totals = self.prefix_steps(observation, best[None])[0]
+                totals = self.prefix_steps(observation, best[None], failures)[0]
                 k = int(np.argmin(totals))  # the fewest sub-goals among equally fast plans
                 subgoals = best[:k]
                 reason = (
@@ -782,6 +801,8 @@ class PlanningWrapper:
                     else f"direct: {direct:.1f} steps, no plan with sub-goals expected faster"
                 )
         segment_steps = self.chain_steps(observation, subgoals)
+        if direct_failed and not len(subgoals):
+            reason += " (going straight failed from here before; no plan avoids the failures)"
         plan = Plan(
             step=step,
             start=np.array(observation["achieved_goal"], dtype=float),
@@ -975,23 +996,42 @@ class PlanningWrapper:
         )
         return target, float(steps[0])
 
+    def _passing_repeats_failure(self, env: _EnvPlanState, achieved_goal: np.ndarray) -> bool:
+        """Whether leaving ``env``'s current sub-goal for the target after it, from
+        ``achieved_goal``, repeats a segment that failed (:func:`repeats_failure`).
+
+        Then the sub-goal is pursued although its value calls it reached: that value is
+        the kind that was wrong here (a value that calls a point around a corner one step
+        away, the policy pressing into the wall), and passing it would aim the policy at
+        the target it already failed to reach from here.
+        """
+        if not (self.avoid_failed and env.failures and len(env.subgoals)):
+            return False
+        following = env.subgoals[1] if len(env.subgoals) > 1 else env.goal
+        return bool(repeats_failure(env.failures, achieved_goal[None], following[None])[0])
+
     def _pursuit_by_steps(
         self, env: _EnvPlanState, observation: dict[str, np.ndarray], planned: bool
     ) -> tuple[np.ndarray, int]:
         """The target of ``env``'s policy and the steps it is told (``"steps"``): a reached
         sub-goal, or a segment over its budget, redoes the plan (unless just made); sub-goals
         the state has already reached are skipped."""
+        achieved = observation["achieved_goal"]
         target, steps = self._target_steps(env, observation)
-        reached = steps <= self.reach_steps
+        reached = steps <= self.reach_steps and not self._passing_repeats_failure(env, achieved)
         overran = env.steps_left <= 0 and not reached
         if not planned and ((len(env.subgoals) and reached) or overran):
-            failed = overran and self.avoid_failed and len(env.subgoals) > 0
+            failed = overran and self.avoid_failed
             if failed:  # from where the segment began, and from where it got stuck
                 stuck = np.array(observation["achieved_goal"], dtype=float)
                 env.failures += [(env.segment_start, target), (stuck, target)]
             self._replan_by_steps(env, observation, reached or failed)
             target, steps = self._target_steps(env, observation)
-        while len(env.subgoals) and steps <= self.reach_steps:
+        while (
+            len(env.subgoals)
+            and steps <= self.reach_steps
+            and not self._passing_repeats_failure(env, achieved)
+        ):
             env.subgoals = env.subgoals[1:]
             target, steps = self._target_steps(env, observation)
             env.steps_left = self._budget(steps)
