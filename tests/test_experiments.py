@@ -1,5 +1,6 @@
 """The experiment runner: the smoke grid locally and on a local Ray, a killed run resumed
-from its checkpoint, plots from CSVs, the metrics, and bad input refused before any run."""
+from its checkpoint, the image grid with its VAE trained once and checked on resume, plots
+from CSVs, the metrics, and bad input refused before any run."""
 
 from __future__ import annotations
 
@@ -20,9 +21,12 @@ import numpy as np
 import pytest
 import ray
 import yaml
+from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_pkl
 
+import sb3_ptp.experiments.latent
 from sb3_ptp import TDM
+from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.experiments import (
     ConfigError,
     load_experiment,
@@ -32,10 +36,16 @@ from sb3_ptp.experiments import (
     summarize,
 )
 from sb3_ptp.experiments.config import CONFIG_DIR
+from sb3_ptp.experiments.latent import EpisodeTrueStates, weights_sha256
+from sb3_ptp.vae import ConvVAE, VAEConfig
+from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
 FIXTURES = Path(__file__).parent / "fixtures" / "experiments"
 ENV_DIR = "ptp_PointmassUWall-v0"
 SMOKE = yaml.safe_load((CONFIG_DIR / "experiments" / "smoke.yml").read_text())
+IMAGE_DIR = "ptp_PointmassUWall-Image-v0"
+SMOKE_IMAGE = yaml.safe_load((CONFIG_DIR / "experiments" / "smoke_image.yml").read_text())
+TINY_VAE = SMOKE_IMAGE["vae"]
 
 
 def experiment_file(tmp_path: Path, name: str, **changes: Any) -> Path:
@@ -141,6 +151,83 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     assert buffer.pos == budget and not buffer.full  # each step's transition once: none lost
 
 
+def test_image_grid_trains_its_vae_once_resumes_and_refuses_another_vae(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def image_grid(folder: str, **changes: Any) -> Path:
+        """``smoke_image`` with top-level ``changes``, under the same experiment name."""
+        path = tmp_path / folder / "smoke_image.yml"
+        path.parent.mkdir()
+        path.write_text(yaml.safe_dump({**SMOKE_IMAGE, **changes}))
+        return path
+
+    half = run_experiment(image_grid("half", budget=150, eval_steps=[150]), root=tmp_path)
+    assert [(r.resumed_from, r.env_steps) for r in half] == [(0, 150), (0, 150)]
+    vae_dir = tmp_path / "smoke_image" / "vae"
+    assert json.loads((vae_dir / "source.json").read_text())["train"]["samples"] == 200
+
+    # Extended to the full budget, the runs resume mid-way with the saved VAE (training
+    # another would fail here) and the true states of their buffers' latents.
+    def no_training(*args: Any, **kwargs: Any) -> None:
+        raise AssertionError("the VAE was trained again")
+
+    monkeypatch.setattr(sb3_ptp.experiments.latent, "train_vae", no_training)
+    results = run_experiment("smoke_image", root=tmp_path, workers=2)
+    assert [(r.name, r.resumed_from, r.env_steps) for r in results] == [
+        (f"{learner}/ptp/PointmassUWall-Image-v0/seed0", 150, 300)
+        for learner in sorted(SMOKE_IMAGE["learners"])
+    ]
+    csvs = {}
+    for learner, settings in SMOKE_IMAGE["learners"].items():
+        run_dir = tmp_path / "smoke_image" / learner / IMAGE_DIR / "seed0"
+        found = [(int(row["env_steps"]), row["evaluation"]) for row in rows(run_dir)]
+        assert found == [(s, e) for s in SMOKE_IMAGE["eval_steps"] for e in settings["evaluations"]]
+        assert all(float(row["final_distance"]) > 0 for row in rows(run_dir))  # true states
+        assert [p.name for p in run_dir.glob("latent_states_*")] == ["latent_states_300.npz"]
+        fingerprint = json.loads((run_dir / "fingerprint.json").read_text())
+        assert fingerprint["vae"]["reward"] == "state"
+        csvs[run_dir] = rows(run_dir)
+    vae = ConvVAE.load(vae_dir / "vae")
+    assert fingerprint["vae"]["weights_sha256"] == weights_sha256(vae)
+    assert fingerprint["vae"]["config"]["dynamics_weight"] == 1.0
+    written = plot_experiment("smoke_image", tmp_path)
+    assert f"{IMAGE_DIR}_planned_episode.gif" in {p.name for p in written}
+
+    # Another VAE is refused before any run: another spec, another saved VAE, and (with
+    # the experiment's VAE folder gone) runs fingerprinted with another VAE.
+    other = ConvVAE(VAEConfig(action_dim=2, dynamics_weight=1.0))
+    other.save(tmp_path / "other_vae")
+    refusals = [
+        ({**TINY_VAE, "epochs": 2}, r"holds a VAE from .* trains one with"),
+        ({"path": str(tmp_path / "other_vae")}, r"holds another VAE"),
+    ]
+    for index, (vae_section, message) in enumerate(refusals):
+        path = image_grid(f"changed{index}", vae=vae_section)
+        with pytest.raises(ConfigError, match=message):
+            run_experiment(path, root=tmp_path)
+    shutil.rmtree(vae_dir)
+    with pytest.raises(ConfigError, match=r"holds a run of another config \(differs in \['vae'\]"):
+        run_experiment(path, root=tmp_path)
+    assert {run_dir: rows(run_dir) for run_dir in csvs} == csvs
+
+
+def test_image_episodes_record_their_true_states_for_the_oracle() -> None:
+    """The latents an image test episode starts from map back to the exact true states:
+    those of the state test task with the same seed."""
+
+    class Still:
+        def predict(self, obs: Any, **kwargs: Any) -> tuple[np.ndarray, None]:
+            return np.zeros((1, 2), np.float32), None
+
+    state = evaluate_goal_policy(Still(), make_vec_env("ptp/PointmassUWall-Test-v0"), 3, seed=5)
+    images = make_vec_env("ptp/PointmassUWall-Image-Test-v0")
+    env = EpisodeTrueStates(VecLatentGoalWrapper(images, ConvVAE(VAEConfig())))
+    latent = evaluate_goal_policy(Still(), env, 3, seed=5)
+    assert latent["starts"][0].shape == (16,)
+    np.testing.assert_array_equal(env.starts, state["starts"])
+    np.testing.assert_array_equal(env.goals, state["goals"])
+
+
 def test_plots_from_fixture_csvs(tmp_path: Path) -> None:
     written = plot_experiment("fixture_grid", FIXTURES, out=tmp_path, gif=False)
     assert sorted(p.name for p in written) == [
@@ -191,6 +278,17 @@ def tdm_with(**settings: Any) -> dict[str, Any]:
         ({"episodes": 0}, r"episodes must be an integer >= 1"),
         ({"planner": {"populaton_size": 3}}, r"unknown planner argument"),
         ({"budgets": 300}, r"unknown key \['budgets'\]"),
+        ({"vae": TINY_VAE}, r"a VAE encodes image observations, but .* is a state env id"),
+        ({"envs": [SMOKE_IMAGE["envs"][0]]}, r"observe images, which need a vae: section"),
+        ({"learners": tdm_with(evaluations=["ptp"])}, r"'ptp' plans in a VAE's latent space"),
+        ({**SMOKE_IMAGE, "vae": {**TINY_VAE, "path": "x"}}, r"either path .* or a training"),
+        ({**SMOKE_IMAGE, "vae": {"samples": 200}}, r"needs \['epochs', 'dynamics_weight'\]"),
+        ({**SMOKE_IMAGE, "vae": {**TINY_VAE, "samples": 1}}, r"samples must be an integer >= 2"),
+        ({**SMOKE_IMAGE, "vae": {**TINY_VAE, "reward": "sparse"}}, r"reward must be one of"),
+        (
+            {**SMOKE_IMAGE, "learners": {"mpc": SMOKE["learners"]["mpc"]}},
+            r"mpc fits the dynamics of states",
+        ),
     ],
 )
 def test_bad_configs_fail_before_running(

@@ -26,7 +26,7 @@ class RunState:
     train_wall_s: float
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
+def write_json(path: Path, data: dict[str, Any]) -> None:
     """Write atomically (a killed process leaves the old file or the new one)."""
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
@@ -40,6 +40,8 @@ class RunDirectory:
     - ``evaluations.csv``: one row per evaluation and checkpoint (:data:`CSV_COLUMNS`)
     - ``checkpoints/<env steps>/``: the model at each evaluation point (and ``state.json``)
     - ``replay_buffer_<env steps>.*``: the buffer of the last checkpoint only
+    - ``latent_states_<env steps>.npz``: image runs with the true-state reward, the true
+      states of that buffer's latents (the last checkpoint's only)
     - ``state.json``: the last complete checkpoint, written last
     - ``tensorboard/``: SB3's training logs and the evaluations
 
@@ -102,13 +104,17 @@ class RunDirectory:
     def buffer_path(self, env_steps: int) -> Path:
         return self.path / f"replay_buffer_{env_steps}{self.method.buffer_suffix}"
 
+    def latent_states_path(self, env_steps: int) -> Path:
+        """Image runs: the true states of the buffer's latents (``latent.save_latent_states``)."""
+        return self.path / f"latent_states_{env_steps}.npz"
+
     # ---------------------------------------------------------------------- writing
     def start(self) -> RunState | None:
         """Check or write the fingerprint, drop what a kill left after the last complete
         checkpoint (CSV rows, a newer buffer) and return that checkpoint."""
         self.check_fingerprint()
         self.path.mkdir(parents=True, exist_ok=True)
-        _write_json(self.fingerprint_path, self.spec.fingerprint())
+        write_json(self.fingerprint_path, self.spec.fingerprint())
         state = self.state()
         done = state.env_steps if state else 0
         rows = self.rows()
@@ -129,8 +135,8 @@ class RunDirectory:
         with self.csv_path.open("a", newline="") as file:
             csv.DictWriter(file, CSV_COLUMNS).writerows(rows)
         state = {"env_steps": steps, "train_wall_s": round(train_wall_s, 2)}
-        _write_json(folder / "state.json", state)
-        _write_json(self.state_path, state)
+        write_json(folder / "state.json", state)
+        write_json(self.state_path, state)
         self._remove_buffers(keep=steps)
         return folder
 
@@ -145,4 +151,7 @@ class RunDirectory:
     def _remove_buffers(self, keep: int) -> None:
         for path in self.path.glob(f"replay_buffer_*{self.method.buffer_suffix}"):
             if path != self.buffer_path(keep):
+                path.unlink()
+        for path in self.path.glob("latent_states_*.npz"):
+            if path != self.latent_states_path(keep):
                 path.unlink()

@@ -8,10 +8,9 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from stable_baselines3.common.env_util import make_vec_env
-
 from sb3_ptp.experiments.checkpoints import RunDirectory
 from sb3_ptp.experiments.config import ConfigError, RunSpec
+from sb3_ptp.experiments.latent import make_env, run_vae
 from sb3_ptp.experiments.registry import METHODS
 
 #: Bytes a saved model takes per parameter: float32 weights and Adam's two moments.
@@ -44,7 +43,7 @@ def checkpoint_nbytes(spec: RunSpec) -> tuple[int, int]:
     """Bytes of one saved replay buffer and of one saved model of ``spec``'s learner,
     from a learner built with its hyperparameters and a buffer of :data:`PROBE_SIZE`
     transitions (scaled to ``buffer_size``; allocating the real one could fail)."""
-    env = make_vec_env(spec.env_id, n_envs=1)
+    env = make_env(spec, spec.env_id, run_vae(spec))
     method = METHODS[spec.method]
     if "buffer_size" in method.accepted():  # an SB3 off-policy learner
         probe = {**spec.hyperparams, "buffer_size": PROBE_SIZE}

@@ -13,16 +13,30 @@ import yaml
 
 from sb3_ptp import PlanningWrapper
 from sb3_ptp.experiments.registry import ENVS, EVALUATIONS, METHODS
+from sb3_ptp.vae import VAEConfig
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 EXPERIMENT_KEYS = frozenset(
-    {"description", "envs", "seeds", "budget", "eval_steps", "episodes", "planner", "learners"}
+    {
+        "description",
+        "envs",
+        "seeds",
+        "budget",
+        "eval_steps",
+        "episodes",
+        "planner",
+        "learners",
+        "vae",
+    }
 )
 LEARNER_KEYS = frozenset({"method", "evaluations", "hyperparams"})
+#: The keys of a ``vae:`` training spec, the required ones first.
+VAE_TRAIN_KEYS = ("samples", "epochs", "dynamics_weight", "latent_dim", "beta")
+VAE_REWARDS = ("state", "latent")
 NAME = re.compile(r"[A-Za-z0-9_.-]+")  # learner names are directory names
 #: PlanningWrapper arguments a ``planner`` entry may not set (the runner or the
 #: evaluation's name does).
-PLANNER_RESERVED = frozenset({"self", "model", "seed", "is_valid"})
+PLANNER_RESERVED = frozenset({"self", "model", "seed", "is_valid", "project"})
 
 
 class ConfigError(ValueError):
@@ -91,6 +105,23 @@ class LearnerConfig:
 
 
 @dataclass(frozen=True)
+class VAESpec:
+    """An experiment's ``vae:`` section: the VAE that encodes its images, saved (``path``)
+    or trained once per experiment (``train``), and the latent goal wrapper's reward.
+
+    :param reward: ``"state"`` (Eq. 2, the env's reward of the true states) or
+        ``"latent"`` (Eq. 4, the latent distance)
+    :param path: a path given to ``ConvVAE.save`` (its ``.pt`` and ``.json``)
+    :param train: every key of :data:`VAE_TRAIN_KEYS`, the optional ones filled with
+        ``VAEConfig``'s defaults
+    """
+
+    reward: str
+    path: str | None = None
+    train: dict[str, Any] | None = None
+
+
+@dataclass(frozen=True)
 class RunSpec:
     """One run: a learner of an experiment on one env with one seed (picklable, and a
     plain dict through :func:`dataclasses.asdict` for Ray's ``param_space``)."""
@@ -106,6 +137,9 @@ class RunSpec:
     episodes: int
     planner: dict[str, Any]
     root: str
+    #: the experiment's VAE, as :func:`sb3_ptp.experiments.latent.experiment_vae` gives it
+    #: (``reward``, ``config``, ``weights_sha256``); None for state envs
+    vae: dict[str, Any] | None = None
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunSpec:
@@ -123,12 +157,20 @@ class RunSpec:
     def name(self) -> str:
         return f"{self.learner}/{self.env_id}/seed{self.seed}"
 
+    @property
+    def vae_path(self) -> Path:
+        """``<root>/<experiment>/vae/vae``: where the experiment's VAE is saved."""
+        return Path(self.root) / self.experiment / "vae" / "vae"
+
     def fingerprint(self) -> dict[str, Any]:
         """What a checkpoint of this run depends on; the evaluation points are left out,
-        so that a grid can be extended to a larger budget."""
+        so that a grid can be extended to a larger budget (and ``vae`` for state envs, so
+        that their older run directories still match)."""
         data = asdict(self)
         for key in ("eval_steps", "root"):
             data.pop(key)
+        if self.vae is None:
+            data.pop("vae")
         data["evaluations"] = list(self.evaluations)
         return data
 
@@ -145,6 +187,18 @@ class Experiment:
     episodes: int
     planner: dict[str, Any]
     learners: dict[str, LearnerConfig]
+    vae: VAESpec | None = None
+
+    def check_selection(
+        self,
+        learners: list[str] | None = None,
+        envs: list[str] | None = None,
+        seeds: list[int] | None = None,
+    ) -> None:
+        """:raises ConfigError: for a learner, env or seed that is not in the grid"""
+        _unknown("learner", learners or [], self.learners, self.name)
+        _unknown("env", envs or [], self.envs, self.name)
+        _unknown("seed", seeds or [], self.seeds, self.name)
 
     def runs(
         self,
@@ -152,12 +206,25 @@ class Experiment:
         learners: list[str] | None = None,
         envs: list[str] | None = None,
         seeds: list[int] | None = None,
+        vae: dict[str, Any] | None = None,
     ) -> list[RunSpec]:
         """The runs of the grid (or of the chosen part of it), each with its resolved
-        hyperparameters."""
-        _unknown("learner", learners or [], self.learners, self.name)
-        _unknown("env", envs or [], self.envs, self.name)
-        _unknown("seed", seeds or [], self.seeds, self.name)
+        hyperparameters.
+
+        :param vae: the experiment's VAE (:func:`sb3_ptp.experiments.latent.experiment_vae`),
+            which an experiment with a ``vae:`` section needs and one without may not have
+        """
+        self.check_selection(learners, envs, seeds)
+        if (self.vae is None) != (vae is None):
+            raise ConfigError(
+                f"{self.name}: "
+                + (
+                    "has a vae: section: pass runs() its VAE "
+                    "(sb3_ptp.experiments.latent.experiment_vae)"
+                    if vae is None
+                    else "has no vae: section, so its runs take no VAE"
+                )
+            )
         root = str(Path(root).resolve())
         specs = []
         for learner in learners or self.learners:
@@ -178,6 +245,7 @@ class Experiment:
                             self.episodes,
                             self.planner,
                             root,
+                            vae,
                         )
                     )
         return specs
@@ -204,7 +272,65 @@ def _int_list(data: dict[str, Any], key: str, where: str) -> tuple[int, ...]:
     return tuple(values)
 
 
-def _learner(name: str, data: Any, envs: tuple[str, ...], where: str) -> LearnerConfig:
+def _number(value: Any, integer: bool, low: float) -> bool:
+    """``value`` is an int (or, unless ``integer``, a float) >= ``low``, and no bool."""
+    kinds = (int,) if integer else (int, float)
+    return isinstance(value, kinds) and not isinstance(value, bool) and value >= low
+
+
+def _vae(data: Any, envs: list[str], where: str) -> VAESpec:
+    """The checked ``vae:`` section of an experiment with the env ids ``envs``."""
+    where = f"{where}, vae"
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: must be a mapping with 'path' or a training spec")
+    _unknown("key", data, {"path", "reward", *VAE_TRAIN_KEYS}, where)
+    reward = data.get("reward", "state")
+    if reward not in VAE_REWARDS:
+        raise ConfigError(f"{where}: reward must be one of {list(VAE_REWARDS)}, got {reward!r}")
+    if len(envs) != 1:
+        raise ConfigError(f"{where}: one VAE encodes one env's images; give one env, not {envs}")
+    states = [env for env in envs if not ENVS[env].images]
+    if states:
+        image_ids = sorted(env for env, suite in ENVS.items() if suite.images)
+        raise ConfigError(
+            f"{where}: a VAE encodes image observations, but {states} is a state env id; "
+            f"use an image id ({image_ids}) or drop the vae: section"
+        )
+    training = {key: data[key] for key in VAE_TRAIN_KEYS if key in data}
+    if "path" in data:
+        if training:
+            raise ConfigError(
+                f"{where}: give either path (a saved VAE) or a training spec, not both "
+                f"(found {sorted(training)} next to path)"
+            )
+        if not isinstance(data["path"], str):
+            raise ConfigError(f"{where}: path must be a string, got {data['path']!r}")
+        return VAESpec(reward, path=data["path"])
+    missing = [key for key in VAE_TRAIN_KEYS[:3] if key not in data]
+    if missing:
+        raise ConfigError(f"{where}: a training spec needs {missing} (or give a saved VAE's path)")
+    rules = {  # key: (integer, lowest value)
+        "samples": (True, 2),
+        "epochs": (True, 1),
+        "dynamics_weight": (False, 0),
+        "latent_dim": (True, 1),
+        "beta": (False, 0),
+    }
+    for key, value in training.items():
+        integer, low = rules[key]
+        if not _number(value, integer, low):
+            kind = "an integer" if integer else "a number"
+            raise ConfigError(f"{where}: {key} must be {kind} >= {low}, got {value!r}")
+    defaults = VAEConfig()
+    train = {"latent_dim": defaults.latent_dim, "beta": defaults.beta, **training}
+    for key in ("dynamics_weight", "beta"):
+        train[key] = float(train[key])
+    return VAESpec(reward, train=train)
+
+
+def _learner(
+    name: str, data: Any, envs: tuple[str, ...], has_vae: bool, where: str
+) -> LearnerConfig:
     where = f"{where}, learner {name!r}"
     if not isinstance(name, str) or not NAME.fullmatch(name):
         raise ConfigError(f"{where}: a learner name is letters, digits, '_', '.' or '-'")
@@ -223,6 +349,13 @@ def _learner(name: str, data: Any, envs: tuple[str, ...], where: str) -> Learner
             raise ConfigError(
                 f"{where}: evaluation {evaluation!r} runs on {sorted(spec.methods)} models, "
                 f"not {method}"
+            )
+        if has_vae and method == "mpc":
+            raise ConfigError(f"{where}: mpc fits the dynamics of states, not of VAE latents")
+        if spec.latent_planner is not None and not has_vae:
+            raise ConfigError(
+                f"{where}: evaluation {evaluation!r} plans in a VAE's latent space: the "
+                "experiment needs a vae: section (and an image env)"
             )
         no_check = [env for env in envs if spec.valid_only and ENVS[env].is_valid is None]
         if no_check:
@@ -247,6 +380,13 @@ def load_experiment(name: str | Path) -> Experiment:
     if not isinstance(envs, list) or not envs:
         raise ConfigError(f"{where}: envs must be a non-empty list of env ids")
     _unknown("env", envs, ENVS, where)
+    vae = None if data.get("vae") is None else _vae(data["vae"], envs, where)
+    images = [env for env in envs if ENVS[env].images]
+    if images and vae is None:
+        raise ConfigError(
+            f"{where}: {images} observe images, which need a vae: section (a saved VAE's "
+            "path or a training spec; docs/experiments.md, image experiments)"
+        )
     seeds = _int_list(data, "seeds", where)
     eval_steps = _int_list(data, "eval_steps", where)
     budget = data.get("budget")
@@ -273,7 +413,8 @@ def load_experiment(name: str | Path) -> Experiment:
         episodes=episodes,
         planner=planner,
         learners={
-            name: _learner(name, settings, tuple(envs), where)
+            name: _learner(name, settings, tuple(envs), vae is not None, where)
             for name, settings in learners.items()
         },
+        vae=vae,
     )

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from sb3_ptp.experiments.checks import check_grid
 from sb3_ptp.experiments.config import ConfigError, load_experiment
+from sb3_ptp.experiments.latent import experiment_vae
 from sb3_ptp.experiments.runner import RunResult
 
 BACKENDS = ("local", "ray")
@@ -28,7 +29,8 @@ def run_experiment(
     seeds: list[int] | None = None,
 ) -> list[RunResult]:
     """Run the grid of experiment ``name`` (or the chosen learners, envs and seeds of it)
-    under ``<root>/<name>/``, resuming every run from its last checkpoint.
+    under ``<root>/<name>/``, resuming every run from its last checkpoint. An experiment
+    with a ``vae:`` section first trains (or copies) its VAE there, once.
 
     :param name: a packaged experiment (``configs/experiments/<name>.yml``) or a YAML path
     :param root: the folder of the run directories
@@ -46,7 +48,10 @@ def run_experiment(
         raise ConfigError("--address joins a Ray cluster: use it with --backend ray")
     if backend == "ray" and importlib.util.find_spec("ray") is None:
         raise ConfigError("--backend ray needs Ray: pip install -e '.[ray]'")
-    specs = load_experiment(name).runs(root, learners, envs, seeds)
+    experiment = load_experiment(name)
+    experiment.check_selection(learners, envs, seeds)
+    vae = experiment_vae(experiment, root)  # trained here, once, before any run
+    specs = experiment.runs(root, learners, envs, seeds, vae)
     check_grid(specs)
     if backend == "ray":
         from sb3_ptp.experiments.ray_tune import run_ray

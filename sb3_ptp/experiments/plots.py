@@ -13,12 +13,13 @@ import gymnasium as gym
 import imageio.v3 as iio
 import matplotlib.pyplot as plt
 import numpy as np
-from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_ptp.experiments.config import RunSpec
+from sb3_ptp.experiments.latent import make_env, run_vae
 from sb3_ptp.experiments.registry import ENVS, EVALUATIONS, METHODS
 from sb3_ptp.experiments.runner import TEST_SEED_OFFSET
 from sb3_ptp.planning.plotting import save_figure
+from sb3_ptp.vae.wrapper import LatentGoalWrapper
 
 #: The metrics plotted (CSV columns) and their axis labels.
 PLOTTED = {
@@ -89,22 +90,26 @@ def planned_episode_gif(run: Path, path: Path) -> Path | None:
     """A GIF of one test episode of the run's first planned evaluation on its last
     checkpoint (None when the run has none)."""
     fingerprint = json.loads((run / "fingerprint.json").read_text())
-    spec = RunSpec.from_dict({**fingerprint, "eval_steps": [], "root": ""})
+    root = str(run.parents[3])  # <root>/<experiment>/<learner>/<env>/seed<k>
+    spec = RunSpec.from_dict({**fingerprint, "eval_steps": [], "root": root})
     planned = [name for name in spec.evaluations if EVALUATIONS[name].planned]
     state_path = run / "state.json"
     if not planned or not state_path.exists():
         return None
     steps = json.loads(state_path.read_text())["env_steps"]
     method, suite = METHODS[spec.method], ENVS[spec.env_id]
+    vae = run_vae(spec)
     model = method.load(
         str(run / "checkpoints" / str(steps) / method.model_file),
-        make_vec_env(spec.env_id, n_envs=1, seed=spec.seed),
+        make_env(spec, spec.env_id, vae, seed=spec.seed),
         None,
     )
     model.load_replay_buffer(run / f"replay_buffer_{steps}{method.buffer_suffix}")
     seed = TEST_SEED_OFFSET + spec.seed
-    policy, _ = EVALUATIONS[planned[0]].policy(model, suite, spec.planner, seed)
+    policy, _ = EVALUATIONS[planned[0]].policy(model, suite, spec.planner, seed, vae)
     env = gym.make(suite.test_id, render_mode="rgb_array")
+    if vae is not None:  # the policy sees latents, the GIF the rendered view
+        env = LatentGoalWrapper(env, vae, reward=spec.vae["reward"])  # type: ignore[index]
     obs, _ = env.reset(seed=seed)
     frames, done, start = [env.render()], False, True
     while not done:

@@ -1,6 +1,7 @@
 """The names an experiment may use: methods (how to build, load and check a learner),
 evaluations (how a saved model is run on the test task) and envs (their test task, validity
-check and oracle). Every name in a YAML file is checked against these tables."""
+check, oracle and whether they observe images). Every name in a YAML file is checked
+against these tables."""
 
 from __future__ import annotations
 
@@ -19,6 +20,8 @@ from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.experiments.metrics import pointmass_oracle_steps
 from sb3_ptp.experiments.mpc_learner import MPCLearner
+from sb3_ptp.planning.values import HerValue
+from sb3_ptp.vae import ConvVAE
 
 #: Constructor arguments the runner sets itself (a YAML file may not).
 RUNNER_ARGUMENTS = frozenset({"self", "policy", "env", "seed", "tensorboard_log"})
@@ -98,12 +101,15 @@ class EnvSuite:
     :param distance_key: ``info`` entry whose final value is the episode's final distance
     :param is_valid: the state-validity check of the planners' ``_valid`` evaluations
     :param oracle_steps: ``oracle_steps(start, goal)``, the fewest steps to success
+    :param images: the observations are images: runs see them through the experiment's
+        VAE, and the oracle gets the true states of the env's ``info``
     """
 
     test_id: str
     distance_key: str
     is_valid: Callable[[np.ndarray], np.ndarray] | None = None
     oracle_steps: Callable[[np.ndarray, np.ndarray], int] | None = None
+    images: bool = False
 
 
 ENVS: dict[str, EnvSuite] = {
@@ -113,7 +119,21 @@ ENVS: dict[str, EnvSuite] = {
     "ptp/SawyerPushAndReach-v0": EnvSuite(
         "ptp/SawyerPushAndReach-Test-v0", "hand_and_puck_distance"
     ),
+    # Latent planning has no validity check: its sub-goals are latents, not positions.
+    "ptp/PointmassUWall-Image-v0": EnvSuite(
+        "ptp/PointmassUWall-Image-Test-v0",
+        "distance",
+        oracle_steps=pointmass_oracle_steps,
+        images=True,
+    ),
 }
+
+
+#: PlanningWrapper arguments of ``objective="value"`` only, which an evaluation that
+#: plans by steps leaves out of the experiment's ``planner``.
+VALUE_OBJECTIVE_ARGS = frozenset(
+    {"n_segments", "segment_steps", "prior_weight", "advance_distance", "adaptive_horizon"}
+)
 
 
 @dataclass(frozen=True)
@@ -124,24 +144,50 @@ class Evaluation:
     :param tau_mode: MF TDM's horizon mode (``sb3_ptp.common.evaluation.TAU_MODES``)
     :param planned: wrap the model in :class:`~sb3_ptp.PlanningWrapper` (Eq. 3)
     :param valid_only: give the planner the env's state-validity check
+    :param latent_planner: the planner's arguments taken from the experiment's VAE (the
+        evaluation needs one); they take precedence over the experiment's ``planner``
     """
 
     methods: frozenset[str]
     tau_mode: str | None = None
     planned: bool = False
     valid_only: bool = False
+    latent_planner: Callable[[ConvVAE], dict[str, Any]] | None = None
 
     def policy(
-        self, model: Any, suite: EnvSuite, planner_kwargs: dict[str, Any], seed: int
+        self,
+        model: Any,
+        suite: EnvSuite,
+        planner_kwargs: dict[str, Any],
+        seed: int,
+        vae: ConvVAE | None = None,
     ) -> tuple[Any, dict[str, Any]]:
         """The policy to run and the extra arguments of ``evaluate_goal_policy``."""
         if self.planned:
-            validity = {"is_valid": suite.is_valid} if self.valid_only else {}
-            return PlanningWrapper(model, seed=seed, **planner_kwargs, **validity), {}
+            kwargs = dict(planner_kwargs)
+            if self.valid_only:
+                kwargs["is_valid"] = suite.is_valid
+            if self.latent_planner is not None:
+                if vae is None:
+                    raise ValueError("this evaluation plans in a VAE's latent space: give vae")
+                latent = self.latent_planner(vae)
+                if latent.get("objective") == "steps":  # Eq. 3's schedule is not for it
+                    kwargs = {k: v for k, v in kwargs.items() if k not in VALUE_OBJECTIVE_ARGS}
+                kwargs.update(latent)
+                if not isinstance(model, TDM):
+                    # HerValue's reward detection asks for the rewards of arbitrary goals,
+                    # which the true-state reward knows for the latents of its own images
+                    # only; the runner's image envs reward densely (the env's default
+                    # reward, or Eq. 4)
+                    kwargs["value_fn"] = HerValue(model, reward="dense")
+            return PlanningWrapper(model, seed=seed, **kwargs), {}
         if self.tau_mode == "fixed":  # the short horizon it was trained with, restarting
             return model, {"tau_mode": "fixed", "tau": model.max_tau}
         return model, {"tau_mode": self.tau_mode} if self.tau_mode else {}
 
+
+#: The goal-conditioned methods a planner in latent space can run around.
+LATENT_METHODS = frozenset({"tdm", "td3_her", "sac_her"})
 
 EVALUATIONS: dict[str, Evaluation] = {
     # MF TDM: told the steps left in the episode (long) or max_tau counting down (short).
@@ -157,4 +203,27 @@ EVALUATIONS: dict[str, Evaluation] = {
     "planning_sac_her_valid": Evaluation(frozenset({"sac_her"}), planned=True, valid_only=True),
     # The pure model-based baseline.
     "mpc": Evaluation(frozenset({"mpc"})),
+    # Planning in a VAE's latent space (image envs, paper Figure 2). PTP: CEM from the
+    # latent prior, every candidate projected (Section 4).
+    "ptp": Evaluation(
+        LATENT_METHODS,
+        planned=True,
+        latent_planner=lambda vae: dict(
+            project=vae.project, init_mean=vae.prior_mean, init_std=vae.prior_std
+        ),
+    ),
+    # The paper's ablation: the same CEM, no projection and no check of the sub-goals.
+    "planning_no_projection": Evaluation(
+        LATENT_METHODS,
+        planned=True,
+        latent_planner=lambda vae: dict(
+            init_mean=vae.prior_mean, init_std=vae.prior_std, keep_near_seen=False
+        ),
+    ),
+    # Shortest paths over the replay buffer's latents, nodes projected (plans by steps).
+    "graph_latent": Evaluation(
+        LATENT_METHODS,
+        planned=True,
+        latent_planner=lambda vae: dict(planner="graph", objective="steps", project=vae.project),
+    ),
 }

@@ -10,15 +10,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.experiments.checkpoints import RunDirectory
 from sb3_ptp.experiments.config import RunSpec
+from sb3_ptp.experiments.latent import (
+    EpisodeTrueStates,
+    load_latent_states,
+    make_env,
+    run_vae,
+    save_latent_states,
+)
 from sb3_ptp.experiments.metrics import METRICS, summarize
 from sb3_ptp.experiments.registry import ENVS, EVALUATIONS, METHODS
+from sb3_ptp.vae import ConvVAE
 
 #: Offset of the test envs' seeds from the run's seed (as the benchmarks use).
 TEST_SEED_OFFSET = 10_000
@@ -44,16 +51,25 @@ class RunResult:
 
 
 def evaluate(
-    spec: RunSpec, name: str, model: Any, eval_env: VecEnv, train_wall_s: float
+    spec: RunSpec,
+    name: str,
+    model: Any,
+    eval_env: VecEnv,
+    train_wall_s: float,
+    vae: ConvVAE | None = None,
 ) -> dict[str, Any]:
-    """One CSV row: evaluation ``name`` of ``model`` on the test task."""
+    """One CSV row: evaluation ``name`` of ``model`` on the test task (``vae``: the
+    experiment's, for image envs)."""
     suite = ENVS[spec.env_id]
     seed = TEST_SEED_OFFSET + spec.seed
-    policy, kwargs = EVALUATIONS[name].policy(model, suite, spec.planner, seed)
+    policy, kwargs = EVALUATIONS[name].policy(model, suite, spec.planner, seed, vae)
     start = time.perf_counter()
     scores = evaluate_goal_policy(
         policy, eval_env, spec.episodes, seed=seed, final_info_keys=(suite.distance_key,), **kwargs
     )
+    if isinstance(eval_env, EpisodeTrueStates):  # the oracle's input: states, not latents
+        n = scores["n_episodes"]
+        scores = {**scores, "starts": eval_env.starts[:n], "goals": eval_env.goals[:n]}
     return {
         "env_steps": int(model.num_timesteps),
         "evaluation": name,
@@ -75,15 +91,20 @@ def run_one(spec: RunSpec, on_checkpoint: CheckpointHook | None = None) -> RunRe
     started = time.perf_counter()
     run = RunDirectory(spec)
     state = run.start()
-    method = METHODS[spec.method]
-    env = make_vec_env(spec.env_id, n_envs=1, seed=spec.seed)
-    eval_env = make_vec_env(ENVS[spec.env_id].test_id, n_envs=1, seed=TEST_SEED_OFFSET + spec.seed)
+    method, suite = METHODS[spec.method], ENVS[spec.env_id]
+    vae = run_vae(spec)
+    env = make_env(spec, spec.env_id, vae, seed=spec.seed)
+    eval_env = make_env(spec, suite.test_id, vae, seed=TEST_SEED_OFFSET + spec.seed)
+    if suite.images:
+        eval_env = EpisodeTrueStates(eval_env)
     log = str(run.tensorboard_dir)
     if state is None:
         model, train_wall_s = method.build(env, spec.seed, log, **spec.hyperparams), 0.0
     else:
         model = method.load(str(run.model_path(state.env_steps)), env, log)
         model.load_replay_buffer(run.buffer_path(state.env_steps))
+        if vae is not None:
+            load_latent_states(env, run.latent_states_path(state.env_steps))
         train_wall_s = state.train_wall_s
     resumed_from = int(model.num_timesteps)
     logger = configure(str(run.tensorboard_dir / "evaluation"), ["tensorboard"])
@@ -95,7 +116,11 @@ def run_one(spec: RunSpec, on_checkpoint: CheckpointHook | None = None) -> RunRe
         train_wall_s += time.perf_counter() - start
         if model.num_timesteps != steps:
             raise RuntimeError(f"{spec.name}: trained to {model.num_timesteps}, not {steps}")
-        rows = [evaluate(spec, name, model, eval_env, train_wall_s) for name in spec.evaluations]
+        rows = [
+            evaluate(spec, name, model, eval_env, train_wall_s, vae) for name in spec.evaluations
+        ]
+        if vae is not None:  # before the commit, which names the checkpoint complete
+            save_latent_states(env, model.replay_buffer, run.latent_states_path(steps))
         folder = run.commit(model, rows, train_wall_s)
         for row in rows:
             for metric in METRICS:
