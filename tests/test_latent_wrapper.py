@@ -20,6 +20,7 @@ from stable_baselines3.her import HerReplayBuffer
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp import geometry
+from sb3_ptp.planning import HerValue
 from sb3_ptp.tdm import TDM
 from sb3_ptp.vae import ConvVAE, VAEConfig
 from sb3_ptp.vae.wrapper import LatentGoalWrapper, LatentStates, VecLatentGoalWrapper
@@ -255,6 +256,17 @@ def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:
     np.testing.assert_allclose(
         data.rewards.numpy()[:, 0], -np.linalg.norm(a - d, axis=1), rtol=1e-5
     )
+
+
+def test_her_value_detects_the_true_state_reward_on_latents(vae: ConvVAE) -> None:
+    """The HER value adapter asks the env's reward about goals from the replay buffer: a
+    true-state reward knows only latents of images it encoded (before any, it cannot
+    tell), and Eq. 2 is a distance, so it is dense."""
+    env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=1, seed=0), vae)
+    model = relabelling_sac(env, buffer_size=1000)
+    assert HerValue(model).reward == "unknown"
+    model.learn(120)
+    assert HerValue(model).reward == "dense"
 
 
 def test_bad_input_is_refused(vae: ConvVAE, tmp_path: Any) -> None:

@@ -26,7 +26,7 @@ from sb3_ptp.planning import (
     tdm_steps,
 )
 from sb3_ptp.planning.support import CELL_INDEX_MAX_DIM
-from sb3_ptp.planning.wrapper import _EnvPlanState
+from sb3_ptp.planning.wrapper import STUCK_FRACTION, _EnvPlanState
 from sb3_ptp.tdm import TDM
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -53,6 +53,13 @@ def straight_line_steps(observation, achieved_goal, desired_goal):
     blocked = ~geometry.segments_free(start, goal)
     steps[valid] = np.maximum((distance + 2.0 * detour) / geometry.MAX_STEP + 40.0 * blocked, 1.0)
     return steps
+
+
+def straight(observation, achieved_goal, desired_goal):
+    """Steps at full speed along the straight line (at least one)."""
+    return np.maximum(
+        np.linalg.norm(desired_goal - achieved_goal, axis=-1) / geometry.MAX_STEP, 1.0
+    )
 
 
 def oracle_steps_value(env: gym.Env) -> FunctionValue:
@@ -395,6 +402,34 @@ def test_a_reached_sub_goal_is_not_passed_for_a_target_that_failed_from_here(
     np.testing.assert_array_equal(target_from(here, with_failure_far), beyond)
 
 
+def test_going_straight_counts_as_failed_only_if_it_got_nowhere(test_env, seen) -> None:
+    """A direct segment over its budget is recorded as a failure only while the value
+    still expects more than ``STUCK_FRACTION`` of its planned steps (a slow policy that
+    is getting there keeps its direct plan)."""
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=FunctionValue(
+            lambda *args: -straight(*args[:3]), test_env.observation_space, steps_fn=straight
+        ),
+        seen_states=seen,
+        seed=0,
+        **SMALL_CEM,
+    )
+    start, goal = np.array([-3.0, 3.0]), np.array([2.0, 3.0])  # 20 steps in the open
+
+    def failures_after_overrun(at: np.ndarray) -> list:
+        state = _EnvPlanState(goal=goal, subgoals=np.empty((0, 2)), steps_left=0)
+        state.segment_start, state.segment_steps = start, 20.0
+        observation = {"observation": at, "achieved_goal": at, "desired_goal": goal}
+        planner._pursuit_by_steps(state, observation, planned=False)
+        return state.failures
+
+    assert STUCK_FRACTION == 0.5
+    assert failures_after_overrun(np.array([0.5, 3.0])) == []  # 6 steps left of 20
+    stuck = failures_after_overrun(np.array([-1.0, 3.0]))  # 12 steps left of 20
+    assert [target.tolist() for _, target in stuck] == [goal.tolist()] * 2
+
+
 def test_defaults_follow_the_time_limit_and_horizon() -> None:
     env = make_vec_env(TRAIN_ID, n_envs=1)
     model = TDM(
@@ -460,6 +495,16 @@ def test_seen_states_reject_what_was_never_seen() -> None:
     assert support(support.goals[:100]).all()
     assert support(np.zeros((3, 4, 2))).shape == (3, 4)
     assert not support(np.array([[np.nan, 0.0]])).any()
+
+
+def test_seen_states_radius_ignores_repeated_states() -> None:
+    """A buffer where the agent sat still (the same state many times) gets the radius of
+    its distinct states, not one shrunk towards zero."""
+    distinct = geometry.sample_valid_states(np.random.default_rng(0), 500)
+    repeated = np.concatenate([distinct, np.repeat(distinct[:50], 40, axis=0)])
+    assert SeenStates(repeated).radius == pytest.approx(SeenStates(distinct).radius)
+    with pytest.raises(ValueError, match="2 distinct"):
+        SeenStates(np.repeat(distinct[:1], 10, axis=0))
 
 
 @pytest.mark.parametrize("dim", [1, 2, 4, 8])

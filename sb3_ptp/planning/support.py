@@ -92,9 +92,10 @@ class SeenStates:
     :param goals: ``(m, goal_dim)`` achieved goals of seen states
     :param radius: the largest distance to a seen state; default :data:`RADIUS_FACTOR`
         times the median nearest-neighbour distance among the kept states
-    :param max_states: at most this many states are kept (drawn uniformly)
+    :param max_states: at most this many distinct states are kept (drawn uniformly)
     :param seed: seed of that draw
-    :raises ValueError: for fewer than 2 finite states, or a radius that is not positive
+    :raises ValueError: for fewer than 2 distinct finite states, or a radius that is not
+        positive
     """
 
     def __init__(
@@ -107,9 +108,10 @@ class SeenStates:
         goals = np.asarray(goals, dtype=float)
         if goals.ndim != 2:
             raise ValueError(f"seen goals must have shape (m, goal_dim), got {goals.shape}")
-        goals = goals[np.isfinite(goals).all(axis=1)]
+        # repeats (an agent pressed against a wall, at rest) would shrink the radius
+        goals = np.unique(goals[np.isfinite(goals).all(axis=1)], axis=0)
         if len(goals) < 2:
-            raise ValueError(f"need at least 2 finite seen states, got {len(goals)}")
+            raise ValueError(f"need at least 2 distinct finite seen states, got {len(goals)}")
         rng = np.random.default_rng(seed)
         if len(goals) > max_states:
             goals = goals[rng.choice(len(goals), size=max_states, replace=False)]

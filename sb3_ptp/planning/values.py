@@ -281,22 +281,42 @@ class HerValue(_TorchValue):
         return q_values.cpu().numpy().astype(float)
 
 
+def _probe_goals(model: BaseAlgorithm) -> np.ndarray:
+    """Two goals far apart to ask the env's reward about: the first achieved goal of the
+    replay buffer and the one farthest from it, where the buffer holds any (a latent goal
+    env rewards only latents its own images produced), else two corners of the goal
+    space (finite bounds, else -1 and 1)."""
+    buffer = getattr(model, "replay_buffer", None)
+    stored = getattr(buffer, "observations", None)
+    count = 0 if buffer is None else (buffer.buffer_size if buffer.full else buffer.pos)
+    space = model.observation_space["desired_goal"]
+    if isinstance(stored, dict) and count > 0:
+        goals = stored["achieved_goal"][:count].reshape(-1, *space.shape)
+        farthest = np.linalg.norm(goals - goals[0], axis=-1).argmax()
+        return np.stack([goals[0], goals[farthest]]).astype(space.dtype)
+    low = np.where(np.isfinite(space.low), space.low, -1.0)
+    high = np.where(np.isfinite(space.high), space.high, 1.0)
+    return np.stack([low, high]).astype(space.dtype)
+
+
 def _detect_reward(model: BaseAlgorithm) -> str:
     """``"sparse"`` if the model's env rewards reaching a goal with 0 and missing it far
-    with -1, ``"dense"`` for any other reward, ``"unknown"`` without an env."""
+    with -1, ``"dense"`` for any other reward, ``"unknown"`` without an env or where the
+    env cannot reward the probe goals (a latent env with a true-state reward and an empty
+    replay buffer)."""
     env = model.get_env()
     if env is None:
         return "unknown"
-    space = model.observation_space["desired_goal"]
-    low = np.where(np.isfinite(space.low), space.low, -1.0)
-    high = np.where(np.isfinite(space.high), space.high, 1.0)
-    goals = np.stack([low, high]).astype(space.dtype)
-    rewards = np.asarray(
-        env.env_method("compute_reward", goals, goals[::-1].copy(), [{}, {}], indices=[0])[0]
-    )
-    at_goal = np.asarray(
-        env.env_method("compute_reward", goals, goals.copy(), [{}, {}], indices=[0])[0]
-    )
+    goals = _probe_goals(model)
+    try:
+        rewards = np.asarray(
+            env.env_method("compute_reward", goals, goals[::-1].copy(), [{}, {}], indices=[0])[0]
+        )
+        at_goal = np.asarray(
+            env.env_method("compute_reward", goals, goals.copy(), [{}, {}], indices=[0])[0]
+        )
+    except KeyError:
+        return "unknown"
     return "sparse" if np.allclose(rewards, -1.0) and np.allclose(at_goal, 0.0) else "dense"
 
 

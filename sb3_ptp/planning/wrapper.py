@@ -53,6 +53,9 @@ PLANNERS = ("cem", "graph")
 #: CEM settings per objective: the paper's 1000 x 15 for Eq. 3; the step objective scores
 #: every prefix of a candidate (2 x max_subgoals value rows each), with fewer candidates
 DEFAULT_CEM = {"value": (1000, 15), "steps": (200, 8)}
+#: a segment to the goal that overran counts as failed (``avoid_failed``) only while the
+#: value still expects more than this share of the steps planned for it
+STUCK_FRACTION = 0.5
 #: steps standing for "never": finite, so that plans that never reach still rank
 UNREACHABLE_STEPS = 1e6
 #: how much more a step beyond ``max_segment_steps`` costs than one within it: the value
@@ -209,8 +212,9 @@ class _EnvPlanState:
     steps_left: int = 0
     episode_step: int = 0
     plans: list[Plan] = field(default_factory=list)
-    #: where the segment to the current target began
+    #: where the segment to the current target began, and the steps it was expected to take
     segment_start: np.ndarray | None = None
+    segment_steps: float = 0.0
     #: ``(where, subgoal)`` of each segment of this episode that overran its budget
     failures: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
 
@@ -981,7 +985,7 @@ class PlanningWrapper:
         self.stats.record(plan)
         env.subgoals = plan.subgoals
         env.steps_left = self._budget(plan.segment_steps[0])
-        env.segment_start = plan.start
+        env.segment_start, env.segment_steps = plan.start, float(plan.segment_steps[0])
 
     def _budget(self, steps: float) -> int:
         """Steps a segment expected to take ``steps`` may run before the plan is redone."""
@@ -1021,7 +1025,9 @@ class PlanningWrapper:
         reached = steps <= self.reach_steps and not self._passing_repeats_failure(env, achieved)
         overran = env.steps_left <= 0 and not reached
         if not planned and ((len(env.subgoals) and reached) or overran):
-            failed = overran and self.avoid_failed
+            # going straight is the policy alone: it counts as failed only if it got nowhere
+            got_nowhere = steps > STUCK_FRACTION * env.segment_steps
+            failed = overran and self.avoid_failed and (len(env.subgoals) > 0 or got_nowhere)
             if failed:  # from where the segment began, and from where it got stuck
                 stuck = np.array(observation["achieved_goal"], dtype=float)
                 env.failures += [(env.segment_start, target), (stuck, target)]
@@ -1036,6 +1042,7 @@ class PlanningWrapper:
             target, steps = self._target_steps(env, observation)
             env.steps_left = self._budget(steps)
             env.segment_start = np.array(observation["achieved_goal"], dtype=float)
+            env.segment_steps = steps
         told = math.ceil(min(steps, self.value.max_horizon or self.episode_steps))
         return target, max(told, 1)
 
