@@ -20,7 +20,6 @@ from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.experiments.metrics import pointmass_oracle_steps
 from sb3_ptp.experiments.mpc_learner import MPCLearner
-from sb3_ptp.planning.values import HerValue
 from sb3_ptp.vae import ConvVAE
 
 #: Constructor arguments the runner sets itself (a YAML file may not).
@@ -174,12 +173,6 @@ class Evaluation:
                 if latent.get("objective") == "steps":  # Eq. 3's schedule is not for it
                     kwargs = {k: v for k, v in kwargs.items() if k not in VALUE_OBJECTIVE_ARGS}
                 kwargs.update(latent)
-                if not isinstance(model, TDM):
-                    # HerValue's reward detection asks for the rewards of arbitrary goals,
-                    # which the true-state reward knows for the latents of its own images
-                    # only; the runner's image envs reward densely (the env's default
-                    # reward, or Eq. 4)
-                    kwargs["value_fn"] = HerValue(model, reward="dense")
             return PlanningWrapper(model, seed=seed, **kwargs), {}
         if self.tau_mode == "fixed":  # the short horizon it was trained with, restarting
             return model, {"tau_mode": "fixed", "tau": model.max_tau}
