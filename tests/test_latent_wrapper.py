@@ -258,15 +258,18 @@ def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:
     )
 
 
-def test_her_value_detects_the_true_state_reward_on_latents(vae: ConvVAE) -> None:
+@pytest.mark.parametrize("reward_type", ["sparse", "dense"])
+def test_her_value_detects_the_true_state_reward_on_latents(vae: ConvVAE, reward_type) -> None:
     """The HER value adapter asks the env's reward about goals from the replay buffer: a
     true-state reward knows only latents of images it encoded (before any, it cannot
-    tell), and Eq. 2 is a distance, so it is dense."""
-    env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=1, seed=0), vae)
+    tell)."""
+    env = VecLatentGoalWrapper(
+        make_vec_env(POINTMASS, n_envs=1, seed=0, env_kwargs=dict(reward_type=reward_type)), vae
+    )
     model = relabelling_sac(env, buffer_size=1000)
     assert HerValue(model).reward == "unknown"
     model.learn(120)
-    assert HerValue(model).reward == "dense"
+    assert HerValue(model).reward == reward_type
 
 
 def test_bad_input_is_refused(vae: ConvVAE, tmp_path: Any) -> None:

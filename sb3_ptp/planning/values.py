@@ -281,43 +281,49 @@ class HerValue(_TorchValue):
         return q_values.cpu().numpy().astype(float)
 
 
+#: goal pairs the reward detection asks the env about
+PROBE_PAIRS = 64
+
+
 def _probe_goals(model: BaseAlgorithm) -> np.ndarray:
-    """Two goals far apart to ask the env's reward about: the first achieved goal of the
-    replay buffer and the one farthest from it, where the buffer holds any (a latent goal
-    env rewards only latents its own images produced), else two corners of the goal
-    space (finite bounds, else -1 and 1)."""
+    """Goals to ask the env's reward about: up to :data:`PROBE_PAIRS` achieved goals of
+    the replay buffer, evenly spread over it, where it holds any (a latent goal env
+    rewards only latents its own images produced), else two corners of the goal space
+    (finite bounds, else -1 and 1)."""
     buffer = getattr(model, "replay_buffer", None)
     stored = getattr(buffer, "observations", None)
     count = 0 if buffer is None else (buffer.buffer_size if buffer.full else buffer.pos)
     space = model.observation_space["desired_goal"]
     if isinstance(stored, dict) and count > 0:
         goals = stored["achieved_goal"][:count].reshape(-1, *space.shape)
-        farthest = np.linalg.norm(goals - goals[0], axis=-1).argmax()
-        return np.stack([goals[0], goals[farthest]]).astype(space.dtype)
+        rows = np.unique(np.linspace(0, len(goals) - 1, PROBE_PAIRS).astype(int))
+        return goals[rows].astype(space.dtype)
     low = np.where(np.isfinite(space.low), space.low, -1.0)
     high = np.where(np.isfinite(space.high), space.high, 1.0)
     return np.stack([low, high]).astype(space.dtype)
 
 
 def _detect_reward(model: BaseAlgorithm) -> str:
-    """``"sparse"`` if the model's env rewards reaching a goal with 0 and missing it far
-    with -1, ``"dense"`` for any other reward, ``"unknown"`` without an env or where the
-    env cannot reward the probe goals (a latent env with a true-state reward and an empty
-    replay buffer)."""
+    """``"sparse"`` if the model's env rewards every probe goal with 0 for itself and every
+    pair of them with 0 or -1, -1 at least once; ``"dense"`` for any other reward;
+    ``"unknown"`` without an env, or where the env cannot reward the probe goals (a latent
+    env with a true-state reward and an empty replay buffer)."""
     env = model.get_env()
     if env is None:
         return "unknown"
     goals = _probe_goals(model)
+    others = np.roll(goals, 1, axis=0)
+    infos = [{} for _ in goals]
     try:
-        rewards = np.asarray(
-            env.env_method("compute_reward", goals, goals[::-1].copy(), [{}, {}], indices=[0])[0]
-        )
+        rewards = np.asarray(env.env_method("compute_reward", goals, others, infos, indices=[0])[0])
         at_goal = np.asarray(
-            env.env_method("compute_reward", goals, goals.copy(), [{}, {}], indices=[0])[0]
+            env.env_method("compute_reward", goals, goals.copy(), infos, indices=[0])[0]
         )
     except KeyError:
         return "unknown"
-    return "sparse" if np.allclose(rewards, -1.0) and np.allclose(at_goal, 0.0) else "dense"
+    zero_or_minus_one = np.isclose(rewards, 0.0) | np.isclose(rewards, -1.0)
+    sparse = zero_or_minus_one.all() and np.isclose(rewards, -1.0).any()
+    return "sparse" if sparse and np.allclose(at_goal, 0.0) else "dense"
 
 
 class TDMValue(_TorchValue):
