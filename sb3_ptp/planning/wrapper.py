@@ -1000,19 +1000,24 @@ class PlanningWrapper:
         )
         return target, float(steps[0])
 
-    def _passing_repeats_failure(self, env: _EnvPlanState, achieved_goal: np.ndarray) -> bool:
-        """Whether leaving ``env``'s current sub-goal for the target after it, from
-        ``achieved_goal``, repeats a segment that failed (:func:`repeats_failure`).
+    def _counts_as_reached(
+        self, env: _EnvPlanState, achieved_goal: np.ndarray, steps: float
+    ) -> bool:
+        """Whether ``env``'s current target, ``steps`` away by the value, counts as reached
+        from ``achieved_goal``: within ``reach_steps``, unless leaving that sub-goal for the
+        target after it would repeat a segment that failed (:func:`repeats_failure`).
 
         Then the sub-goal is pursued although its value calls it reached: that value is
         the kind that was wrong here (a value that calls a point around a corner one step
         away, the policy pressing into the wall), and passing it would aim the policy at
         the target it already failed to reach from here.
         """
-        if not (self.avoid_failed and env.failures and len(env.subgoals)):
+        if steps > self.reach_steps:
             return False
+        if not (self.avoid_failed and env.failures and len(env.subgoals)):
+            return True
         following = env.subgoals[1] if len(env.subgoals) > 1 else env.goal
-        return bool(repeats_failure(env.failures, achieved_goal[None], following[None])[0])
+        return not repeats_failure(env.failures, achieved_goal[None], following[None])[0]
 
     def _pursuit_by_steps(
         self, env: _EnvPlanState, observation: dict[str, np.ndarray], planned: bool
@@ -1020,29 +1025,23 @@ class PlanningWrapper:
         """The target of ``env``'s policy and the steps it is told (``"steps"``): a reached
         sub-goal, or a segment over its budget, redoes the plan (unless just made); sub-goals
         the state has already reached are skipped."""
-        achieved = observation["achieved_goal"]
+        achieved = np.array(observation["achieved_goal"], dtype=float)
         target, steps = self._target_steps(env, observation)
-        reached = steps <= self.reach_steps and not self._passing_repeats_failure(env, achieved)
+        reached = self._counts_as_reached(env, achieved, steps)
         overran = env.steps_left <= 0 and not reached
         if not planned and ((len(env.subgoals) and reached) or overran):
             # going straight is the policy alone: it counts as failed only if it got nowhere
             got_nowhere = steps > STUCK_FRACTION * env.segment_steps
             failed = overran and self.avoid_failed and (len(env.subgoals) > 0 or got_nowhere)
             if failed:  # from where the segment began, and from where it got stuck
-                stuck = np.array(observation["achieved_goal"], dtype=float)
-                env.failures += [(env.segment_start, target), (stuck, target)]
+                env.failures += [(env.segment_start, target), (achieved, target)]
             self._replan_by_steps(env, observation, reached or failed)
             target, steps = self._target_steps(env, observation)
-        while (
-            len(env.subgoals)
-            and steps <= self.reach_steps
-            and not self._passing_repeats_failure(env, achieved)
-        ):
+        while len(env.subgoals) and self._counts_as_reached(env, achieved, steps):
             env.subgoals = env.subgoals[1:]
             target, steps = self._target_steps(env, observation)
             env.steps_left = self._budget(steps)
-            env.segment_start = np.array(observation["achieved_goal"], dtype=float)
-            env.segment_steps = steps
+            env.segment_start, env.segment_steps = achieved, steps
         told = math.ceil(min(steps, self.value.max_horizon or self.episode_steps))
         return target, max(told, 1)
 
