@@ -21,8 +21,18 @@ from pathlib import Path
 from typing import Any
 
 import torch as th
-from pointmass_learning import POINTMASS, Suite, buffer_path, evaluate, make_envs, saved_runs
+from pointmass_learning import (
+    POINTMASS,
+    Suite,
+    buffer_path,
+    buffer_states_path,
+    evaluate,
+    make_envs,
+    saved_runs,
+)
 from sawyer_learning import SAWYER
+
+from sb3_ptp.vae.wrapper import load_buffer_states
 
 SUITES = {"pointmass": POINTMASS, "sawyer": SAWYER}
 
@@ -71,6 +81,8 @@ def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> No
             )
             if saved_buffer.exists():  # kept for the latest checkpoint (graph nodes)
                 model.load_replay_buffer(saved_buffer)
+                if buffer_states_path(saved_buffer).exists():  # the rewards of its latents
+                    load_buffer_states(env, buffer_states_path(saved_buffer))
             new = {key: point[key] for key in ("env_steps", "train_wall_s", "model")}
             for name in args.evaluations:
                 new[name] = evaluate(suite, name, model, eval_env, args.episodes, seed)

@@ -36,6 +36,7 @@ from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.experiments.metrics import pointmass_oracle_steps, steps_over_oracle
+from sb3_ptp.vae.wrapper import load_buffer_states, save_buffer_states
 
 TRAIN_ID = "ptp/PointmassUWall-v0"
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -186,6 +187,12 @@ def buffer_path(save_dir: str, learner: str, seed: int, steps: int) -> Path:
     return Path(save_dir) / f"{learner}_seed{seed}_{steps}_buffer.pkl"
 
 
+def buffer_states_path(buffer: Path) -> Path:
+    """Where the true states of a saved buffer's latents are kept (image runs with the
+    true-state reward: ``save_buffer_states``)."""
+    return buffer.with_name(buffer.stem + "_states.npz")
+
+
 def resume(
     model: BaseAlgorithm, previous: dict[str, Any] | None, save_dir: str | None
 ) -> tuple[BaseAlgorithm, float] | None:
@@ -199,6 +206,7 @@ def resume(
         return None
     loaded = type(model).load(last["model"], env=model.get_env())
     loaded.load_replay_buffer(buffer)
+    load_buffer_states(loaded.get_env(), buffer_states_path(buffer))
     return loaded, float(last["train_wall_s"])
 
 
@@ -243,14 +251,17 @@ def run(
         if args.save_dir:
             path = Path(args.save_dir) / f"{learner}_seed{seed}_{model.num_timesteps}.zip"
             model.save(path)
-            model.save_replay_buffer(buffer_path(args.save_dir, learner, seed, model.num_timesteps))
+            buffer = buffer_path(args.save_dir, learner, seed, model.num_timesteps)
+            model.save_replay_buffer(buffer)
+            save_buffer_states(env, model.replay_buffer, buffer_states_path(buffer))
             point["model"] = str(path)
         record["checkpoints"].append(point)
         print(json.dumps({"learner": learner, "seed": seed, **point}), flush=True)
         yield record  # the caller writes the JSON before asking for the next checkpoint
         if args.save_dir:  # now the JSON names this checkpoint: older buffers can go
-            for old in Path(args.save_dir).glob(f"{learner}_seed{seed}_*_buffer.pkl"):
-                if old != buffer_path(args.save_dir, learner, seed, model.num_timesteps):
+            kept = buffer_path(args.save_dir, learner, seed, model.num_timesteps)
+            for old in Path(args.save_dir).glob(f"{learner}_seed{seed}_*_buffer*"):
+                if old not in (kept, buffer_states_path(kept)):
                     old.unlink()
 
 

@@ -23,7 +23,13 @@ from gym_ptp import geometry
 from sb3_ptp.planning import HerValue
 from sb3_ptp.tdm import TDM
 from sb3_ptp.vae import ConvVAE, VAEConfig
-from sb3_ptp.vae.wrapper import LatentGoalWrapper, LatentStates, VecLatentGoalWrapper
+from sb3_ptp.vae.wrapper import (
+    LatentGoalWrapper,
+    LatentStates,
+    VecLatentGoalWrapper,
+    load_buffer_states,
+    save_buffer_states,
+)
 
 POINTMASS = "ptp/PointmassUWall-Image-v0"
 IMAGE_IDS = [POINTMASS, "ptp/SawyerPushAndReach-Image-v0"]
@@ -238,6 +244,38 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_her(
     assert_true_state_rewards(data.rewards.numpy()[:, 0], expected)
     relabelled = data.observations["desired_goal"] != data.next_observations["desired_goal"]
     assert not relabelled.any()  # HER hands both the new goal
+
+
+def test_a_resumed_run_keeps_the_true_state_rewards_of_its_saved_buffer(
+    vae: ConvVAE, tmp_path: Any
+) -> None:
+    """A new wrapper (a resumed run) knows no latent of the saved buffer: the states saved
+    beside the buffer give its relabelled goals the same true-state rewards as before."""
+
+    def wrapped() -> VecLatentGoalWrapper:
+        return VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=1, seed=0), vae)
+
+    recorder = StateRecorder()
+    model = relabelling_sac(wrapped(), buffer_size=1000)
+    model.learn(220, callback=recorder)
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    assert save_buffer_states(model.get_env(), model.replay_buffer, tmp_path / "states.npz")
+
+    resumed = relabelling_sac(wrapped(), buffer_size=1000)
+    resumed.load_replay_buffer(tmp_path / "buffer.pkl")
+    with pytest.raises(KeyError, match="no image of this wrapper produced"):
+        resumed.replay_buffer.sample(200)
+    with pytest.raises(FileNotFoundError, match="true states"):
+        load_buffer_states(resumed.get_env(), tmp_path / "missing.npz")
+    assert load_buffer_states(resumed.get_env(), tmp_path / "states.npz")
+    data = resumed.replay_buffer.sample(400)
+    achieved = recorder.lookup(data.next_observations["achieved_goal"].numpy())
+    desired = recorder.lookup(data.observations["desired_goal"].numpy())
+    assert_true_state_rewards(data.rewards.numpy()[:, 0], -pointmass_distance(achieved, desired))
+
+    latent_env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=1), vae, reward="latent")
+    assert not save_buffer_states(latent_env, model.replay_buffer, tmp_path / "unused.npz")
+    assert not (tmp_path / "unused.npz").exists()  # latent rewards need no states
 
 
 def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:

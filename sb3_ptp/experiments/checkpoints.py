@@ -105,7 +105,7 @@ class RunDirectory:
         return self.path / f"replay_buffer_{env_steps}{self.method.buffer_suffix}"
 
     def latent_states_path(self, env_steps: int) -> Path:
-        """Image runs: the true states of the buffer's latents (``latent.save_latent_states``)."""
+        """Image runs: the true states of the buffer's latents (``save_buffer_states``)."""
         return self.path / f"latent_states_{env_steps}.npz"
 
     # ---------------------------------------------------------------------- writing

@@ -143,41 +143,6 @@ def make_env(spec: RunSpec, env_id: str, vae: ConvVAE | None, seed: int | None =
     return VecLatentGoalWrapper(env, vae, reward=spec.vae["reward"])  # type: ignore[index]
 
 
-def buffer_latents(buffer: Any) -> np.ndarray:
-    """The distinct latents a dict replay buffer holds (every key of its observations
-    and next observations)."""
-    stored = buffer.buffer_size if buffer.full else buffer.pos
-    arrays = [
-        observations[key][:stored]
-        for observations in (buffer.observations, buffer.next_observations)
-        for key in observations
-    ]
-    return np.unique(np.concatenate([a.reshape(-1, a.shape[-1]) for a in arrays]), axis=0)
-
-
-def _needs_states(env: VecEnv) -> bool:
-    return isinstance(env, VecLatentGoalWrapper) and env.goals.reward == "state"
-
-
-def save_latent_states(env: VecEnv, buffer: Any, path: Path) -> None:
-    """Save the true state behind every latent of ``buffer``: a resumed run's new wrapper
-    must know them, or the true-state reward of a relabelled old goal fails. Only for a
-    latent goal env with the true-state reward (the others need no states)."""
-    if _needs_states(env):
-        latents = buffer_latents(buffer)
-        states = env.goals.states.lookup(latents)  # type: ignore[attr-defined]
-        np.savez(path, latents=latents, states=states)
-
-
-def load_latent_states(env: VecEnv, path: Path) -> None:
-    """Teach ``env`` the latents and true states :func:`save_latent_states` saved."""
-    if _needs_states(env):
-        with np.load(path) as saved:
-            env.goals.states.add(  # type: ignore[attr-defined]
-                saved["latents"], saved["states"]
-            )
-
-
 class EpisodeTrueStates(VecEnvWrapper):
     """Records the true start and goal of every episode that ends, in the order they end
     (with one env, ``evaluate_goal_policy``'s): the oracle's input on image envs, whose

@@ -16,16 +16,11 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.experiments.checkpoints import RunDirectory
 from sb3_ptp.experiments.config import RunSpec
-from sb3_ptp.experiments.latent import (
-    EpisodeTrueStates,
-    load_latent_states,
-    make_env,
-    run_vae,
-    save_latent_states,
-)
+from sb3_ptp.experiments.latent import EpisodeTrueStates, make_env, run_vae
 from sb3_ptp.experiments.metrics import METRICS, summarize
 from sb3_ptp.experiments.registry import ENVS, EVALUATIONS, METHODS
 from sb3_ptp.vae import ConvVAE
+from sb3_ptp.vae.wrapper import load_buffer_states, save_buffer_states
 
 #: Offset of the test envs' seeds from the run's seed (as the benchmarks use).
 TEST_SEED_OFFSET = 10_000
@@ -104,7 +99,7 @@ def run_one(spec: RunSpec, on_checkpoint: CheckpointHook | None = None) -> RunRe
         model = method.load(str(run.model_path(state.env_steps)), env, log)
         model.load_replay_buffer(run.buffer_path(state.env_steps))
         if vae is not None:
-            load_latent_states(env, run.latent_states_path(state.env_steps))
+            load_buffer_states(env, run.latent_states_path(state.env_steps))
         train_wall_s = state.train_wall_s
     resumed_from = int(model.num_timesteps)
     logger = configure(str(run.tensorboard_dir / "evaluation"), ["tensorboard"])
@@ -120,7 +115,7 @@ def run_one(spec: RunSpec, on_checkpoint: CheckpointHook | None = None) -> RunRe
             evaluate(spec, name, model, eval_env, train_wall_s, vae) for name in spec.evaluations
         ]
         if vae is not None:  # before the commit, which names the checkpoint complete
-            save_latent_states(env, model.replay_buffer, run.latent_states_path(steps))
+            save_buffer_states(env, model.replay_buffer, run.latent_states_path(steps))
         folder = run.commit(model, rows, train_wall_s)
         for row in rows:
             for metric in METRICS:

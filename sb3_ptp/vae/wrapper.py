@@ -23,11 +23,13 @@ wraps a VecEnv and encodes the images of all its envs in one batch.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
@@ -73,6 +75,33 @@ class LatentStates:
                 "needs latents from the wrapper's own observations or sample_goals"
             ) from None
         return states.reshape(*latents.shape[:-1], states.shape[-1])
+
+    def save(self, path: str | Path, latents: np.ndarray) -> None:
+        """Save the true states of ``latents`` (a replay buffer's: :func:`buffer_latents`)
+        to the ``.npz`` file ``path``: a wrapper made anew (a resumed run) must know them,
+        or the true-state reward of a relabelled old goal fails.
+
+        :raises KeyError: for a latent this table does not hold
+        """
+        latents = np.asarray(latents, np.float32)
+        np.savez(path, latents=latents, states=self.lookup(latents))
+
+    def load(self, path: str | Path) -> None:
+        """Add the latents and states that :meth:`save` wrote to ``path``."""
+        with np.load(path) as saved:
+            self.add(saved["latents"], saved["states"])
+
+
+def buffer_latents(buffer: DictReplayBuffer) -> np.ndarray:
+    """The distinct latents a dict replay buffer holds (every key of its observations and
+    next observations)."""
+    stored = buffer.buffer_size if buffer.full else buffer.pos
+    arrays = [
+        observations[key][:stored]
+        for observations in (buffer.observations, buffer.next_observations)
+        for key in observations
+    ]
+    return np.unique(np.concatenate([a.reshape(-1, a.shape[-1]) for a in arrays]), axis=0)
 
 
 def latent_goal_space(latent_dim: int) -> spaces.Dict:
@@ -343,3 +372,40 @@ class _LocalTask:
 
     def sample_goals(self, n: int) -> np.ndarray:
         return self.venv.env_method("sample_goals", n, indices=[0])[0]
+
+
+def _state_table(env: VecEnv) -> LatentStates | None:
+    """The latent-to-state table behind ``env`` when its rewards need one (a
+    :class:`VecLatentGoalWrapper` with the true-state reward), else None."""
+    if isinstance(env, VecLatentGoalWrapper) and env.goals.reward == "state":
+        return env.goals.states
+    return None
+
+
+def save_buffer_states(env: VecEnv, buffer: DictReplayBuffer, path: str | Path) -> bool:
+    """Save the true states of ``buffer``'s latents beside a saved replay buffer, where
+    ``env`` rewards by true states (nothing to save otherwise); returns whether it did.
+    :func:`load_buffer_states` gives them to the env of a resumed run."""
+    table = _state_table(env)
+    if table is None:
+        return False
+    table.save(path, buffer_latents(buffer))
+    return True
+
+
+def load_buffer_states(env: VecEnv, path: str | Path) -> bool:
+    """Teach ``env`` the states :func:`save_buffer_states` saved, where it needs them;
+    returns whether it did.
+
+    :raises FileNotFoundError: if ``env`` needs them and ``path`` does not exist
+    """
+    table = _state_table(env)
+    if table is None:
+        return False
+    if not Path(path).exists():
+        raise FileNotFoundError(
+            f"{path}: the true states of the saved replay buffer's latents are missing; "
+            "without them the true-state reward of relabelled goals cannot be computed"
+        )
+    table.load(path)
+    return True
