@@ -101,12 +101,33 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
             init_mean=vae.prior_mean,
             init_std=vae.prior_std,
         ),
+        # PTP with CEM's first sub-goals drawn from the replay buffer's latents
+        "ptp_seen": lambda model, env, n, seed: planned(
+            model, env, n, seed, project=vae.project, cem_start="seen"
+        ),
+        "ptp_seen_calibrated": lambda model, env, n, seed: calibrated(
+            model,
+            env,
+            n,
+            seed,
+            project=vae.project,
+            init_mean=vae.prior_mean,
+            init_std=vae.prior_std,
+            cem_start="seen",
+        ),
     }
     planners = ("ptp", "no_projection", "graph")
     learners = {
         "tdm_short": Learner(
             lambda env, seed: TDM("MultiInputPolicy", env, max_tau=SHORT_TAU, seed=seed),
-            ("mf_tdm_short", *planners, "graph_calibrated", "ptp_calibrated"),
+            (
+                "mf_tdm_short",
+                *planners,
+                "graph_calibrated",
+                "ptp_calibrated",
+                "ptp_seen",
+                "ptp_seen_calibrated",
+            ),
         ),
         "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", *planners)),
     }

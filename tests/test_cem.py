@@ -128,6 +128,58 @@ def test_transform_is_applied_before_scoring() -> None:
     np.testing.assert_array_equal(result.solution, CENTRE)
 
 
+def collapsing_projection(x: np.ndarray) -> np.ndarray:
+    """Onto the unit circle of the first two of 6 dimensions where a point lies within
+    0.3 of it, else onto one fixed point of it (as a VAE's decode-then-encode does far
+    from its data)."""
+    radius = np.linalg.norm(x[:, :2], axis=1)
+    off_plane = np.linalg.norm(x[:, 2:], axis=1)
+    near = np.hypot(radius - 1.0, off_plane) < 0.3
+    angle = np.where(near, np.arctan2(x[:, 1], x[:, 0]), 0.0)
+    out = np.zeros_like(x)
+    out[:, 0], out[:, 1] = np.cos(angle), np.sin(angle)
+    return out
+
+
+def test_a_first_population_of_seen_points_finds_a_peak_on_a_thin_manifold() -> None:
+    peak = np.array([np.cos(2.0), np.sin(2.0), 0, 0, 0, 0])
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        return -np.linalg.norm(x - peak, axis=1)
+
+    angles = np.random.default_rng(1).uniform(-np.pi, np.pi, 50)
+    seen = np.zeros((50, 6))
+    seen[:, 0], seen[:, 1] = np.cos(angles), np.sin(angles)
+    population = seen[np.random.default_rng(2).integers(50, size=100)]
+    kwargs = dict(population_size=100, n_iterations=6, prior_std=1.0, seed=0)
+    from_prior = CEM(6, **kwargs).optimize(objective, transform=collapsing_projection)
+    from_seen = CEM(6, **kwargs).optimize(
+        objective, transform=collapsing_projection, init_population=population
+    )
+    assert from_prior.value < -1.0  # the prior's draws all collapse far from the peak
+    assert from_seen.value > -0.1
+    assert from_seen.value >= objective(collapsing_projection(population)).max()
+
+
+def test_first_population_is_scored_as_given_with_the_warm_start_first() -> None:
+    scored = []
+
+    def objective(x: np.ndarray) -> np.ndarray:
+        scored.append(x.copy())
+        return quadratic(x)
+
+    population = np.random.default_rng(0).normal(size=(20, 3))
+    given = population.copy()
+    CEM(3, population_size=20, n_iterations=2, seed=0).optimize(
+        objective, init_mean=np.ones(3), init_population=population
+    )
+    np.testing.assert_array_equal(population, given)  # not written into
+    np.testing.assert_array_equal(scored[0][0], np.ones(3))
+    np.testing.assert_array_equal(scored[0][1:], given[1:])
+    with pytest.raises(ValueError, match=r"init_population must have shape \(n >= 1, 3\)"):
+        CEM(3).optimize(quadratic, init_population=np.zeros((5, 2)))
+
+
 def test_nan_objective_raises() -> None:
     with pytest.raises(FloatingPointError, match="NaN"):
         CEM(2, low=-1, high=1).optimize(lambda x: np.full(len(x), np.nan))

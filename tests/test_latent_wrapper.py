@@ -332,10 +332,12 @@ def test_bad_input_is_refused(vae: ConvVAE, tmp_path: Any) -> None:
         TDM.load(tmp_path / "tdm", env=DummyVecEnv([lambda: other]))
 
 
-def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE) -> None:
-    """PTP's planner: CEM starts from the VAE's latent prior, every candidate is
-    projected before it is scored, so the chosen sub-goals are projections too; they
-    decode to images, and evaluate_policy runs the planner on the latent env."""
+@pytest.mark.parametrize("cem_start", ["gaussian", "seen"])
+def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_start: str) -> None:
+    """PTP's planner: CEM starts from the VAE's latent prior (or from the replay buffer's
+    latents), every candidate is projected before it is scored, so the chosen sub-goals
+    are projections too; they decode to images, and evaluate_policy runs the planner on
+    the latent env."""
     from stable_baselines3.common.evaluation import evaluate_policy
 
     from sb3_ptp import PlanningWrapper
@@ -352,9 +354,11 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE) -> None
         seed=0,
     )
     model.learn(250)
+    inputs: list[np.ndarray] = []
     outputs: list[np.ndarray] = []
 
     def project(latents: np.ndarray) -> np.ndarray:
+        inputs.append(latents.copy())
         outputs.append(vae.project(latents))
         return outputs[-1]
 
@@ -365,6 +369,7 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE) -> None
         init_std=vae.prior_std,
         population_size=32,
         n_iterations=2,
+        cem_start=cem_start,
         seed=0,
     )
     assert planner.goal_low is None  # a Gaussian start, not the buffer's bounding box
@@ -372,6 +377,11 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE) -> None
     planner.predict(obs)
     plan = planner.episode_plans[0][-1]
     assert outputs  # candidates went through the projection
+    if cem_start == "seen":  # the first population: latents of the replay buffer
+        buffer = model.replay_buffer.observations["achieved_goal"][: model.replay_buffer.pos]
+        first = inputs[0].astype(np.float32)
+        assert len(first) == 32 * planner.max_subgoals
+        assert (first[:, None] == buffer.reshape(1, -1, LATENT)).all(-1).any(1).all()
     projected = np.concatenate(outputs)
     for subgoal in plan.subgoals:
         assert np.isclose(projected, subgoal, atol=1e-6).all(axis=1).any()

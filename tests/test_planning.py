@@ -256,6 +256,8 @@ def test_model_without_goal_space_raises(test_env) -> None:
         (dict(segment_steps=0), "segment_steps"),
         (dict(aggregate="mean"), "aggregate"),
         (dict(value_fn=3), "value_fn"),
+        (dict(cem_start="buffer"), "cem_start must be one of"),
+        (dict(cem_start="seen"), "cem_start='seen' draws CEM's first sub-goals from seen"),
     ],
 )
 def test_bad_parameters(test_env, kwargs: dict, match: str) -> None:

@@ -151,6 +151,20 @@ class CEM:
             valid[invalid] = self._validity(is_valid, redrawn)
         return candidates, valid if valid.ndim == 1 else valid.all(axis=1)
 
+    def _given_population(
+        self, population: np.ndarray, transform: Transform | None, is_valid: Validity | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        population = np.array(population, dtype=float)  # a copy: a warm start goes in
+        if population.ndim != 2 or population.shape[1] != self.dim or len(population) < 1:
+            raise ValueError(
+                f"init_population must have shape (n >= 1, {self.dim}), got {population.shape}"
+            )
+        candidates = self._apply(transform, self._clip(population))
+        if is_valid is None:
+            return candidates, np.ones(len(candidates), dtype=bool)
+        valid = self._validity(is_valid, candidates)
+        return candidates, valid if valid.ndim == 1 else valid.all(axis=1)
+
     def _apply(self, transform: Transform | None, candidates: np.ndarray) -> np.ndarray:
         if transform is None:
             return candidates
@@ -193,6 +207,7 @@ class CEM:
         init_std: np.ndarray | float | None = None,
         transform: Transform | None = None,
         is_valid: Validity | None = None,
+        init_population: np.ndarray | None = None,
     ) -> CEMResult:
         """Maximize ``objective``.
 
@@ -207,6 +222,10 @@ class CEM:
             are then redrawn); invalid candidates are redrawn, and those still invalid
             are not scored (the objective only ever sees valid ones), never elites and
             never returned
+        :param init_population: the first iteration's candidates ``(n, dim)`` instead of
+            draws (e.g. seen states where the space's valid points lie on a thin manifold
+            that a Gaussian seldom hits); transformed and validated like draws, never
+            redrawn (invalid members are not scored); a warm start replaces its first
         :return: the best candidate found and the optimizer's final state
         :raises RuntimeError: if no valid candidate was found
         :raises FloatingPointError: if the objective returns NaN
@@ -220,7 +239,10 @@ class CEM:
         best, best_value = None, -np.inf
         elite_values = []
         for iteration in range(self.n_iterations):
-            candidates, valid = self._draw_valid(mean, std, transform, is_valid)
+            if iteration == 0 and init_population is not None:
+                candidates, valid = self._given_population(init_population, transform, is_valid)
+            else:
+                candidates, valid = self._draw_valid(mean, std, transform, is_valid)
             if iteration == 0 and mean is not None:
                 start = self._apply(transform, self._clip(mean)[None])
                 if is_valid is None or np.all(self._validity(is_valid, start)[0]):

@@ -50,6 +50,9 @@ PointFunction = Callable[[np.ndarray], np.ndarray]
 AGGREGATES = ("sum", "min")
 OBJECTIVES = ("steps", "value")
 PLANNERS = ("cem", "graph")
+CEM_STARTS = ("gaussian", "seen")
+#: seen states kept (drawn uniformly from the distinct ones) for ``cem_start="seen"``
+CEM_SEED_STATES = 5000
 #: CEM settings per objective: the paper's 1000 x 15 for Eq. 3; the step objective scores
 #: every prefix of a candidate (2 x max_subgoals value rows each), with fewer candidates
 DEFAULT_CEM = {"value": (1000, 15), "steps": (200, 8)}
@@ -276,6 +279,10 @@ class PlanningWrapper:
         bounds, projection or ``init_std`` raises)
     :param init_mean: centre of CEM's first Gaussian where there are no bounds (a VAE's
         latent prior: ``vae.prior_mean`` with ``init_std=vae.prior_std``)
+    :param cem_start: where CEM's first population comes from: ``"gaussian"`` (default:
+        uniform over the bounds, or the Gaussian of ``init_mean`` and ``init_std``) or
+        ``"seen"`` (every sub-goal drawn from the seen states): for a latent space whose images lie on a thin sheet that the prior's
+        draws miss, and project onto one useless point (``docs/vae.md``)
     :param goal_low: lower bounds of the sub-goal space (default: the model's
         ``desired_goal`` space bounds where finite, else the range of the seen states'
         achieved goals)
@@ -353,6 +360,7 @@ class PlanningWrapper:
         smoothing: float = 0.0,
         init_std: float | np.ndarray | None = None,
         init_mean: float | np.ndarray = 0.0,
+        cem_start: str = "gaussian",
         goal_low: float | np.ndarray | None = None,
         goal_high: float | np.ndarray | None = None,
         is_valid: PointFunction | None = None,
@@ -377,6 +385,8 @@ class PlanningWrapper:
             raise ValueError(f"planner must be one of {PLANNERS}, got {planner!r}")
         if planner == "graph" and objective != "steps":
             raise ValueError("planner='graph' plans by steps: use objective='steps'")
+        if cem_start not in CEM_STARTS:
+            raise ValueError(f"cem_start must be one of {CEM_STARTS}, got {cem_start!r}")
         if aggregate not in AGGREGATES:
             raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
         value_only = dict(
@@ -523,6 +533,18 @@ class PlanningWrapper:
                 if project is not None:
                     seen = self._project(seen)
                 self.support = SeenStates(seen, seed=int(self._rng.integers(2**63)))
+        #: the points CEM's first sub-goals are drawn from (``cem_start="seen"``)
+        self.cem_seeds: np.ndarray | None = None
+        if cem_start == "seen" and planner == "cem":
+            if seen_states is None:
+                raise ValueError(
+                    "cem_start='seen' draws CEM's first sub-goals from seen states: the model "
+                    "has no filled replay buffer, so give seen_states"
+                )
+            seeds = np.unique(np.asarray(seen_states["achieved_goal"], dtype=float), axis=0)
+            if len(seeds) > CEM_SEED_STATES:
+                seeds = seeds[self._rng.choice(len(seeds), CEM_SEED_STATES, replace=False)]
+            self.cem_seeds = seeds
         self.graph: GraphSearch | None = None
         if planner == "graph":
             self.graph = GraphSearch(
@@ -576,6 +598,15 @@ class PlanningWrapper:
                 **self._cem_kwargs,
             )
         return self._cems[n_subgoals]
+
+    def _first_population(self, n_subgoals: int) -> np.ndarray | None:
+        """CEM's first candidates for ``cem_start="seen"``: each sub-goal a seen state (CEM
+        projects them as it does every candidate); None for a Gaussian start."""
+        if self.cem_seeds is None:
+            return None
+        size = self._cem_kwargs["population_size"] * n_subgoals
+        drawn = self.cem_seeds[self._rng.integers(len(self.cem_seeds), size=size)]
+        return drawn.reshape(-1, n_subgoals * self.goal_dim)
 
     def _cem_transform(self, n_subgoals: int) -> Callable[[np.ndarray], np.ndarray]:
         """``project`` on CEM's flat candidates of ``n_subgoals`` sub-goals."""
@@ -756,6 +787,7 @@ class PlanningWrapper:
                 init_mean=warm_start,
                 transform=None if self.project is None else self._cem_transform(n),
                 is_valid=self._subgoal_validity(n, observation["achieved_goal"], failures),
+                init_population=self._first_population(n),
             )
         except RuntimeError:  # no valid candidate in any iteration
             return None
@@ -871,6 +903,7 @@ class PlanningWrapper:
                 init_mean=None if warm_start is None else np.asarray(warm_start).reshape(dim),
                 transform=None if self.project is None else self._cem_transform(n_subgoals),
                 is_valid=self._subgoal_validity(n_subgoals),
+                init_population=self._first_population(n_subgoals),
             )
             subgoals = result.solution.reshape(shape)
         values = self.segment_values(observation, subgoals[None])
