@@ -58,8 +58,11 @@ def read_curves(root: str | Path, name: str, metric: str) -> Curves:
     return curves
 
 
-def plot_metric(curves: Curves, env: str, metric: str, path: Path) -> Path:
-    """One panel: every evaluation's mean over seeds (line) and min-max (band)."""
+def plot_metric(
+    curves: Curves, env: str, metric: str, path: Path, ylabel: str | None = None
+) -> Path:
+    """One panel: every evaluation's mean over seeds (line) and min-max (band); the y
+    axis is labelled ``ylabel`` (default: the metric's label in :data:`PLOTTED`)."""
     fig, ax = plt.subplots(figsize=(6, 4))
     for (curve_env, label), seeds in sorted(curves.items()):
         if curve_env != env:
@@ -76,7 +79,7 @@ def plot_metric(curves: Curves, env: str, metric: str, path: Path) -> Path:
             alpha=0.2,
         )
     ax.set_xlabel("env steps")
-    ax.set_ylabel(PLOTTED[metric])
+    ax.set_ylabel(ylabel or PLOTTED[metric])
     if metric.startswith("success"):
         ax.set_ylim(-0.03, 1.03)
     ax.set_title(env.replace("_", "/", 1))

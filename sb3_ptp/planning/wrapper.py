@@ -281,8 +281,9 @@ class PlanningWrapper:
         latent prior: ``vae.prior_mean`` with ``init_std=vae.prior_std``)
     :param cem_start: where CEM's first population comes from: ``"gaussian"`` (default:
         uniform over the bounds, or the Gaussian of ``init_mean`` and ``init_std``) or
-        ``"seen"`` (every sub-goal drawn from the seen states): for a latent space whose images lie on a thin sheet that the prior's
-        draws miss, and project onto one useless point (``docs/vae.md``)
+        ``"seen"`` (every sub-goal drawn from the seen states): for a latent space whose
+        images lie on a thin sheet that the prior's draws miss, and project onto one
+        useless point (``docs/vae.md``)
     :param goal_low: lower bounds of the sub-goal space (default: the model's
         ``desired_goal`` space bounds where finite, else the range of the seen states'
         achieved goals)
