@@ -266,6 +266,11 @@ def test_bad_parameters(test_env, kwargs: dict, match: str) -> None:
         paper_planner(GreedyController(test_env), **kwargs)
 
 
+def test_cem_start_is_refused_for_graph_search(test_env) -> None:
+    with pytest.raises(ValueError, match="use it with planner='cem'"):
+        PlanningWrapper(GreedyController(test_env), planner="graph", cem_start="seen")
+
+
 def test_goal_of_wrong_shape_raises(test_env) -> None:
     planner = paper_planner(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
     obs = test_env.reset(seed=0)[0]

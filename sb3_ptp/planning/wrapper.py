@@ -388,6 +388,8 @@ class PlanningWrapper:
             raise ValueError("planner='graph' plans by steps: use objective='steps'")
         if cem_start not in CEM_STARTS:
             raise ValueError(f"cem_start must be one of {CEM_STARTS}, got {cem_start!r}")
+        if planner == "graph" and cem_start != "gaussian":
+            raise ValueError("cem_start sets CEM's first population: use it with planner='cem'")
         if aggregate not in AGGREGATES:
             raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
         value_only = dict(
@@ -536,7 +538,7 @@ class PlanningWrapper:
                 self.support = SeenStates(seen, seed=int(self._rng.integers(2**63)))
         #: the points CEM's first sub-goals are drawn from (``cem_start="seen"``)
         self.cem_seeds: np.ndarray | None = None
-        if cem_start == "seen" and planner == "cem":
+        if cem_start == "seen":
             if seen_states is None:
                 raise ValueError(
                     "cem_start='seen' draws CEM's first sub-goals from seen states: the model "
