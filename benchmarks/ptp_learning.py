@@ -24,7 +24,7 @@ from typing import Any
 
 import gymnasium as gym
 from evaluate_checkpoints import main as evaluate_checkpoints
-from pointmass_learning import SHORT_TAU, Learner, Suite, main
+from pointmass_learning import SHORT_TAU, Evaluation, Learner, Suite, main
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -71,6 +71,20 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         )
         return evaluate_goal_policy(planner, env, n, seed=seed)
 
+    def ptp_calibrated(cem_start: str) -> Evaluation:
+        """PTP (the prior's spread, every candidate projected) with calibrated tolerances,
+        CEM's first population from ``cem_start``."""
+        return lambda model, env, n, seed: calibrated(
+            model,
+            env,
+            n,
+            seed,
+            project=vae.project,
+            init_mean=vae.prior_mean,
+            init_std=vae.prior_std,
+            cem_start=cem_start,
+        )
+
     evaluations = {
         "mf_tdm_short": lambda model, env, n, seed: evaluate_goal_policy(
             model, env, n, tau_mode="fixed", tau=SHORT_TAU, seed=seed
@@ -92,29 +106,12 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         "graph_calibrated": lambda model, env, n, seed: calibrated(
             model, env, n, seed, planner="graph", project=vae.project
         ),
-        "ptp_calibrated": lambda model, env, n, seed: calibrated(
-            model,
-            env,
-            n,
-            seed,
-            project=vae.project,
-            init_mean=vae.prior_mean,
-            init_std=vae.prior_std,
-        ),
+        "ptp_calibrated": ptp_calibrated("gaussian"),
         # PTP with CEM's first sub-goals drawn from the replay buffer's latents
         "ptp_seen": lambda model, env, n, seed: planned(
             model, env, n, seed, project=vae.project, cem_start="seen"
         ),
-        "ptp_seen_calibrated": lambda model, env, n, seed: calibrated(
-            model,
-            env,
-            n,
-            seed,
-            project=vae.project,
-            init_mean=vae.prior_mean,
-            init_std=vae.prior_std,
-            cem_start="seen",
-        ),
+        "ptp_seen_calibrated": ptp_calibrated("seen"),
     }
     planners = ("ptp", "no_projection", "graph")
     learners = {
