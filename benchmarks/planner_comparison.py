@@ -53,34 +53,49 @@ def seen_states(seed: int, n: int = SEEN_STATES) -> dict[str, np.ndarray]:
     return {"observation": positions, "achieved_goal": positions}
 
 
-def make_policy(name: str, model: BaseAlgorithm, seed: int) -> tuple[Any, dict[str, Any]]:
-    """The policy of evaluation ``name`` and the keyword arguments of its evaluation."""
+def make_policy(
+    name: str, model: BaseAlgorithm, seed: int, planner_kwargs: dict[str, Any]
+) -> tuple[Any, dict[str, Any]]:
+    """The policy of evaluation ``name`` and the keyword arguments of its evaluation;
+    ``planner_kwargs`` go to every ``PlanningWrapper`` (the defaults when empty)."""
     if name == "alone":
         is_tdm = isinstance(model, TDM)
         return model, dict(tau_mode="fixed", tau=SHORT_TAU) if is_tdm else {}
     seen = seen_states(seed)
     if name == "cem":
-        return PlanningWrapper(model, seen_states=seen, seed=seed), {}
+        return PlanningWrapper(model, seen_states=seen, seed=seed, **planner_kwargs), {}
     if name == "cem_valid":
         planner = PlanningWrapper(
-            model, seen_states=seen, is_valid=geometry.is_valid_state, seed=seed
+            model,
+            seen_states=seen,
+            is_valid=geometry.is_valid_state,
+            seed=seed,
+            **planner_kwargs,
         )
         return planner, {}
     if name == "graph":
         started = time.perf_counter()
-        planner = PlanningWrapper(model, planner="graph", seen_states=seen, seed=seed)
+        planner = PlanningWrapper(
+            model, planner="graph", seen_states=seen, seed=seed, **planner_kwargs
+        )
         planner.graph_build_seconds = time.perf_counter() - started
         return planner, {}
     raise ValueError(f"unknown evaluation {name!r}; choose from {EVALUATIONS}")
 
 
 def evaluate(
-    name: str, model: BaseAlgorithm, task: str, episodes: int, seed: int, env_kwargs: dict
+    name: str,
+    model: BaseAlgorithm,
+    task: str,
+    episodes: int,
+    seed: int,
+    env_kwargs: dict,
+    planner_kwargs: dict[str, Any],
 ) -> dict:
     """Scores of one evaluation of one model on one task (per-episode lists left out)."""
     env_seed = {"test": 10_000, "long": 20_000}[task] + seed
     env = make_vec_env(TASKS[task], n_envs=1, seed=env_seed, env_kwargs=env_kwargs)
-    policy, kwargs = make_policy(name, model, seed)
+    policy, kwargs = make_policy(name, model, seed, planner_kwargs)
     started = time.perf_counter()
     scores = evaluate_goal_policy(policy, env, episodes, seed=env_seed, **kwargs)
     result: dict[str, Any] = {
@@ -103,17 +118,26 @@ def evaluate(
     return result
 
 
-def finished_points(out: Path, learner: str) -> dict[tuple[int, int], dict[str, Any]]:
+def finished_points(
+    out: Path, learner: str, planner_kwargs: dict[str, Any]
+) -> dict[tuple[int, int], dict[str, Any]]:
     """The checkpoints (model and finished evaluations) an earlier run with the same
     ``--out`` holds, by (seed, env steps).
 
-    :raises SystemExit: if that file holds another learner's results
+    :raises SystemExit: if that file holds another learner's results, or results of
+        other planner settings
     """
     if not out.exists():
         return {}
     earlier = json.loads(out.read_text())
     if earlier["settings"]["learner"] != learner:
         raise SystemExit(f"{out} holds {earlier['settings']['learner']} results, not {learner}")
+    earlier_kwargs = earlier["settings"].get("planner_kwargs") or {}
+    if earlier_kwargs != planner_kwargs:
+        raise SystemExit(
+            f"{out} holds results of planner settings {earlier_kwargs}, not {planner_kwargs}: "
+            "use another --out"
+        )
     return {
         (run["seed"], point["env_steps"]): point
         for run in earlier["runs"]
@@ -142,6 +166,12 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument(
+        "--planner-kwargs",
+        type=json.loads,
+        default={},
+        help="JSON keyword arguments for every PlanningWrapper, e.g. '{\"reach_tolerance\": 0.5}'",
+    )
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     unknown = set(args.evaluations) - set(EVALUATIONS)
@@ -154,7 +184,8 @@ def main() -> None:
         parser.error(str(error))
     args.env_kwargs = settings["env_kwargs"]
     out = Path(args.out)
-    points = finished_points(out, args.learner)  # kept, also those not rerun now
+    # kept, also those not rerun now
+    points = finished_points(out, args.learner, args.planner_kwargs)
     out.parent.mkdir(parents=True, exist_ok=True)
     for record in records:
         seed = record["seed"]
@@ -177,7 +208,13 @@ def main() -> None:
                     if f"{task}/{name}" in new:
                         continue
                     new[f"{task}/{name}"] = evaluate(
-                        name, model, task, args.episodes, seed, args.env_kwargs
+                        name,
+                        model,
+                        task,
+                        args.episodes,
+                        seed,
+                        args.env_kwargs,
+                        args.planner_kwargs,
                     )
                     print(
                         json.dumps(

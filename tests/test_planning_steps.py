@@ -430,6 +430,53 @@ def test_going_straight_counts_as_failed_only_if_it_got_nowhere(test_env, seen) 
     assert [target.tolist() for _, target in stuck] == [goal.tolist()] * 2
 
 
+class HorizonRecorder(FunctionValue):
+    """The straight-line value with a longest horizon, recording what the policy is told."""
+
+    max_horizon = 26
+
+    def __init__(self, observation_space) -> None:
+        super().__init__(lambda *args: -straight(*args[:3]), observation_space, steps_fn=straight)
+        self.told: list[int] = []
+
+    def policy_observation(self, observation, goals, steps_left):
+        self.told.append(int(steps_left[0]))
+        return super().policy_observation(observation, goals, steps_left)
+
+
+@pytest.mark.parametrize("policy_horizon", ["estimate", "budget"])
+def test_policy_horizon_is_the_estimate_or_the_budget_left(
+    test_env, seen, policy_horizon: str
+) -> None:
+    """``"estimate"`` tells the value's steps to the target at every step; ``"budget"``
+    the segment's budget, counting down by one per step; both capped at the horizon."""
+    value = HorizonRecorder(test_env.observation_space)
+    planner = PlanningWrapper(
+        GreedyController(test_env),
+        value_fn=value,
+        seen_states=seen,
+        policy_horizon=policy_horizon,
+        seed=0,
+        **SMALL_CEM,
+    )
+    start, goal = np.array([-3.0, 3.0]), np.array([2.0, 3.0])  # 20 steps in the open
+    obs = {"observation": start, "achieved_goal": start, "desired_goal": goal}
+    for step in range(5):
+        planner.predict(obs, episode_start=np.array([step == 0]))  # standing still
+    (plan,) = planner.episode_plans[0]
+    assert len(plan.subgoals) == 0 and plan.segment_steps[0] == pytest.approx(20.0)
+    if policy_horizon == "estimate":
+        assert value.told == [20] * 5
+    else:
+        budget = planner._budget(20.0)  # 1.5 * 20 + 1 = 31, over the horizon of 26
+        assert budget == 31
+        assert value.told == [26, 26, 26, 26, 26]
+        planner._envs[0].steps_left = 3
+        planner.predict(obs)
+        planner.predict(obs)
+        assert value.told[-2:] == [3, 2]
+
+
 def test_defaults_follow_the_time_limit_and_horizon() -> None:
     env = make_vec_env(TRAIN_ID, n_envs=1)
     model = TDM(
@@ -579,6 +626,8 @@ def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:
         (dict(reach_steps=0.5), "reach_steps"),
         (dict(budget_factor=0.5), "budget_factor"),
         (dict(prior_weight=0.1), "prior_weight"),
+        (dict(policy_horizon="remaining"), "policy_horizon"),
+        (dict(objective="value", policy_horizon="budget"), "policy_horizon belongs"),
     ],
 )
 def test_bad_parameters(test_env, seen, kwargs: dict, match: str) -> None:

@@ -51,6 +51,8 @@ AGGREGATES = ("sum", "min")
 OBJECTIVES = ("steps", "value")
 PLANNERS = ("cem", "graph")
 CEM_STARTS = ("gaussian", "seen")
+#: ``"steps"``: what a policy with a horizon input (TDM) is told while it pursues a target
+POLICY_HORIZONS = ("estimate", "budget")
 #: seen states kept (drawn uniformly from the distinct ones) for ``cem_start="seen"``
 CEM_SEED_STATES = 5000
 #: CEM settings per objective: the paper's 1000 x 15 for Eq. 3; the step objective scores
@@ -338,6 +340,12 @@ class PlanningWrapper:
         distances)
     :param reach_tolerance: the value left at TDM's longest horizon that still counts as
         reaching a goal in its step counts (:func:`~sb3_ptp.planning.values.tdm_steps`)
+    :param policy_horizon: ``"steps"``: the horizon a policy with one (TDM) is told while
+        it pursues a target: ``"estimate"``, the value's steps to the target, estimated
+        anew at every step; ``"budget"``, the steps left of the segment's budget
+        (``budget_factor`` times its expected steps, counting down as TDM's horizon does
+        in training and in the paper's fixed segments); both capped at the value's
+        longest horizon. No effect on policies without a horizon input
     :param seed: seed of the planner's random generator
     """
 
@@ -378,6 +386,7 @@ class PlanningWrapper:
         adaptive_horizon: bool = False,
         horizon_tolerance: float = 0.2,
         reach_tolerance: float = 1.0,
+        policy_horizon: str = "estimate",
         seed: int | None = None,
     ) -> None:
         if objective not in OBJECTIVES:
@@ -390,6 +399,15 @@ class PlanningWrapper:
             raise ValueError(f"cem_start must be one of {CEM_STARTS}, got {cem_start!r}")
         if planner == "graph" and cem_start != "gaussian":
             raise ValueError("cem_start sets CEM's first population: use it with planner='cem'")
+        if policy_horizon not in POLICY_HORIZONS:
+            raise ValueError(
+                f"policy_horizon must be one of {POLICY_HORIZONS}, got {policy_horizon!r}"
+            )
+        if objective == "value" and policy_horizon != "estimate":
+            raise ValueError(
+                "policy_horizon belongs to objective='steps'; objective='value' tells the steps "
+                "left of its fixed segments (or, with adaptive_horizon, the steps needed)"
+            )
         if aggregate not in AGGREGATES:
             raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
         value_only = dict(
@@ -489,6 +507,7 @@ class PlanningWrapper:
         self.advance_distance = advance_distance
         self.adaptive_horizon = adaptive_horizon
         self.horizon_tolerance = horizon_tolerance
+        self.policy_horizon = policy_horizon
         if seen_states is None and (planner == "graph" or _has_filled_buffer(model)):
             seen_states = replay_buffer_states(model)  # raises for the graph when missing
         if goal_low is None and goal_high is None:
@@ -1078,8 +1097,8 @@ class PlanningWrapper:
             target, steps = self._target_steps(env, observation)
             env.steps_left = self._budget(steps)
             env.segment_start, env.segment_steps = achieved, steps
-        told = math.ceil(min(steps, self.value.max_horizon or self.episode_steps))
-        return target, max(told, 1)
+        told = env.steps_left if self.policy_horizon == "budget" else math.ceil(steps)
+        return target, max(min(told, self.value.max_horizon or self.episode_steps), 1)
 
     def predict(
         self,
