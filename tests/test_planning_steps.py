@@ -444,12 +444,13 @@ class HorizonRecorder(FunctionValue):
         return super().policy_observation(observation, goals, steps_left)
 
 
-@pytest.mark.parametrize("policy_horizon", ["estimate", "budget"])
+@pytest.mark.parametrize("policy_horizon", ["estimate", "budget", None])
 def test_policy_horizon_is_the_estimate_or_the_budget_left(
-    test_env, seen, policy_horizon: str
+    test_env, seen, policy_horizon: str | None
 ) -> None:
     """``"estimate"`` tells the value's steps to the target at every step; ``"budget"``
-    the segment's budget, counting down by one per step; both capped at the horizon."""
+    (the default) the segment's budget, counting down by one per step; both capped at
+    the horizon."""
     value = HorizonRecorder(test_env.observation_space)
     planner = PlanningWrapper(
         GreedyController(test_env),
@@ -459,6 +460,7 @@ def test_policy_horizon_is_the_estimate_or_the_budget_left(
         seed=0,
         **SMALL_CEM,
     )
+    assert planner.policy_horizon == (policy_horizon or "budget")
     start, goal = np.array([-3.0, 3.0]), np.array([2.0, 3.0])  # 20 steps in the open
     obs = {"observation": start, "achieved_goal": start, "desired_goal": goal}
     for step in range(5):

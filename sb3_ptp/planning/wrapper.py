@@ -8,10 +8,11 @@ Two objectives:
   scored by its total steps (:func:`plan_steps`); every candidate also scores the plans
   made of its first ``k`` sub-goals, the direct plan (``k = 0``) among them, so the
   wrapper never prefers a plan it expects to be slower than going straight. The policy
-  pursues each sub-goal until the value says it is there (a TDM is told the steps it
-  needs), and the plan is redone from there, or when a segment overruns its budget. The
-  sub-goals come from CEM (``planner="cem"``) or from a shortest path through a graph of
-  seen states (``planner="graph"``, :mod:`sb3_ptp.planning.graph`).
+  pursues each sub-goal until the value says it is there (a TDM is told the steps left
+  of the segment's budget), and the plan is redone from there, or when a segment
+  overruns its budget. The sub-goals come from CEM (``planner="cem"``) or from a
+  shortest path through a graph of seen states (``planner="graph"``,
+  :mod:`sb3_ptp.planning.graph`).
 - ``"value"``: the paper's fixed schedule. An episode is split into ``n_segments`` (K)
   segments of ``segment_steps`` (T) steps; CEM chooses K - 1 sub-goals maximizing Eq. 3;
   the policy pursues the first sub-goal for T steps (a TDM is told the steps left), then
@@ -52,7 +53,7 @@ OBJECTIVES = ("steps", "value")
 PLANNERS = ("cem", "graph")
 CEM_STARTS = ("gaussian", "seen")
 #: ``"steps"``: what a policy with a horizon input (TDM) is told while it pursues a target
-POLICY_HORIZONS = ("estimate", "budget")
+POLICY_HORIZONS = ("budget", "estimate")
 #: seen states kept (drawn uniformly from the distinct ones) for ``cem_start="seen"``
 CEM_SEED_STATES = 5000
 #: CEM settings per objective: the paper's 1000 x 15 for Eq. 3; the step objective scores
@@ -341,11 +342,12 @@ class PlanningWrapper:
     :param reach_tolerance: the value left at TDM's longest horizon that still counts as
         reaching a goal in its step counts (:func:`~sb3_ptp.planning.values.tdm_steps`)
     :param policy_horizon: ``"steps"``: the horizon a policy with one (TDM) is told while
-        it pursues a target: ``"estimate"``, the value's steps to the target, estimated
-        anew at every step; ``"budget"``, the steps left of the segment's budget
-        (``budget_factor`` times its expected steps, counting down as TDM's horizon does
-        in training and in the paper's fixed segments); both capped at the value's
-        longest horizon. No effect on policies without a horizon input
+        it pursues a target, capped at the value's longest horizon: ``"budget"`` (default),
+        the steps left of the segment's budget (``budget_factor`` times its expected
+        steps, counting down as TDM's horizon does in training and in the paper's fixed
+        segments), or ``"estimate"``, the value's steps to the target, estimated anew at
+        every step (the default before; a TDM told too few steps heads straight for its
+        target and presses into walls). No effect on policies without a horizon input
     :param seed: seed of the planner's random generator
     """
 
@@ -386,7 +388,7 @@ class PlanningWrapper:
         adaptive_horizon: bool = False,
         horizon_tolerance: float = 0.2,
         reach_tolerance: float = 1.0,
-        policy_horizon: str = "estimate",
+        policy_horizon: str | None = None,
         seed: int | None = None,
     ) -> None:
         if objective not in OBJECTIVES:
@@ -399,11 +401,11 @@ class PlanningWrapper:
             raise ValueError(f"cem_start must be one of {CEM_STARTS}, got {cem_start!r}")
         if planner == "graph" and cem_start != "gaussian":
             raise ValueError("cem_start sets CEM's first population: use it with planner='cem'")
-        if policy_horizon not in POLICY_HORIZONS:
+        if policy_horizon is not None and policy_horizon not in POLICY_HORIZONS:
             raise ValueError(
                 f"policy_horizon must be one of {POLICY_HORIZONS}, got {policy_horizon!r}"
             )
-        if objective == "value" and policy_horizon != "estimate":
+        if objective == "value" and policy_horizon is not None:
             raise ValueError(
                 "policy_horizon belongs to objective='steps'; objective='value' tells the steps "
                 "left of its fixed segments (or, with adaptive_horizon, the steps needed)"
@@ -507,7 +509,7 @@ class PlanningWrapper:
         self.advance_distance = advance_distance
         self.adaptive_horizon = adaptive_horizon
         self.horizon_tolerance = horizon_tolerance
-        self.policy_horizon = policy_horizon
+        self.policy_horizon = policy_horizon or "budget"
         if seen_states is None and (planner == "graph" or _has_filled_buffer(model)):
             seen_states = replay_buffer_states(model)  # raises for the graph when missing
         if goal_low is None and goal_high is None:
