@@ -13,7 +13,9 @@ shortest-path oracle's on the same start and goal; each planner's replanning lat
 given next to its compute floor (the time inside the value function). The JSON is
 rewritten after every evaluation, and a rerun with the same ``--out`` keeps every cell it
 holds (those of other seeds and budgets too) and runs only the missing ones (an
-interrupted comparison resumes).
+interrupted comparison resumes). ``--planner-kwargs`` (JSON) goes to every
+``PlanningWrapper`` and is kept in the file's settings; a rerun with other settings
+needs another ``--out``.
 
     .venv/bin/python benchmarks/planner_comparison.py \\
         benchmarks/results/pointmass13_tdm_short.json --learner tdm_short --steps 40000 \\
