@@ -1,6 +1,8 @@
 """Checks every registered id must pass, whatever the task (parametrized over the registry)."""
 
 import pickle
+import subprocess
+import sys
 import warnings
 
 import gymnasium as gym
@@ -132,3 +134,15 @@ def test_batched_compute_reward_equals_per_sample(env_id: str, reward_type: str)
     )
     np.testing.assert_array_equal(grid.reshape(-1), batched)
     env.close()
+
+
+@pytest.mark.parametrize(
+    "env_id", [env_id for env_id in ALL_IDS if "Image" in env_id and "Test" not in env_id]
+)
+def test_an_image_env_left_open_exits_quietly(env_id: str) -> None:
+    """An env nobody closed still frees its renderer at exit, before MuJoCo's GL teardown
+    (left to the garbage collector, each renderer prints an ignored AttributeError)."""
+    script = f"import gymnasium as gym, gym_ptp; gym.make({env_id!r}).reset(seed=0)"
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "Exception ignored" not in done.stderr, done.stderr

@@ -6,7 +6,9 @@ switched off: a frame then costs well under a millisecond on one core with Mesa 
 
 from __future__ import annotations
 
+import atexit
 import os
+import weakref
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -34,6 +36,9 @@ class OffscreenRenderer:
         hidden_groups: tuple[int, ...] = (),
     ) -> None:
         self.renderer = mujoco.Renderer(model, height=height, width=width)
+        if not _OPEN_RENDERERS_HOOKED:
+            _hook_exit()
+        _OPEN_RENDERERS.add(self)
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self.camera = camera
@@ -48,6 +53,29 @@ class OffscreenRenderer:
 
     def close(self) -> None:
         self.renderer.close()
+        _OPEN_RENDERERS.discard(self)
+
+
+#: renderers not closed yet (an env nobody closed holds one until the interpreter exits)
+_OPEN_RENDERERS: weakref.WeakSet[OffscreenRenderer] = weakref.WeakSet()
+_OPEN_RENDERERS_HOOKED = False
+
+
+def _close_open_renderers() -> None:
+    """Close the renderers still open at exit while MuJoCo's GL bindings can free them:
+    left to the garbage collector after those are torn down, each prints an ignored
+    ``AttributeError`` from ``Renderer.__del__``."""
+    for renderer in list(_OPEN_RENDERERS):
+        renderer.close()
+
+
+def _hook_exit() -> None:
+    """Register :func:`_close_open_renderers` once, after the first ``mujoco.Renderer``
+    exists: exit hooks run last-registered first, and MuJoCo registers the GL display's
+    teardown when it makes its first context, so ours must come after it to run before."""
+    global _OPEN_RENDERERS_HOOKED
+    atexit.register(_close_open_renderers)
+    _OPEN_RENDERERS_HOOKED = True
 
 
 def check_headless_gl() -> None:
