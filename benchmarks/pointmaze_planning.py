@@ -7,7 +7,7 @@ goal in the other. The TDM alone (tau 25..0, restarting) is compared with the CE
 graph planners at their defaults, given only what the env does not say: the goal
 bounds of the maze's free area (for CEM) and how a sub-goal becomes an observation
 (position, zero velocity). The graph's nodes and CEM's seen states come from the TDM's
-own replay buffer. Needs ``pip install gymnasium-robotics``.
+own replay buffer. Needs the ``pointmaze`` extra (``pip install -e ".[pointmaze]"``).
 
     .venv/bin/python benchmarks/pointmaze_planning.py --steps 50000 --episodes 50
 """
@@ -55,7 +55,12 @@ class MazeTask(gym.Wrapper):
 
 
 def make_env(long: bool, seed: int):
-    import gymnasium_robotics
+    try:
+        import gymnasium_robotics
+    except ModuleNotFoundError:
+        raise SystemExit(
+            'PointMaze comes with Gymnasium-Robotics: pip install -e ".[pointmaze]"'
+        ) from None
 
     gym.register_envs(gymnasium_robotics)
     return make_vec_env(
