@@ -7,6 +7,7 @@ switched off: a frame then costs well under a millisecond on one core with Mesa 
 from __future__ import annotations
 
 import atexit
+import functools
 import os
 import weakref
 
@@ -36,8 +37,7 @@ class OffscreenRenderer:
         hidden_groups: tuple[int, ...] = (),
     ) -> None:
         self.renderer = mujoco.Renderer(model, height=height, width=width)
-        if not _OPEN_RENDERERS_HOOKED:
-            _hook_exit()
+        _hook_exit()
         _OPEN_RENDERERS.add(self)
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
@@ -58,7 +58,6 @@ class OffscreenRenderer:
 
 #: renderers not closed yet (an env nobody closed holds one until the interpreter exits)
 _OPEN_RENDERERS: weakref.WeakSet[OffscreenRenderer] = weakref.WeakSet()
-_OPEN_RENDERERS_HOOKED = False
 
 
 def _close_open_renderers() -> None:
@@ -69,13 +68,13 @@ def _close_open_renderers() -> None:
         renderer.close()
 
 
+@functools.cache
 def _hook_exit() -> None:
-    """Register :func:`_close_open_renderers` once, after the first ``mujoco.Renderer``
-    exists: exit hooks run last-registered first, and MuJoCo registers the GL display's
-    teardown when it makes its first context, so ours must come after it to run before."""
-    global _OPEN_RENDERERS_HOOKED
+    """Register :func:`_close_open_renderers`, once (cached), after the first
+    ``mujoco.Renderer`` exists: exit hooks run last-registered first, and MuJoCo registers
+    the GL display's teardown when it makes its first context, so ours must come after it
+    to run before."""
     atexit.register(_close_open_renderers)
-    _OPEN_RENDERERS_HOOKED = True
 
 
 def check_headless_gl() -> None:
