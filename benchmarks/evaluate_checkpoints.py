@@ -25,14 +25,12 @@ from pointmass_learning import (
     POINTMASS,
     Suite,
     buffer_path,
-    buffer_states_path,
     evaluate,
+    load_saved_buffer,
     make_envs,
     saved_runs,
 )
 from sawyer_learning import SAWYER
-
-from sb3_ptp.vae.wrapper import load_buffer_states
 
 SUITES = {"pointmass": POINTMASS, "sawyer": SAWYER}
 
@@ -80,9 +78,7 @@ def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> No
                 str(Path(point["model"]).parent), args.learner, seed, point["env_steps"]
             )
             if saved_buffer.exists():  # kept for the latest checkpoint (graph nodes)
-                model.load_replay_buffer(saved_buffer)
-                if buffer_states_path(saved_buffer).exists():  # the rewards of its latents
-                    load_buffer_states(env, buffer_states_path(saved_buffer))
+                load_saved_buffer(model, env, saved_buffer)
             new = {key: point[key] for key in ("env_steps", "train_wall_s", "model")}
             for name in args.evaluations:
                 new[name] = evaluate(suite, name, model, eval_env, args.episodes, seed)

@@ -193,6 +193,15 @@ def buffer_states_path(buffer: Path) -> Path:
     return buffer.with_name(buffer.stem + "_states.npz")
 
 
+def load_saved_buffer(model: BaseAlgorithm, env: VecEnv, buffer: Path) -> None:
+    """Load a checkpoint's replay buffer into ``model`` and, where they were saved, the
+    true states of its latents into ``env`` (image runs with the true-state reward; an
+    evaluation goes on without them)."""
+    model.load_replay_buffer(buffer)
+    if buffer_states_path(buffer).exists():
+        load_buffer_states(env, buffer_states_path(buffer))
+
+
 def resume(
     model: BaseAlgorithm, previous: dict[str, Any] | None, save_dir: str | None
 ) -> tuple[BaseAlgorithm, float] | None:

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from pointmass_learning import buffer_states_path, make_envs
+from pointmass_learning import load_saved_buffer, make_envs
 from ptp_learning import latent_suite
 from vae_projection import manifold_latents, nearest
 
@@ -30,7 +30,6 @@ from sb3_ptp import PlanningWrapper
 from sb3_ptp.planning import calibrated_tolerances
 from sb3_ptp.planning.graph import replay_buffer_states
 from sb3_ptp.vae import ConvVAE
-from sb3_ptp.vae.wrapper import load_buffer_states
 
 
 def placed(points: np.ndarray, grid: np.ndarray, grid_latents: np.ndarray) -> list[dict]:
@@ -71,9 +70,7 @@ def main() -> None:
     model = suite.learners["tdm_short"].build(env, args.seed)
     model.set_parameters(args.model, exact_match=True)
     buffer = Path(args.model.removesuffix(".zip") + "_buffer.pkl")  # pointmass_learning's name
-    model.load_replay_buffer(buffer)
-    if buffer_states_path(buffer).exists():  # the true-state rewards of its latents
-        load_buffer_states(env, buffer_states_path(buffer))
+    load_saved_buffer(model, env, buffer)
     kwargs: dict[str, Any] = dict(project=vae.project, seed=10_000 + args.seed)
     if not args.default_tolerances:
         tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
