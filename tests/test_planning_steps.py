@@ -26,7 +26,7 @@ from sb3_ptp.planning import (
     tdm_steps,
 )
 from sb3_ptp.planning.support import CELL_INDEX_MAX_DIM
-from sb3_ptp.planning.wrapper import STUCK_FRACTION, _EnvPlanState
+from sb3_ptp.planning.wrapper import FAILED_REGION_FRACTION, STUCK_FRACTION, _EnvPlanState
 from sb3_ptp.tdm import TDM
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -209,7 +209,7 @@ def test_a_direct_plan_that_failed_from_here_gives_way_to_sub_goals(
     )
     start, goal = np.array([-3.0, 3.0]), np.array([3.0, 3.0])
     obs = {"observation": start, "achieved_goal": start, "desired_goal": goal}
-    failures = [(start, goal)]  # radius 3 round the start and the goal
+    failures = [(start, goal)]  # a radius of FAILED_REGION_FRACTION x 6 round both
     plan = planner.plan_by_steps(obs, failures=failures)
     assert len(plan.subgoals) >= 1
     chain = np.vstack([start, plan.subgoals, goal])
@@ -295,14 +295,17 @@ def test_calibrated_tolerances_scale_with_the_tdms_error_floor(seen) -> None:
 
 
 def test_a_segment_repeats_a_failure_near_both_of_its_ends() -> None:
-    where, subgoal = np.array([0.0, 0.0]), np.array([2.0, 0.0])  # radius 1
+    where, subgoal = np.array([0.0, 0.0]), np.array([2.0, 0.0])
+    radius = FAILED_REGION_FRACTION * 2.0
     failures = [(where, subgoal)]
-    targets = np.array([[2.0, 0.0], [2.9, 0.0], [1.0, 0.0], [3.1, 0.0]])
+    offsets = np.array([0.0, 0.9, -0.9, 1.1]) * radius
+    targets = subgoal + np.stack([offsets, np.zeros(4)], axis=1)
     sources = np.zeros_like(targets)
     np.testing.assert_array_equal(
         repeats_failure(failures, sources, targets), [True, True, True, False]
     )
-    np.testing.assert_array_equal(repeats_failure(failures, sources + [0.0, 1.5], targets), False)
+    far_sources = sources + [0.0, 1.1 * radius]
+    np.testing.assert_array_equal(repeats_failure(failures, far_sources, targets), False)
     np.testing.assert_array_equal(repeats_failure([], sources, targets), False)
 
 

@@ -68,8 +68,10 @@ UNREACHABLE_STEPS = 1e6
 #: cannot vouch for those, so chains of segments it can judge win
 UNVOUCHED_FACTOR = 10.0
 #: a segment that overran its budget is not planned again: no segment from within this
-#: fraction of its length of where it failed to as near its sub-goal
-FAILED_REGION_FRACTION = 0.5
+#: fraction of its length of where it failed to as near its sub-goal (a value wrong
+#: about one sub-goal is wrong about its neighbours too: 0.5 let CEM pick the next
+#: sub-goal through the same wall a unit away)
+FAILED_REGION_FRACTION = 1.0
 #: ``max_segment_steps`` of values without a horizon (HER): the paper's T
 SEGMENT_STEPS_WITHOUT_HORIZON = 25
 #: CEM's first spread around 0 for an unbounded goal space with a projection (a VAE's
