@@ -549,6 +549,36 @@ def test_seen_states_reject_what_was_never_seen() -> None:
     assert not support(np.array([[np.nan, 0.0]])).any()
 
 
+def test_seen_states_nearest_is_the_closest_seen_state() -> None:
+    rng = np.random.default_rng(1)
+    support = SeenStates(geometry.sample_valid_states(rng, 2000), seed=0)
+    points = rng.uniform(-4.0, 4.0, size=(300, 2))
+    distances = np.linalg.norm(points[:, None] - support.goals[None], axis=-1)
+    np.testing.assert_array_equal(support.nearest(points), support.goals[distances.argmin(1)])
+    np.testing.assert_array_equal(support.nearest(support.goals[:50]), support.goals[:50])
+    assert support.nearest(points.reshape(3, 100, 2)).shape == (3, 100, 2)
+    with pytest.raises(ValueError, match="NaN"):
+        support.nearest(np.array([[np.nan, 0.0]]))
+
+
+def test_cem_sub_goals_are_seen_states(test_env, seen) -> None:
+    """By default CEM's sub-goals are moved onto seen states (none a hair inside a wall);
+    with ``snap_to_seen=False`` they are only near them."""
+    obs, _ = test_env.reset(seed=0)
+    for snap in (True, False):
+        planner = oracle_planner(test_env, seen, snap_to_seen=snap, seed=0, **SMALL_CEM)
+        plan = planner.plan_by_steps(obs)
+        assert len(plan.subgoals) >= 1
+        on_seen = (plan.subgoals[:, None] == planner.support.goals[None]).all(-1).any(-1)
+        assert on_seen.all() == snap
+        if snap:
+            assert geometry.is_valid_state(plan.subgoals).all()
+    with pytest.raises(ValueError, match="snap_to_seen"):  # no replay buffer, no seen states
+        PlanningWrapper(
+            GreedyController(test_env), value_fn=oracle_steps_value(test_env), snap_to_seen=True
+        )
+
+
 def test_seen_states_radius_ignores_repeated_states() -> None:
     """A buffer where the agent sat still (the same state many times) gets the radius of
     its distinct states, not one shrunk towards zero."""

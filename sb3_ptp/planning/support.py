@@ -119,7 +119,7 @@ class SeenStates:
         self._minus_twice_goals_t = -2.0 * goals.T
         self._goal_norms = (goals * goals).sum(axis=1)[None, :]
         if radius is None:
-            radius = RADIUS_FACTOR * float(np.median(self._nearest(goals, exclude_self=True)))
+            radius = RADIUS_FACTOR * float(np.median(self._nearest(goals, exclude_self=True)[0]))
         if not radius > 0:
             raise ValueError(f"radius must be > 0, got {radius}")
         self.radius = float(radius)
@@ -129,19 +129,36 @@ class SeenStates:
             if index.mean_candidates < len(goals) / 4:  # otherwise comparing all is as fast
                 self.cell_index = index
 
-    def _nearest(self, points: np.ndarray, exclude_self: bool = False) -> np.ndarray:
-        """Distance of each point ``(n, goal_dim)`` to its nearest seen goal, by matrix
-        products (``|p - g|^2 = |p|^2 - 2 p.g + |g|^2``, minimised over ``g``) in float64
-        (float32 cancels away distances far below the coordinates) on row chunks."""
+    def _nearest(
+        self, points: np.ndarray, exclude_self: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Distance of each point ``(n, goal_dim)`` to its nearest seen goal and that
+        goal's index, by matrix products (``|p - g|^2 = |p|^2 - 2 p.g + |g|^2``, minimised
+        over ``g``) in float64 (float32 cancels away distances far below the coordinates)
+        on row chunks."""
         nearest = np.empty(len(points))
+        index = np.empty(len(points), dtype=np.int64)
         for start in range(0, len(points), NEAREST_CHUNK):
             chunk = points[start : start + NEAREST_CHUNK]
             squared = chunk @ self._minus_twice_goals_t + self._goal_norms
             if exclude_self:
                 rows = np.arange(len(chunk))
                 squared[rows, start + rows] = np.inf
-            nearest[start : start + NEAREST_CHUNK] = squared.min(axis=1) + (chunk * chunk).sum(1)
-        return np.sqrt(np.maximum(nearest, 0.0))
+            best = squared.argmin(axis=1)
+            index[start : start + NEAREST_CHUNK] = best
+            nearest[start : start + NEAREST_CHUNK] = np.take_along_axis(
+                squared, best[:, None], axis=1
+            )[:, 0] + (chunk * chunk).sum(1)
+        return np.sqrt(np.maximum(nearest, 0.0)), index
+
+    def nearest(self, points: np.ndarray) -> np.ndarray:
+        """The seen goal nearest to each finite point ``(..., goal_dim)``: a projection onto
+        the seen states (the state-space counterpart of a VAE's decode-then-encode)."""
+        points = np.asarray(points, dtype=float)
+        flat = points.reshape(-1, self.goals.shape[1])
+        if not np.isfinite(flat).all():
+            raise ValueError("cannot move NaN or infinite points onto the seen states")
+        return self.goals[self._nearest(flat)[1]].reshape(points.shape)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Whether each point ``(..., goal_dim)`` is within ``radius`` of a seen goal."""
@@ -160,5 +177,5 @@ class SeenStates:
         if index is not None:
             near[finite] = index.near(flat[finite])
         else:
-            near[finite] = self._nearest(flat[finite]) <= self.radius
+            near[finite] = self._nearest(flat[finite])[0] <= self.radius
         return near.reshape(points.shape[:-1])

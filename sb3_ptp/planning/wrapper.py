@@ -322,6 +322,12 @@ class PlanningWrapper:
         projection (which moves every candidate to where the encoder's data lie; the
         seen-state check on top would redraw, and re-project, most candidates); without
         seen states it is off, with a warning
+    :param snap_to_seen: move every CEM candidate's sub-goals onto their nearest seen states
+        (:meth:`~sb3_ptp.planning.support.SeenStates.nearest`, after ``project``) before
+        they are scored, so that CEM's plans, like the graph's, pass only through states
+        the agent has been in: the seen-state check alone lets through sub-goals a hair
+        inside a wall, where a learned value extrapolates that they are close to
+        everything. Default: on wherever ``keep_near_seen`` is
     :param n_graph_nodes: ``planner="graph"``: nodes drawn from ``seen_states``
     :param max_segment_steps: ``"steps"``: the longest segment the value is trusted for:
         the graph's longest edge, and in CEM plans each step beyond it counts
@@ -384,6 +390,7 @@ class PlanningWrapper:
         avoid_failed: bool = True,
         seen_states: dict[str, np.ndarray] | None = None,
         keep_near_seen: bool | None = None,
+        snap_to_seen: bool | None = None,
         n_graph_nodes: int = 300,
         max_segment_steps: float | None = None,
         advance_distance: float | None = None,
@@ -547,8 +554,13 @@ class PlanningWrapper:
             # a projection is the latent space's own validity check (PTP)
             keep_near_seen = objective == "steps" and project is None
         self.support: SeenStates | None = None
-        if keep_near_seen and planner == "cem":
+        if (keep_near_seen or snap_to_seen) and planner == "cem":
             if seen_states is None:
+                if snap_to_seen:
+                    raise ValueError(
+                        "snap_to_seen moves CEM's sub-goals onto seen states: the model has no "
+                        "filled replay buffer, so give seen_states"
+                    )
                 warnings.warn(
                     "keep_near_seen: the model has no filled replay buffer and no seen_states "
                     "were given, so CEM's sub-goals may lie where the value was never trained",
@@ -559,6 +571,8 @@ class PlanningWrapper:
                 if project is not None:
                     seen = self._project(seen)
                 self.support = SeenStates(seen, seed=int(self._rng.integers(2**63)))
+        #: CEM's candidates are moved onto their nearest seen states
+        self.snap_to_seen = self.support is not None and snap_to_seen is not False
         #: the points CEM's first sub-goals are drawn from (``cem_start="seen"``)
         self.cem_seeds: np.ndarray | None = None
         if cem_start == "seen":
@@ -634,12 +648,20 @@ class PlanningWrapper:
         drawn = self.cem_seeds[self._rng.integers(len(self.cem_seeds), size=size)]
         return drawn.reshape(-1, n_subgoals * self.goal_dim)
 
-    def _cem_transform(self, n_subgoals: int) -> Callable[[np.ndarray], np.ndarray]:
-        """``project`` on CEM's flat candidates of ``n_subgoals`` sub-goals."""
+    def _cem_transform(self, n_subgoals: int) -> Callable[[np.ndarray], np.ndarray] | None:
+        """``project``, then ``snap_to_seen``, on CEM's flat candidates of ``n_subgoals``
+        sub-goals; None where neither is on."""
+        if self.project is None and not self.snap_to_seen:
+            return None
         dim = n_subgoals * self.goal_dim
 
         def transform(candidates: np.ndarray) -> np.ndarray:
-            return self._project(candidates.reshape(-1, self.goal_dim)).reshape(-1, dim)
+            points = candidates.reshape(-1, self.goal_dim)
+            if self.project is not None:
+                points = self._project(points)
+            if self.snap_to_seen:
+                points = self.support.nearest(points)
+            return points.reshape(-1, dim)
 
         return transform
 
@@ -772,7 +794,8 @@ class PlanningWrapper:
         redraws the invalid sub-goals alone (the same distribution as redrawing whole
         candidates, since the sub-goals are drawn independently, with fewer draws). None:
         nothing to check."""
-        checks = [check for check in (self.is_valid, self.support) if check is not None]
+        support = None if self.snap_to_seen else self.support  # moved sub-goals are seen
+        checks = [check for check in (self.is_valid, support) if check is not None]
         if not checks and not failures:
             return None
 
@@ -811,7 +834,7 @@ class PlanningWrapper:
                     -self.prefix_steps(observation, x.reshape(len(x), *shape), failures).min(1)
                 ),
                 init_mean=warm_start,
-                transform=None if self.project is None else self._cem_transform(n),
+                transform=self._cem_transform(n),
                 is_valid=self._subgoal_validity(n, observation["achieved_goal"], failures),
                 init_population=self._first_population(n),
             )
@@ -927,7 +950,7 @@ class PlanningWrapper:
             result = self._cem(n_subgoals).optimize(
                 lambda x: self._score(observation, x.reshape(len(x), *shape)),
                 init_mean=None if warm_start is None else np.asarray(warm_start).reshape(dim),
-                transform=None if self.project is None else self._cem_transform(n_subgoals),
+                transform=self._cem_transform(n_subgoals),
                 is_valid=self._subgoal_validity(n_subgoals),
                 init_population=self._first_population(n_subgoals),
             )
