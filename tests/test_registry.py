@@ -1,5 +1,6 @@
 """Checks every registered id must pass, whatever the task (parametrized over the registry)."""
 
+import gc
 import pickle
 import subprocess
 import sys
@@ -146,3 +147,22 @@ def test_an_image_env_left_open_exits_quietly(env_id: str) -> None:
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "Exception ignored" not in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize(
+    "env_id", [env_id for env_id in ALL_IDS if "Image" in env_id and "Test" not in env_id]
+)
+def test_a_collected_image_env_leaves_the_others_frames_intact(env_id: str) -> None:
+    """Garbage-collecting one image env (its renderer freed while another env's GL context
+    is current) must not change what a live env draws."""
+    env = gym.make(env_id)
+    before = [env.reset(seed=seed)[0]["observation"] for seed in range(3)]
+    other = gym.make(env_id)
+    other.reset(seed=0)
+    env.reset(seed=0)  # the live env's context is the current one
+    del other
+    gc.collect()
+    after = [env.reset(seed=seed)[0]["observation"] for seed in range(3)]
+    for first, again in zip(before, after, strict=True):
+        np.testing.assert_array_equal(first, again)
+    env.close()

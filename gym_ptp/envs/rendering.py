@@ -52,8 +52,22 @@ class OffscreenRenderer:
         return self.renderer.render()
 
     def close(self) -> None:
+        """Free the renderer's GL objects in its own context. ``Renderer.close`` frees them
+        in whichever context is current, which after another env was made is that env's:
+        the names coincide, so it deleted the live env's framebuffer, and that env's
+        frames went wrong (measured: the same state drawn differently by two envs of one
+        process once an earlier env was garbage-collected)."""
+        gl_context = getattr(self.renderer, "_gl_context", None)  # None once closed
+        if gl_context is not None and hasattr(gl_context, "make_current"):
+            gl_context.make_current()
         self.renderer.close()
-        _OPEN_RENDERERS.discard(self)
+        if _OPEN_RENDERERS is not None:  # None while the interpreter tears modules down
+            _OPEN_RENDERERS.discard(self)
+
+    def __del__(self) -> None:
+        # before the Renderer's own __del__, which would free in the current context
+        if hasattr(self, "renderer"):
+            self.close()
 
 
 #: renderers not closed yet (an env nobody closed holds one until the interpreter exits)
