@@ -68,10 +68,9 @@ UNREACHABLE_STEPS = 1e6
 #: cannot vouch for those, so chains of segments it can judge win
 UNVOUCHED_FACTOR = 10.0
 #: a segment that overran its budget is not planned again: no segment from within this
-#: fraction of its length of where it failed to as near its sub-goal (a value wrong
-#: about one sub-goal is wrong about its neighbours too: 0.5 let CEM pick the next
-#: sub-goal through the same wall a unit away)
-FAILED_REGION_FRACTION = 1.0
+#: fraction of its length of where it failed to as near its sub-goal (1.0 with
+#: ``snap_to_seen`` is the lead for the next default: docs/planning.md)
+FAILED_REGION_FRACTION = 0.5
 #: ``max_segment_steps`` of values without a horizon (HER): the paper's T
 SEGMENT_STEPS_WITHOUT_HORIZON = 25
 #: CEM's first spread around 0 for an unbounded goal space with a projection (a VAE's
@@ -327,7 +326,8 @@ class PlanningWrapper:
         they are scored, so that CEM's plans, like the graph's, pass only through states
         the agent has been in: the seen-state check alone lets through sub-goals a hair
         inside a wall, where a learned value extrapolates that they are close to
-        everything. Default: on wherever ``keep_near_seen`` is
+        everything. Off by default for now (it costs about 3x CEM's planning time, and
+        the benchmark grid has not been rerun with it: docs/planning.md)
     :param n_graph_nodes: ``planner="graph"``: nodes drawn from ``seen_states``
     :param max_segment_steps: ``"steps"``: the longest segment the value is trusted for:
         the graph's longest edge, and in CEM plans each step beyond it counts
@@ -390,7 +390,7 @@ class PlanningWrapper:
         avoid_failed: bool = True,
         seen_states: dict[str, np.ndarray] | None = None,
         keep_near_seen: bool | None = None,
-        snap_to_seen: bool | None = None,
+        snap_to_seen: bool = False,
         n_graph_nodes: int = 300,
         max_segment_steps: float | None = None,
         advance_distance: float | None = None,
@@ -572,7 +572,7 @@ class PlanningWrapper:
                     seen = self._project(seen)
                 self.support = SeenStates(seen, seed=int(self._rng.integers(2**63)))
         #: CEM's candidates are moved onto their nearest seen states
-        self.snap_to_seen = self.support is not None and snap_to_seen is not False
+        self.snap_to_seen = self.support is not None and bool(snap_to_seen)
         #: the points CEM's first sub-goals are drawn from (``cem_start="seen"``)
         self.cem_seeds: np.ndarray | None = None
         if cem_start == "seen":
