@@ -577,6 +577,8 @@ def test_cem_sub_goals_are_seen_states(test_env, seen) -> None:
         PlanningWrapper(
             GreedyController(test_env), value_fn=oracle_steps_value(test_env), snap_to_seen=True
         )
+    with pytest.raises(ValueError, match="planner='cem'"):
+        oracle_planner(test_env, seen, planner="graph", snap_to_seen=True)
 
 
 def test_seen_states_radius_ignores_repeated_states() -> None:

@@ -321,7 +321,8 @@ class PlanningWrapper:
         projection (which moves every candidate to where the encoder's data lie; the
         seen-state check on top would redraw, and re-project, most candidates); without
         seen states it is off, with a warning
-    :param snap_to_seen: move every CEM candidate's sub-goals onto their nearest seen states
+    :param snap_to_seen: ``planner="cem"`` only: move every CEM candidate's sub-goals onto
+        their nearest seen states
         (:meth:`~sb3_ptp.planning.support.SeenStates.nearest`, after ``project``) before
         they are scored, so that CEM's plans, like the graph's, pass only through states
         the agent has been in: the seen-state check alone lets through sub-goals a hair
@@ -410,6 +411,11 @@ class PlanningWrapper:
             raise ValueError(f"cem_start must be one of {CEM_STARTS}, got {cem_start!r}")
         if planner == "graph" and cem_start != "gaussian":
             raise ValueError("cem_start sets CEM's first population: use it with planner='cem'")
+        if planner == "graph" and snap_to_seen:
+            raise ValueError(
+                "snap_to_seen moves CEM's sub-goals onto seen states, which the graph's nodes "
+                "are already: use it with planner='cem'"
+            )
         if policy_horizon is not None and policy_horizon not in POLICY_HORIZONS:
             raise ValueError(
                 f"policy_horizon must be one of {POLICY_HORIZONS}, got {policy_horizon!r}"
