@@ -562,9 +562,11 @@ def test_seen_states_nearest_is_the_closest_seen_state() -> None:
 
 
 def test_cem_sub_goals_are_seen_states(test_env, seen) -> None:
-    """With ``snap_to_seen`` CEM's sub-goals are moved onto seen states (none a hair
-    inside a wall); without it (the default) they are only near them."""
+    """With ``snap_to_seen`` (the default where there are seen states) CEM's sub-goals are
+    moved onto seen states (none a hair inside a wall); without it they are only near
+    them."""
     obs, _ = test_env.reset(seed=0)
+    assert oracle_planner(test_env, seen).snap_to_seen
     for snap in (True, False):
         planner = oracle_planner(test_env, seen, snap_to_seen=snap, seed=0, **SMALL_CEM)
         plan = planner.plan_by_steps(obs)
@@ -616,6 +618,13 @@ def test_seen_states_cell_index_agrees_with_all_pairs(dim: int) -> None:
     assert 0.05 < fast.mean() < 0.95  # both answers occur often
     np.testing.assert_array_equal(fast[~on_the_edge], plain[~on_the_edge])
     np.testing.assert_array_equal(fast[~on_the_edge], (distances <= support.radius)[~on_the_edge])
+    # the nearest seen state too: the cells' answer where one lies within the radius, all
+    # pairs for the rest (a tie could pick another state at the same distance)
+    nearest = support.nearest_index(points)
+    np.testing.assert_allclose(
+        np.linalg.norm(points - support.goals[nearest], axis=-1), distances, rtol=1e-12
+    )
+    np.testing.assert_array_equal(nearest, support.nearest_index(points, use_index=False))
 
 
 def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:

@@ -6,10 +6,11 @@ close to everything. CEM then finds exactly those sub-goals. ``SeenStates`` acce
 candidate only within ``radius`` of a seen state, so a planner without an ``is_valid``
 of the task's own still plans through places the policy has been.
 
-In a few dimensions the check looks only at the seen states of the neighbouring grid
-cells (:class:`CellIndex`, cells as wide as the radius); elsewhere, and where the cells
-would hold too many states to gain, it compares every point with every seen state.
-Both give the same answer (a test checks it).
+In a few dimensions the check, and the search for a point's nearest seen state, look
+only at the seen states of the neighbouring grid cells (:class:`CellIndex`, cells as wide
+as the radius); elsewhere, where the cells would hold too many states to gain, and for
+points with no seen state within the radius, every point is compared with every seen
+state. Both give the same answer (tests check it).
 """
 
 from __future__ import annotations
@@ -24,8 +25,11 @@ RADIUS_FACTOR = 2.0
 #: goal spaces of at most this many dimensions get a :class:`CellIndex` (3^dim cells
 #: are looked at per point)
 CELL_INDEX_MAX_DIM = 4
+#: each coarser :class:`CellIndex` for the nearest-state search has cells this many times
+#: wider than the one before
+COARSER_CELLS = 4.0
 #: points compared with all seen states at once in the plain path
-NEAREST_CHUNK = 1024
+NEAREST_CHUNK = 128
 
 
 class CellIndex:
@@ -44,6 +48,7 @@ class CellIndex:
         self._shape = cells.max(axis=0) - self._low + 2
         keys = self._keys(cells)
         order = np.argsort(keys, kind="stable")
+        self._order = order  # sorted row -> row of the goals given
         self._goals = goals[order]
         self._cell_keys, self._cell_starts, self._cell_counts = np.unique(
             keys[order], return_index=True, return_counts=True
@@ -62,9 +67,10 @@ class CellIndex:
         """One integer per cell (row-major in the numbered box)."""
         return np.ravel_multi_index(tuple((cells - self._low).T), tuple(self._shape))
 
-    def near(self, points: np.ndarray) -> np.ndarray:
-        """Whether each finite point ``(n, dim)`` is within ``radius`` of a seen goal."""
-        n = len(points)
+    def _pairs(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every (point, seen state of its own or a neighbouring cell) pair of the finite
+        ``points`` ``(n, dim)``: the point's row, the state's row in sorted order and their
+        squared distance."""
         # far-away points are clipped onto the numbered box's rim, whose cells are empty
         cells = np.clip(np.floor(points / self.radius), self._low, self._low + self._shape - 1)
         cells = cells.astype(np.int64)
@@ -75,15 +81,37 @@ class CellIndex:
         slot = np.minimum(np.searchsorted(self._cell_keys, keys), len(self._cell_keys) - 1)
         found = inside & (self._cell_keys[slot] == keys)
         counts = np.where(found, self._cell_counts[slot], 0)
-        # one row per (point, seen state of a neighbouring cell)
         total = int(counts.sum())
         pair_point = np.repeat(np.arange(len(neighbours)) // len(self._offsets), counts)
         first = np.repeat(self._cell_starts[slot] - (np.cumsum(counts) - counts), counts)
         pair_goal = first + np.arange(total)
         squared = ((points[pair_point] - self._goals[pair_goal]) ** 2).sum(axis=1)
-        near = np.zeros(n, dtype=bool)
+        return pair_point, pair_goal, squared
+
+    def near(self, points: np.ndarray) -> np.ndarray:
+        """Whether each finite point ``(n, dim)`` is within ``radius`` of a seen goal."""
+        pair_point, _, squared = self._pairs(points)
+        near = np.zeros(len(points), dtype=bool)
         near[pair_point[squared <= self.radius**2]] = True
         return near
+
+    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance of each finite point ``(n, dim)`` to its nearest seen goal and that
+        goal's row in the ``goals`` given, where one lies within ``radius`` (the nearest
+        in the neighbouring cells is then the nearest of all, since every state beyond
+        them is farther than ``radius``); ``inf`` and -1 for the other points."""
+        pair_point, pair_goal, squared = self._pairs(points)
+        within = squared <= self.radius**2
+        pair_point, pair_goal, squared = pair_point[within], pair_goal[within], squared[within]
+        order = np.lexsort((squared, pair_point))
+        pair_point, pair_goal, squared = pair_point[order], pair_goal[order], squared[order]
+        first = np.ones(len(pair_point), dtype=bool)
+        first[1:] = pair_point[1:] != pair_point[:-1]
+        distance = np.full(len(points), np.inf)
+        index = np.full(len(points), -1, dtype=np.int64)
+        distance[pair_point[first]] = np.sqrt(squared[first])
+        index[pair_point[first]] = self._order[pair_goal[first]]
+        return distance, index
 
 
 class SeenStates:
@@ -123,11 +151,21 @@ class SeenStates:
         if not radius > 0:
             raise ValueError(f"radius must be > 0, got {radius}")
         self.radius = float(radius)
-        self.cell_index: CellIndex | None = None
-        if goals.shape[1] <= CELL_INDEX_MAX_DIM:
-            index = CellIndex(goals, self.radius)
-            if index.mean_candidates < len(goals) / 4:  # otherwise comparing all is as fast
-                self.cell_index = index
+        #: cells as wide as the radius, then ever coarser ones for the nearest seen state
+        #: of points farther away; only those that compare fewer states than all
+        self.cell_indexes: list[CellIndex] = []
+        width = self.radius
+        while goals.shape[1] <= CELL_INDEX_MAX_DIM:
+            index = CellIndex(goals, width)
+            if index.mean_candidates >= len(goals) / 4:  # comparing all is as fast
+                break
+            self.cell_indexes.append(index)
+            width *= COARSER_CELLS
+
+    @property
+    def cell_index(self) -> CellIndex | None:
+        """The index whose cells are as wide as the radius (None: comparing all pairs)."""
+        return self.cell_indexes[0] if self.cell_indexes else None
 
     def _nearest(
         self, points: np.ndarray, exclude_self: bool = False
@@ -153,12 +191,27 @@ class SeenStates:
 
     def nearest(self, points: np.ndarray) -> np.ndarray:
         """The seen goal nearest to each finite point ``(..., goal_dim)``: a projection onto
-        the seen states (the state-space counterpart of a VAE's decode-then-encode)."""
+        the seen states (the state-space counterpart of a VAE's decode-then-encode).
+        The cell indexes answer for the points with a seen state within their cells'
+        width, from the finest on; only the rest are compared with every state."""
         points = np.asarray(points, dtype=float)
         flat = points.reshape(-1, self.goals.shape[1])
         if not np.isfinite(flat).all():
             raise ValueError("cannot move NaN or infinite points onto the seen states")
-        return self.goals[self._nearest(flat)[1]].reshape(points.shape)
+        return self.goals[self.nearest_index(flat)].reshape(points.shape)
+
+    def nearest_index(self, points: np.ndarray, use_index: bool = True) -> np.ndarray:
+        """Row in :attr:`goals` of the nearest seen goal of each finite point
+        ``(n, goal_dim)``; ``use_index=False`` compares every point with every state (the
+        plain path that the :class:`CellIndex` one agrees with)."""
+        index = np.full(len(points), -1, dtype=np.int64)
+        for cells in self.cell_indexes if use_index else []:
+            far = np.flatnonzero(index < 0)
+            index[far] = cells.nearest(points[far])[1]
+        far = np.flatnonzero(index < 0)
+        if len(far):
+            index[far] = self._nearest(points[far])[1]
+        return index
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Whether each point ``(..., goal_dim)`` is within ``radius`` of a seen goal."""
