@@ -307,6 +307,20 @@ def test_a_segment_repeats_a_failure_near_both_of_its_ends() -> None:
     far_sources = sources + [0.0, 1.1 * radius]
     np.testing.assert_array_equal(repeats_failure(failures, far_sources, targets), False)
     np.testing.assert_array_equal(repeats_failure([], sources, targets), False)
+    # a wider region (the wrapper's failed_region) rules out the farthest target too
+    np.testing.assert_array_equal(
+        repeats_failure(failures, sources, targets, fraction=1.2 * FAILED_REGION_FRACTION), True
+    )
+
+
+def test_failed_region_is_the_wrappers_repeat_radius(test_env, seen) -> None:
+    planner = oracle_planner(test_env, seen, failed_region=0.25, **SMALL_CEM)
+    failures = [(np.array([0.0, 0.0]), np.array([2.0, 0.0]))]
+    targets = np.array([[2.4, 0.0], [2.6, 0.0]])  # within 0.5 (= 0.25 x 2) of the sub-goal
+    np.testing.assert_array_equal(planner._repeats(failures, np.zeros((2, 2)), targets), [1, 0])
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="failed_region"):
+            oracle_planner(test_env, seen, failed_region=bad)
 
 
 def lying_steps(observation, achieved_goal, desired_goal):

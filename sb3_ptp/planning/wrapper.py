@@ -227,11 +227,14 @@ class _EnvPlanState:
 
 
 def repeats_failure(
-    failures: list[tuple[np.ndarray, np.ndarray]], sources: np.ndarray, targets: np.ndarray
+    failures: list[tuple[np.ndarray, np.ndarray]],
+    sources: np.ndarray,
+    targets: np.ndarray,
+    fraction: float = FAILED_REGION_FRACTION,
 ) -> np.ndarray:
     """Which segments ``sources[i] -> targets[i]`` (``(m, goal_dim)`` each) repeat one that
-    failed: the source within :data:`FAILED_REGION_FRACTION` of the failed segment's length
-    of where it failed, and the target as near its sub-goal.
+    failed: the source within ``fraction`` of the failed segment's length of where it
+    failed, and the target as near its sub-goal.
 
     A sub-goal the policy could not reach in its budget is one its value is wrong about
     from there (it expected the steps, the policy did not take them); the same segment
@@ -239,7 +242,7 @@ def repeats_failure(
     """
     repeats = np.zeros(len(targets), dtype=bool)
     for where, subgoal in failures:
-        radius = FAILED_REGION_FRACTION * float(np.linalg.norm(subgoal - where))
+        radius = fraction * float(np.linalg.norm(subgoal - where))
         near_where = np.linalg.norm(sources - where, axis=-1) <= radius
         repeats |= near_where & (np.linalg.norm(targets - subgoal, axis=-1) <= radius)
     return repeats
@@ -311,6 +314,9 @@ class PlanningWrapper:
         direct plan) counts as never reaching the goal, so the direct plan stays the
         fallback; a sub-goal the value calls reached is still pursued if going on from
         there would repeat a failure
+    :param failed_region: ``avoid_failed``'s repeat radius, as a fraction of the failed
+        segment's length (default :data:`FAILED_REGION_FRACTION`): larger rules out more
+        of the plans near a failure (docs/planning.md measures 0.5 and 1.0)
     :param seen_states: states the agent has seen, a dict with ``"observation"`` and
         ``"achieved_goal"`` arrays: the graph's nodes, and what ``keep_near_seen`` keeps
         CEM's sub-goals near; default: the model's replay buffer, if it has a filled one
@@ -389,6 +395,7 @@ class PlanningWrapper:
         reach_steps: float = 2.0,
         budget_factor: float = 1.5,
         avoid_failed: bool = True,
+        failed_region: float = FAILED_REGION_FRACTION,
         seen_states: dict[str, np.ndarray] | None = None,
         keep_near_seen: bool | None = None,
         snap_to_seen: bool | None = None,
@@ -521,6 +528,9 @@ class PlanningWrapper:
         self.max_segment_steps = float(max_segment_steps)
         self.budget_factor = float(budget_factor)
         self.avoid_failed = avoid_failed
+        if not failed_region > 0:
+            raise ValueError(f"failed_region must be > 0, got {failed_region}")
+        self.failed_region = float(failed_region)
         self.advance_distance = advance_distance
         self.adaptive_horizon = adaptive_horizon
         self.horizon_tolerance = horizon_tolerance
@@ -780,9 +790,18 @@ class PlanningWrapper:
         if failures:
             last_starts = np.concatenate([start_goal, subgoals], axis=1).reshape(-1, self.goal_dim)
             goals = np.broadcast_to(observation["desired_goal"], last_starts.shape)
-            repeated = repeats_failure(failures, last_starts, goals)
+            repeated = self._repeats(failures, last_starts, goals)
             to_goal = np.where(repeated.reshape(c, n + 1), UNREACHABLE_STEPS, to_goal)
         return plan_steps(chain, to_goal)
+
+    def _repeats(
+        self,
+        failures: list[tuple[np.ndarray, np.ndarray]],
+        sources: np.ndarray,
+        targets: np.ndarray,
+    ) -> np.ndarray:
+        """:func:`repeats_failure` with this wrapper's ``failed_region``."""
+        return repeats_failure(failures, sources, targets, self.failed_region)
 
     def _cost(self, steps: np.ndarray) -> np.ndarray:
         """Steps as plans are ranked by: those beyond ``max_segment_steps`` count
@@ -816,7 +835,7 @@ class PlanningWrapper:
                 first = np.broadcast_to(start, (len(points), 1, self.goal_dim))
                 sources = np.concatenate([first, points[:, :-1]], axis=1)
                 flat = (-1, self.goal_dim)
-                repeated = repeats_failure(failures, sources.reshape(flat), points.reshape(flat))
+                repeated = self._repeats(failures, sources.reshape(flat), points.reshape(flat))
                 valid &= ~repeated.reshape(valid.shape)
             return valid
 
@@ -873,11 +892,11 @@ class PlanningWrapper:
         )
         direct = float(self._cost(direct_steps)[0])
         start, goal = single["achieved_goal"], single["desired_goal"]
-        direct_failed = bool(failures) and bool(repeats_failure(failures, start, goal)[0])
+        direct_failed = bool(failures) and bool(self._repeats(failures, start, goal)[0])
         if direct_failed:  # still the fallback when every other plan repeats a failure
             direct = UNREACHABLE_STEPS
         if self.graph is not None:
-            cut = functools.partial(repeats_failure, failures) if failures else None
+            cut = functools.partial(self._repeats, failures) if failures else None
             subgoals, _, reason = self.graph.search(observation, direct, cut)
         else:
             best = self._cem_subgoals(observation, warm_start, failures)
@@ -1107,7 +1126,7 @@ class PlanningWrapper:
         if not (self.avoid_failed and env.failures and len(env.subgoals)):
             return True
         following = env.subgoals[1] if len(env.subgoals) > 1 else env.goal
-        return not repeats_failure(env.failures, achieved_goal[None], following[None])[0]
+        return not self._repeats(env.failures, achieved_goal[None], following[None])[0]
 
     def _pursuit_by_steps(
         self, env: _EnvPlanState, observation: dict[str, np.ndarray], planned: bool
