@@ -576,11 +576,10 @@ def test_seen_states_nearest_is_the_closest_seen_state() -> None:
 
 
 def test_cem_sub_goals_are_seen_states(test_env, seen) -> None:
-    """With ``snap_to_seen`` (the default where there are seen states) CEM's sub-goals are
-    moved onto seen states (none a hair inside a wall); without it they are only near
-    them."""
+    """With ``snap_to_seen`` CEM's sub-goals are moved onto seen states (none a hair
+    inside a wall); without it (the default) they are only near them."""
     obs, _ = test_env.reset(seed=0)
-    assert oracle_planner(test_env, seen).snap_to_seen
+    assert not oracle_planner(test_env, seen).snap_to_seen
     for snap in (True, False):
         planner = oracle_planner(test_env, seen, snap_to_seen=snap, seed=0, **SMALL_CEM)
         plan = planner.plan_by_steps(obs)

@@ -68,9 +68,9 @@ UNREACHABLE_STEPS = 1e6
 #: cannot vouch for those, so chains of segments it can judge win
 UNVOUCHED_FACTOR = 10.0
 #: a segment that overran its budget is not planned again: no segment from within this
-#: fraction of its length of where it failed to as near its sub-goal (0.5 let CEM
-#: around SAC+HER retry a failed crossing from just beside it: docs/planning.md)
-FAILED_REGION_FRACTION = 1.0
+#: fraction of its length of where it failed to as near its sub-goal (``failed_region``;
+#: 1.0 fixed a SAC+HER cell and broke three TD3+HER ones: docs/planning.md)
+FAILED_REGION_FRACTION = 0.5
 #: ``max_segment_steps`` of values without a horizon (HER): the paper's T
 SEGMENT_STEPS_WITHOUT_HORIZON = 25
 #: CEM's first spread around 0 for an unbounded goal space with a projection (a VAE's
@@ -333,8 +333,9 @@ class PlanningWrapper:
         they are scored, so that CEM's plans, like the graph's, pass only through states
         the agent has been in: the seen-state check alone lets through sub-goals a hair
         inside a wall, where a learned value extrapolates that they are close to
-        everything. Default: wherever ``keep_near_seen`` is on (``"steps"`` without
-        ``project``) and there are seen states; True without seen states is an error
+        everything. Off by default: on the grid it helped only together with
+        ``failed_region=1.0``, which costs more cells than it fixes (docs/planning.md);
+        without seen states it is an error
     :param n_graph_nodes: ``planner="graph"``: nodes drawn from ``seen_states``
     :param max_segment_steps: ``"steps"``: the longest segment the value is trusted for:
         the graph's longest edge, and in CEM plans each step beyond it counts
@@ -398,7 +399,7 @@ class PlanningWrapper:
         failed_region: float = FAILED_REGION_FRACTION,
         seen_states: dict[str, np.ndarray] | None = None,
         keep_near_seen: bool | None = None,
-        snap_to_seen: bool | None = None,
+        snap_to_seen: bool = False,
         n_graph_nodes: int = 300,
         max_segment_steps: float | None = None,
         advance_distance: float | None = None,
@@ -569,8 +570,6 @@ class PlanningWrapper:
         if keep_near_seen is None:
             # a projection is the latent space's own validity check (PTP)
             keep_near_seen = objective == "steps" and project is None
-        if snap_to_seen is None:
-            snap_to_seen = keep_near_seen and planner == "cem" and seen_states is not None
         self.support: SeenStates | None = None
         if (keep_near_seen or snap_to_seen) and planner == "cem":
             if seen_states is None:
