@@ -29,7 +29,7 @@ CELL_INDEX_MAX_DIM = 4
 #: wider than the one before
 COARSER_CELLS = 4.0
 #: points compared with all seen states at once in the plain path
-NEAREST_CHUNK = 128
+NEAREST_CHUNK = 1024
 
 
 class CellIndex:
@@ -115,7 +115,7 @@ class CellIndex:
 
 
 class SeenStates:
-    """Whether points lie within ``radius`` of a set of seen goals (batched, brute force).
+    """Whether points lie within ``radius`` of a set of seen goals, and which is nearest.
 
     :param goals: ``(m, goal_dim)`` achieved goals of seen states
     :param radius: the largest distance to a seen state; default :data:`RADIUS_FACTOR`
