@@ -69,7 +69,7 @@ UNREACHABLE_STEPS = 1e6
 UNVOUCHED_FACTOR = 10.0
 #: a segment that overran its budget is not planned again: no segment from within this
 #: fraction of its length of where it failed to as near its sub-goal (``failed_region``;
-#: 1.0 fixed a SAC+HER cell and cost five TD3+HER ones: docs/planning.md)
+#: 1.0 fixed a SAC+HER cell and cost seven TD3+HER ones: docs/planning.md)
 FAILED_REGION_FRACTION = 0.5
 #: ``max_segment_steps`` of values without a horizon (HER): the paper's T
 SEGMENT_STEPS_WITHOUT_HORIZON = 25
