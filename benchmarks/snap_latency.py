@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import torch as th
 from planner_comparison import seen_states
 from pointmass_learning import LEARNERS, saved_runs
@@ -33,14 +34,20 @@ from sb3_ptp import PlanningWrapper
 SETTINGS = {"no snap": (False, True), "snap, cells": (True, True), "snap, all pairs": (True, False)}
 
 
-def time_plans(model: Any, seed: int, snap: bool, cells: bool, plans: int) -> dict[str, float]:
-    """Mean milliseconds per plan and inside the value over ``plans`` plans."""
-    planner = PlanningWrapper(model, seen_states=seen_states(seed), snap_to_seen=snap, seed=seed)
+def time_plans(
+    model: Any,
+    observation: dict[str, np.ndarray],
+    seen: dict[str, np.ndarray],
+    seed: int,
+    snap: bool,
+    cells: bool,
+    plans: int,
+) -> dict[str, float]:
+    """Mean milliseconds per plan and inside the value over ``plans`` plans from
+    ``observation``."""
+    planner = PlanningWrapper(model, seen_states=seen, snap_to_seen=snap, seed=seed)
     if not cells:
         planner.support.cell_indexes = []  # the plain path the cells agree with
-    env = gym.make("ptp/PointmassUWall-Test-v0")
-    observation, _ = env.reset(seed=seed)
-    env.close()
     made = [planner.plan_by_steps(observation) for _ in range(plans)]
     return {
         "plan_ms": 1000 * sum(plan.seconds for plan in made) / plans,
@@ -69,11 +76,15 @@ def main() -> None:
     )
     model = LEARNERS[args.learner].build(env, args.seed)
     model.set_parameters(point["model"], exact_match=True)
+    test_env = gym.make("ptp/PointmassUWall-Test-v0")
+    observation, _ = test_env.reset(seed=args.seed)
+    test_env.close()
+    seen = seen_states(args.seed)
     rounds: list[dict[str, dict[str, float]]] = []
     for _ in range(args.rounds):
         timing = {}
         for name, (snap, cells) in SETTINGS.items():
-            timing[name] = time_plans(model, args.seed, snap, cells, args.plans)
+            timing[name] = time_plans(model, observation, seen, args.seed, snap, cells, args.plans)
             print(
                 f"{name:16s} plan {timing[name]['plan_ms']:6.0f} ms, "
                 f"value {timing[name]['value_ms']:6.0f} ms",

@@ -95,23 +95,21 @@ class CellIndex:
         near[pair_point[squared <= self.radius**2]] = True
         return near
 
-    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distance of each finite point ``(n, dim)`` to its nearest seen goal and that
-        goal's row in the ``goals`` given, where one lies within ``radius`` (the nearest
-        in the neighbouring cells is then the nearest of all, since every state beyond
-        them is farther than ``radius``); ``inf`` and -1 for the other points."""
+    def nearest(self, points: np.ndarray) -> np.ndarray:
+        """Row in the ``goals`` given of each finite point's ``(n, dim)`` nearest seen goal,
+        where one lies within ``radius`` (the nearest in the neighbouring cells is then the
+        nearest of all, since every state beyond them is farther than ``radius``); -1 for
+        the other points."""
         pair_point, pair_goal, squared = self._pairs(points)
         within = squared <= self.radius**2
         pair_point, pair_goal, squared = pair_point[within], pair_goal[within], squared[within]
-        order = np.lexsort((squared, pair_point))
-        pair_point, pair_goal, squared = pair_point[order], pair_goal[order], squared[order]
+        order = np.lexsort((squared, pair_point))  # each point's pairs, nearest first
+        pair_point, pair_goal = pair_point[order], pair_goal[order]
         first = np.ones(len(pair_point), dtype=bool)
         first[1:] = pair_point[1:] != pair_point[:-1]
-        distance = np.full(len(points), np.inf)
         index = np.full(len(points), -1, dtype=np.int64)
-        distance[pair_point[first]] = np.sqrt(squared[first])
         index[pair_point[first]] = self._order[pair_goal[first]]
-        return distance, index
+        return index
 
 
 class SeenStates:
@@ -207,7 +205,7 @@ class SeenStates:
         index = np.full(len(points), -1, dtype=np.int64)
         for cells in self.cell_indexes if use_index else []:
             far = np.flatnonzero(index < 0)
-            index[far] = cells.nearest(points[far])[1]
+            index[far] = cells.nearest(points[far])
         far = np.flatnonzero(index < 0)
         if len(far):
             index[far] = self._nearest(points[far])[1]
