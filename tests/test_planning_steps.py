@@ -573,6 +573,10 @@ def test_seen_states_nearest_is_the_closest_seen_state() -> None:
     assert support.nearest(points.reshape(3, 100, 2)).shape == (3, 100, 2)
     with pytest.raises(ValueError, match="NaN"):
         support.nearest(np.array([[np.nan, 0.0]]))
+    with pytest.raises(ValueError, match="NaN"):
+        support.nearest_index(np.array([[0.0, np.inf]]), use_index=False)
+    with pytest.raises(ValueError, match=r"shape \(n, 2\)"):
+        support.nearest_index(np.zeros((4, 3)))
 
 
 def test_cem_sub_goals_are_seen_states(test_env, seen) -> None:

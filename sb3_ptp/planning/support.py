@@ -194,14 +194,22 @@ class SeenStates:
         width, from the finest on; only the rest are compared with every state."""
         points = np.asarray(points, dtype=float)
         flat = points.reshape(-1, self.goals.shape[1])
-        if not np.isfinite(flat).all():
-            raise ValueError("cannot move NaN or infinite points onto the seen states")
         return self.goals[self.nearest_index(flat)].reshape(points.shape)
 
     def nearest_index(self, points: np.ndarray, use_index: bool = True) -> np.ndarray:
         """Row in :attr:`goals` of the nearest seen goal of each finite point
         ``(n, goal_dim)``; ``use_index=False`` compares every point with every state (the
-        plain path that the :class:`CellIndex` one agrees with)."""
+        plain path that the :class:`CellIndex` one agrees with).
+
+        :raises ValueError: for another shape, or NaN or infinite points
+        """
+        points = np.asarray(points, dtype=float)
+        if points.ndim != 2 or points.shape[1] != self.goals.shape[1]:
+            raise ValueError(
+                f"points must have shape (n, {self.goals.shape[1]}), got {points.shape}"
+            )
+        if not np.isfinite(points).all():
+            raise ValueError("cannot move NaN or infinite points onto the seen states")
         index = np.full(len(points), -1, dtype=np.int64)
         for cells in self.cell_indexes if use_index else []:
             far = np.flatnonzero(index < 0)
