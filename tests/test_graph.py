@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from gym_ptp import geometry
-from sb3_ptp.planning import GraphSearch, all_pairs_shortest_paths
+from sb3_ptp.planning import GraphSearch, all_pairs_shortest_paths, shortest_paths_from
 
 
 def free_segment_steps(observation, achieved_goal, desired_goal):
@@ -38,6 +38,25 @@ def test_all_pairs_shortest_paths_on_a_small_graph() -> None:
     assert np.isinf(distance[3, 0]) and after[3, 0] == -1
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_single_source_search_agrees_with_floyd_warshall(seed: int) -> None:
+    """Bellman-Ford from a source outside the graph finds the lengths Floyd-Warshall
+    does, and its predecessors spell paths of those lengths."""
+    rng = np.random.default_rng(seed)
+    n = 60
+    steps = np.where(rng.random((n, n)) < 0.15, rng.uniform(0.5, 5.0, (n, n)), np.inf)
+    first = np.where(rng.random(n) < 0.1, rng.uniform(0.5, 5.0, n), np.inf)
+    reached, before = shortest_paths_from(first, steps)
+    distance, _ = all_pairs_shortest_paths(steps)
+    np.testing.assert_allclose(reached, np.min(first[:, None] + distance, axis=0))
+    for node in np.flatnonzero(np.isfinite(reached)):
+        path = [int(node)]
+        while before[path[-1]] >= 0:
+            path.append(int(before[path[-1]]))
+        length = first[path[-1]] + sum(steps[a, b] for b, a in zip(path, path[1:]))
+        assert length == pytest.approx(reached[node])
+
+
 def test_shortest_path_goes_round_the_wall(states) -> None:
     graph = GraphSearch(free_segment_steps, states, n_nodes=400, max_edge_steps=12, seed=0)
     start, goal = np.array([0.0, -0.3]), np.array([0.0, 3.0])  # inside the U, above the bar
@@ -61,7 +80,7 @@ def test_cut_edges_are_left_out_of_one_search(states) -> None:
     observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
 
     def cut_left(sources, targets):
-        return targets[:, 0] < -1.0
+        return targets[..., 0] < -1.0
 
     stored = graph.distances.copy()
     waypoints, _, _ = graph.search(observation, direct_steps=np.inf, cut=cut_left)
@@ -81,7 +100,7 @@ def test_cut_edges_into_the_goal_are_left_out(states) -> None:
     observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
 
     def cut_from_right(sources, targets):
-        return (sources[:, 0] > 0.0) & (np.linalg.norm(targets - goal, axis=-1) < 1e-9)
+        return (sources[..., 0] > 0.0) & (np.linalg.norm(targets - goal, axis=-1) < 1e-9)
 
     uncut, _, _ = graph.search(observation, direct_steps=np.inf)
     assert uncut[-1, 0] > 0.0
@@ -95,6 +114,14 @@ def test_direct_goal_when_it_is_faster(states) -> None:
     observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
     waypoints, steps, reason = graph.search(observation, direct_steps=4.0)
     assert len(waypoints) == 0 and steps == 4.0 and reason.startswith("direct")
+
+
+def test_spacing_is_the_median_gap_to_the_nearest_node() -> None:
+    points = np.stack(np.meshgrid(np.arange(5.0), np.arange(4.0)), -1).reshape(-1, 2) * 0.5
+    graph = GraphSearch(
+        free_segment_steps, {"observation": points, "achieved_goal": points}, n_nodes=20
+    )
+    assert graph.spacing == pytest.approx(0.5)
 
 
 def test_no_path_falls_back_to_the_direct_goal() -> None:

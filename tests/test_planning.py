@@ -403,7 +403,10 @@ def test_tdm_values_take_one_horizon_per_row(tdm) -> None:
         adapter.values(obs[i : i + 1], obs[i : i + 1], goals[i : i + 1], h)[0]
         for i, h in enumerate(horizons)
     ]
-    np.testing.assert_allclose(adapter.values(obs, obs, goals, horizons), each, rtol=1e-6)
+    # float32 networks: a batch may sum in another order than single rows
+    np.testing.assert_allclose(
+        adapter.values(obs, obs, goals, horizons), each, rtol=1e-5, atol=1e-6
+    )
 
 
 def test_adaptive_horizon_needs_a_horizon(test_env) -> None:

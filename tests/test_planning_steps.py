@@ -26,7 +26,12 @@ from sb3_ptp.planning import (
     tdm_steps,
 )
 from sb3_ptp.planning.support import CELL_INDEX_MAX_DIM
-from sb3_ptp.planning.wrapper import FAILED_REGION_FRACTION, STUCK_FRACTION, _EnvPlanState
+from sb3_ptp.planning.wrapper import (
+    FAILED_REGION_FRACTION,
+    SEGMENT_STEPS_WITHOUT_HORIZON,
+    STUCK_FRACTION,
+    _EnvPlanState,
+)
 from sb3_ptp.tdm import TDM
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -313,6 +318,18 @@ def test_a_segment_repeats_a_failure_near_both_of_its_ends() -> None:
     )
 
 
+def test_repeats_failure_broadcasts_every_source_with_every_target() -> None:
+    rng = np.random.default_rng(0)
+    failures = [(rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2)) for _ in range(5)]
+    sources, targets = rng.uniform(-3, 3, (40, 2)), rng.uniform(-3, 3, (30, 2))
+    pairwise = repeats_failure(failures, sources[:, None], targets[None, :], fraction=0.8)
+    rows = repeats_failure(
+        failures, np.repeat(sources, 30, 0), np.tile(targets, (40, 1)), fraction=0.8
+    )
+    assert pairwise.shape == (40, 30) and pairwise.any()
+    np.testing.assert_array_equal(pairwise, rows.reshape(40, 30))
+
+
 def test_failed_region_is_the_wrappers_repeat_radius(test_env, seen) -> None:
     planner = oracle_planner(test_env, seen, failed_region=0.25, **SMALL_CEM)
     failures = [(np.array([0.0, 0.0]), np.array([2.0, 0.0]))]
@@ -529,6 +546,30 @@ def test_evaluate_policy_runs_on_every_planner(planner_kind: str, seen) -> None:
     assert 0 <= planner.stats.value_seconds <= planner.stats.seconds
 
 
+def test_reach_distance_defaults_to_the_graph_spacing_for_a_value_without_horizon(
+    seen,
+) -> None:
+    env = make_vec_env(TRAIN_ID, n_envs=1, env_kwargs=dict(reward_type="sparse"))
+    her = TD3(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        policy_kwargs=dict(SMALL_NET),
+        seed=0,
+    )
+    graph = PlanningWrapper(her, planner="graph", seen_states=seen, n_graph_nodes=40, seed=0)
+    assert graph.reach_distance == pytest.approx(graph.graph.spacing)
+    cem = PlanningWrapper(her, seen_states=seen, **SMALL_CEM)
+    assert cem.reach_distance == np.inf
+    assert cem.max_segment_steps == SEGMENT_STEPS_WITHOUT_HORIZON == 12
+    assert cem.max_subgoals == 8  # ceil(100 / 12) - 1
+    tdm = small_tdm(env, seed=0)
+    tdm_graph = PlanningWrapper(tdm, planner="graph", seen_states=seen, n_graph_nodes=40)
+    assert tdm_graph.reach_distance == np.inf  # TDM's value counts single steps
+    given = PlanningWrapper(her, planner="graph", seen_states=seen, reach_distance=0.7)
+    assert given.reach_distance == 0.7
+
+
 def test_replay_buffer_gives_the_seen_states() -> None:
     env = make_vec_env(TRAIN_ID, n_envs=1, seed=0)
     model = small_tdm(env, seed=0)
@@ -677,6 +718,35 @@ def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:
     assert kept.support.radius < 0.2
 
 
+def test_reach_distance_keeps_a_sub_goal_the_value_calls_reached_from_afar(test_env, seen) -> None:
+    """The value reads one step to a sub-goal round the corner 1.1 away: by the value
+    alone it is passed at once; with ``reach_distance`` it is pursued until the achieved
+    goal is that near it, and then passed."""
+    here, corner, beyond = np.array([-3.0, -2.5]), np.array([-2.4, -3.4]), np.array([-1.4, -3.2])
+
+    def steps(observation, achieved_goal, desired_goal):
+        straight = np.linalg.norm(desired_goal - achieved_goal, axis=-1) / geometry.MAX_STEP
+        return np.where(np.linalg.norm(desired_goal - corner, axis=-1) < 0.3, 1.0, straight)
+
+    value = FunctionValue(lambda *args: -steps(*args[:3]), test_env.observation_space, steps)
+    goal = np.array([0.0, -1.0])
+
+    def target_from(planner: PlanningWrapper, point: np.ndarray) -> np.ndarray:
+        state = _EnvPlanState(goal=goal, subgoals=np.array([corner, beyond]), steps_left=5)
+        state.segment_start = point
+        observation = {"observation": point, "achieved_goal": point, "desired_goal": goal}
+        return planner._pursuit_by_steps(state, observation, planned=True)[0]
+
+    by_value = PlanningWrapper(GreedyController(test_env), value_fn=value, seen_states=seen)
+    near = PlanningWrapper(
+        GreedyController(test_env), value_fn=value, seen_states=seen, reach_distance=0.3
+    )
+    assert by_value.reach_distance == np.inf  # CEM: the value alone decides
+    np.testing.assert_array_equal(target_from(by_value, here), beyond)
+    np.testing.assert_array_equal(target_from(near, here), corner)
+    np.testing.assert_array_equal(target_from(near, corner + [0.2, 0.1]), beyond)
+
+
 # -------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
     "kwargs, match",
@@ -687,6 +757,8 @@ def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:
         (dict(max_subgoals=0), "max_subgoals"),
         (dict(max_segment_steps=0), "max_segment_steps"),
         (dict(reach_steps=0.5), "reach_steps"),
+        (dict(reach_distance=0.0), "reach_distance"),
+        (dict(reach_distance=-1.0), "reach_distance"),
         (dict(budget_factor=0.5), "budget_factor"),
         (dict(prior_weight=0.1), "prior_weight"),
         (dict(policy_horizon="remaining"), "policy_horizon"),

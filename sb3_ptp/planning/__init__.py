@@ -2,7 +2,7 @@
 sub-goals and graph search over seen states, both by the policy's own step counts."""
 
 from sb3_ptp.planning.cem import CEM, CEMResult
-from sb3_ptp.planning.graph import GraphSearch, all_pairs_shortest_paths
+from sb3_ptp.planning.graph import GraphSearch, all_pairs_shortest_paths, shortest_paths_from
 from sb3_ptp.planning.support import SeenStates
 from sb3_ptp.planning.values import (
     FunctionValue,
@@ -37,6 +37,7 @@ __all__ = [
     "TDMValue",
     "ValueAdapter",
     "all_pairs_shortest_paths",
+    "shortest_paths_from",
     "calibrated_tolerances",
     "make_value_adapter",
     "plan_steps",

@@ -5,7 +5,9 @@ Nodes are states the agent has seen (its replay buffer, or any given set); an ed
 (``ValueAdapter.steps``), and edges longer than ``max_edge_steps`` are cut, since values
 are least trustworthy far away. All pairwise steps are computed once, in batched value
 passes, and all-pairs shortest paths once (Floyd-Warshall); each query then costs two
-passes (start to every node, every node to the goal).
+passes (start to every node, every node to the goal). A query that leaves edges out
+(after failures) runs one single-source search from the start instead
+(:func:`shortest_paths_from`).
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import numpy as np
 from sb3_ptp.planning.values import StepsFunction
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
-#: which segments ``sources[i] -> targets[i]`` to leave out, ``(m, d), (m, d) -> (m,)``
+#: which segments ``sources -> targets`` to leave out; the two ``(..., d)`` arrays broadcast
+#: against each other (``(a, 1, d), (1, b, d) -> (a, b)``: every source with every target)
 SegmentCut = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: value rows per batched call while the pairwise steps are computed
 CHUNK_ROWS = 32_768
@@ -60,6 +63,31 @@ def all_pairs_shortest_paths(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]
         distance = np.where(shorter, through, distance)
         after = np.where(shorter, after[:, k, None], after)
     return distance, after
+
+
+def shortest_paths_from(
+    first_steps: np.ndarray, steps: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest paths from a source outside the graph to every node (Bellman-Ford, each
+    round one batched relaxation of every edge; rounds stop when nothing shortens).
+
+    :param first_steps: ``(n,)`` steps from the source to each node (``inf``: no link)
+    :param steps: ``(n, n)`` edge steps (``inf``: no edge), all >= 0
+    :return: the path steps to each node ``(n,)`` and each node's predecessor on its path
+        ``(n,)`` (-1: linked to the source directly, or unreachable)
+    """
+    n = len(first_steps)
+    distance = np.array(first_steps, dtype=float)
+    before = np.full(n, -1)
+    for _ in range(n):
+        through = distance[:, None] + steps
+        best = np.argmin(through, axis=0)
+        shorter = through[best, np.arange(n)] < distance
+        if not shorter.any():
+            break
+        distance[shorter] = through[best, np.arange(n)][shorter]
+        before[shorter] = best[shorter]
+    return distance, before
 
 
 class GraphSearch:
@@ -126,11 +154,18 @@ class GraphSearch:
         self.max_edge_steps = float(max_edge_steps)
         self.edge_steps = self._pairwise_steps()
         self.distances, self._after = all_pairs_shortest_paths(self.edge_steps)
-        self._without: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     @property
     def n_nodes(self) -> int:
         return len(self.goals)
+
+    @property
+    def spacing(self) -> float:
+        """The median distance from a node's goal to its nearest other node's: how finely
+        the graph resolves the goal space."""
+        gaps = np.linalg.norm(self.goals[:, None] - self.goals[None, :], axis=-1)
+        np.fill_diagonal(gaps, np.inf)
+        return float(np.median(gaps.min(axis=1)))
 
     @property
     def nbytes(self) -> int:
@@ -161,15 +196,6 @@ class GraphSearch:
             path.append(int(after[path[-1], last]))
         return path
 
-    def _shortest_paths_without(self, cut_edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """All-pairs shortest paths without the ``cut_edges`` ``(n, n)`` (kept for the
-        next search that cuts the same edges)."""
-        key = np.packbits(cut_edges).tobytes()
-        if key not in self._without:
-            steps = np.where(cut_edges, np.inf, self.edge_steps)
-            self._without = {key: all_pairs_shortest_paths(steps)}
-        return self._without[key]
-
     def search(
         self,
         observation: dict[str, np.ndarray],
@@ -180,9 +206,9 @@ class GraphSearch:
 
         :param observation: one env's Dict observation (unbatched)
         :param direct_steps: the steps expected going straight to the goal
-        :param cut: edges it marks (sources ``(m, goal_dim)``, targets ``(m, goal_dim)``
-            -> bool ``(m,)``), from the start, between nodes and to the goal, are left out
-            of this search (shortest paths are recomputed without them)
+        :param cut: edges it marks (:data:`SegmentCut`), from the start, between nodes and
+            to the goal, are left out of this search (which then runs
+            :func:`shortest_paths_from` the start instead of using the stored paths)
         :return: the waypoints ``(m, goal_dim)`` (empty: go straight), the steps the
             path is expected to take, and why it was chosen
         """
@@ -192,17 +218,28 @@ class GraphSearch:
         goal = np.broadcast_to(observation["desired_goal"], self.goals.shape)
         to_nodes = self._cut(np.asarray(self.steps_fn(start_obs, start_goal, self.goals)))
         from_nodes = self._cut(np.asarray(self.steps_fn(self.observations, self.goals, goal)))
-        distances, after = self.distances, self._after
+        cut_edges = None
         if cut is not None:
             to_nodes = np.where(cut(start_goal, self.goals), np.inf, to_nodes)
             from_nodes = np.where(cut(self.goals, goal), np.inf, from_nodes)
-            n = self.n_nodes
-            cut_edges = np.asarray(cut(np.repeat(self.goals, n, 0), np.tile(self.goals, (n, 1))))
-            if cut_edges.any():
-                distances, after = self._shortest_paths_without(cut_edges.reshape(n, n))
-        totals = to_nodes[:, None] + distances + from_nodes[None, :]
-        first, last = np.unravel_index(np.argmin(totals), totals.shape)
-        best = float(totals[first, last])
+            pairs = np.asarray(cut(self.goals[:, None], self.goals[None, :]), dtype=bool)
+            cut_edges = np.broadcast_to(pairs, (n, n))
+        if cut_edges is not None and cut_edges.any():
+            reached, before = shortest_paths_from(
+                to_nodes, np.where(cut_edges, np.inf, self.edge_steps)
+            )
+            last = int(np.argmin(reached + from_nodes))
+            best = float(reached[last] + from_nodes[last])
+            path = [last]
+            while before[path[-1]] >= 0:
+                path.append(int(before[path[-1]]))
+            path.reverse()
+        else:
+            totals = to_nodes[:, None] + self.distances + from_nodes[None, :]
+            first, last = np.unravel_index(np.argmin(totals), totals.shape)
+            best = float(totals[first, last])
+            if np.isfinite(best):
+                path = self._nodes_between(int(first), int(last), self._after)
         empty = np.empty((0, self.goals.shape[1]))
         if not np.isfinite(best):
             return (
@@ -219,7 +256,7 @@ class GraphSearch:
                 direct_steps,
                 (f"direct: {direct_steps:.1f} steps, the graph's best path {best:.1f}"),
             )
-        waypoints = self.goals[self._nodes_between(int(first), int(last), after)]
+        waypoints = self.goals[path]
         return (
             waypoints,
             best,

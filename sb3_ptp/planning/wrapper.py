@@ -71,8 +71,10 @@ UNVOUCHED_FACTOR = 10.0
 #: fraction of its length of where it failed to as near its sub-goal (``failed_region``;
 #: 1.0 fixed a SAC+HER cell and cost seven TD3+HER ones: docs/planning.md)
 FAILED_REGION_FRACTION = 0.5
-#: ``max_segment_steps`` of values without a horizon (HER): the paper's T
-SEGMENT_STEPS_WITHOUT_HORIZON = 25
+#: ``max_segment_steps`` of values without a horizon (HER): half the paper's T. Their
+#: actors miss turns that their critics count about right, so they get shorter segments
+#: (25 left TD3+HER at 28% where it alone reached 40%; docs/planning.md)
+SEGMENT_STEPS_WITHOUT_HORIZON = 12
 #: CEM's first spread around 0 for an unbounded goal space with a projection (a VAE's
 #: latent space: the paper's N(0, 1.5^2 I))
 LATENT_INIT_STD = 1.5
@@ -232,15 +234,17 @@ def repeats_failure(
     targets: np.ndarray,
     fraction: float = FAILED_REGION_FRACTION,
 ) -> np.ndarray:
-    """Which segments ``sources[i] -> targets[i]`` (``(m, goal_dim)`` each) repeat one that
-    failed: the source within ``fraction`` of the failed segment's length of where it
-    failed, and the target as near its sub-goal.
+    """Which segments ``sources -> targets`` repeat one that failed: the source within
+    ``fraction`` of the failed segment's length of where it failed, and the target as near
+    its sub-goal. ``sources`` and ``targets`` (``(..., goal_dim)``) broadcast against each
+    other: ``(m, d)`` and ``(m, d)`` pair them row by row, ``(a, 1, d)`` and ``(1, b, d)``
+    give every source with every target, ``(a, b)``.
 
     A sub-goal the policy could not reach in its budget is one its value is wrong about
     from there (it expected the steps, the policy did not take them); the same segment
     planned again would fail the same way.
     """
-    repeats = np.zeros(len(targets), dtype=bool)
+    repeats = np.zeros(np.broadcast_shapes(sources.shape[:-1], targets.shape[:-1]), dtype=bool)
     for where, subgoal in failures:
         radius = fraction * float(np.linalg.norm(subgoal - where))
         near_where = np.linalg.norm(sources - where, axis=-1) <= radius
@@ -306,6 +310,15 @@ class PlanningWrapper:
         needs observation and goal of the same shape
     :param reach_steps: ``"steps"``: a sub-goal counts as reached (and the plan is
         redone from there) once the value expects at most this many steps to it
+    :param reach_distance: ``"steps"``: a sub-goal also has to be within this distance of
+        the achieved goal (in goal space) to count as reached (``inf``: the value alone
+        decides). A value without a horizon input (HER) resolves short distances poorly:
+        it reads about one step for every point within a step or two, those round a
+        corner too, and a waypoint passed that early aims the policy at the next one
+        across the corner. Default: for ``planner="graph"`` with such a value, the graph's
+        node spacing (:attr:`~sb3_ptp.planning.graph.GraphSearch.spacing`); otherwise
+        ``inf`` (CEM's sub-goals did worse with it, and TDM's value counts single steps;
+        docs/planning.md)
     :param budget_factor: ``"steps"``: a segment may take this many times the steps
         planned for it (plus one) before the plan is redone
     :param avoid_failed: ``"steps"``: after a segment overran its budget, no plan for the
@@ -394,6 +407,7 @@ class PlanningWrapper:
         project: PointFunction | None = None,
         subgoal_to_observation: PointFunction | None = None,
         reach_steps: float = 2.0,
+        reach_distance: float | None = None,
         budget_factor: float = 1.5,
         avoid_failed: bool = True,
         failed_region: float = FAILED_REGION_FRACTION,
@@ -450,6 +464,10 @@ class PlanningWrapper:
             )
         if not reach_steps >= 1:
             raise ValueError(f"reach_steps must be >= 1, got {reach_steps}")
+        if reach_distance is not None and not reach_distance > 0:
+            raise ValueError(
+                f"reach_distance must be > 0 (or None: the default), got {reach_distance}"
+            )
         if not budget_factor >= 1:
             raise ValueError(f"budget_factor must be >= 1, got {budget_factor}")
         if not horizon_tolerance >= 0:
@@ -616,6 +634,10 @@ class PlanningWrapper:
                 else self._as_observation,
                 seed=int(self._rng.integers(2**63)),
             )
+        if reach_distance is None:
+            by_graph = self.graph is not None and not self.value.has_horizon
+            reach_distance = self.graph.spacing if by_graph else math.inf
+        self.reach_distance = float(reach_distance)
         #: the plans of each env's previous episode
         self.last_episode_plans: list[list[Plan]] = []
         #: totals over every plan made so far
@@ -1112,8 +1134,9 @@ class PlanningWrapper:
         self, env: _EnvPlanState, achieved_goal: np.ndarray, steps: float
     ) -> bool:
         """Whether ``env``'s current target, ``steps`` away by the value, counts as reached
-        from ``achieved_goal``: within ``reach_steps``, unless leaving that sub-goal for the
-        target after it would repeat a segment that failed (:func:`repeats_failure`).
+        from ``achieved_goal``: within ``reach_steps`` (and ``reach_distance``, if set),
+        unless leaving that sub-goal for the target after it would repeat a segment that
+        failed (:func:`repeats_failure`).
 
         Then the sub-goal is pursued although its value calls it reached: that value is
         the kind that was wrong here (a value that calls a point around a corner one step
@@ -1121,6 +1144,11 @@ class PlanningWrapper:
         the target it already failed to reach from here.
         """
         if steps > self.reach_steps:
+            return False
+        if (
+            len(env.subgoals)
+            and np.linalg.norm(achieved_goal - env.subgoals[0]) > self.reach_distance
+        ):
             return False
         if not (self.avoid_failed and env.failures and len(env.subgoals)):
             return True
