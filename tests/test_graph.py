@@ -116,14 +116,6 @@ def test_direct_goal_when_it_is_faster(states) -> None:
     assert len(waypoints) == 0 and steps == 4.0 and reason.startswith("direct")
 
 
-def test_spacing_is_the_median_gap_to_the_nearest_node() -> None:
-    points = np.stack(np.meshgrid(np.arange(5.0), np.arange(4.0)), -1).reshape(-1, 2) * 0.5
-    graph = GraphSearch(
-        free_segment_steps, {"observation": points, "achieved_goal": points}, n_nodes=20
-    )
-    assert graph.spacing == pytest.approx(0.5)
-
-
 def test_no_path_falls_back_to_the_direct_goal() -> None:
     left = np.array([[-3.3, -2.0], [-3.4, -1.0]])
     observation = {

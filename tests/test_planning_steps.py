@@ -241,7 +241,15 @@ def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) ->
 
 
 def test_reached_subgoal_replans(test_env, seen) -> None:
-    planner = oracle_planner(test_env, seen, is_valid=geometry.is_valid_state, seed=0, **SMALL_CEM)
+    # segments trusted for 25 steps: the oracle's run up to 20, none overruns its budget
+    planner = oracle_planner(
+        test_env,
+        seen,
+        is_valid=geometry.is_valid_state,
+        max_segment_steps=25,
+        seed=0,
+        **SMALL_CEM,
+    )
     obs, _ = test_env.reset(seed=0)
     for step in range(60):
         action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
@@ -367,6 +375,7 @@ def run_lied_to_episode(test_env, seen, planner_name: str, avoid_failed: bool):
         seen_states=seen,
         is_valid=geometry.is_valid_state,
         avoid_failed=avoid_failed,
+        max_segment_steps=25,  # the lie is a 25-step segment away from the start
         seed=0,
     )
     obs, _ = test_env.reset(seed=0)
@@ -546,9 +555,7 @@ def test_evaluate_policy_runs_on_every_planner(planner_kind: str, seen) -> None:
     assert 0 <= planner.stats.value_seconds <= planner.stats.seconds
 
 
-def test_reach_distance_defaults_to_the_graph_spacing_for_a_value_without_horizon(
-    seen,
-) -> None:
+def test_reach_rule_defaults_to_stopped_for_a_graph_on_a_value_without_horizon(seen) -> None:
     env = make_vec_env(TRAIN_ID, n_envs=1, env_kwargs=dict(reward_type="sparse"))
     her = TD3(
         "MultiInputPolicy",
@@ -558,16 +565,16 @@ def test_reach_distance_defaults_to_the_graph_spacing_for_a_value_without_horizo
         seed=0,
     )
     graph = PlanningWrapper(her, planner="graph", seen_states=seen, n_graph_nodes=40, seed=0)
-    assert graph.reach_distance == pytest.approx(graph.graph.spacing)
+    assert graph.reach_rule == "stopped"
     cem = PlanningWrapper(her, seen_states=seen, **SMALL_CEM)
-    assert cem.reach_distance == np.inf
+    assert cem.reach_rule == "value"
     assert cem.max_segment_steps == SEGMENT_STEPS_WITHOUT_HORIZON == 12
     assert cem.max_subgoals == 8  # ceil(100 / 12) - 1
     tdm = small_tdm(env, seed=0)
     tdm_graph = PlanningWrapper(tdm, planner="graph", seen_states=seen, n_graph_nodes=40)
-    assert tdm_graph.reach_distance == np.inf  # TDM's value counts single steps
-    given = PlanningWrapper(her, planner="graph", seen_states=seen, reach_distance=0.7)
-    assert given.reach_distance == 0.7
+    assert tdm_graph.reach_rule == "value"  # TDM's value counts single steps
+    given = PlanningWrapper(her, planner="graph", seen_states=seen, reach_rule="value")
+    assert given.reach_rule == "value"
 
 
 def test_replay_buffer_gives_the_seen_states() -> None:
@@ -718,10 +725,12 @@ def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:
     assert kept.support.radius < 0.2
 
 
-def test_reach_distance_keeps_a_sub_goal_the_value_calls_reached_from_afar(test_env, seen) -> None:
+def test_stopped_rule_passes_a_sub_goal_only_once_the_policy_stops_closing_in(
+    test_env, seen
+) -> None:
     """The value reads one step to a sub-goal round the corner 1.1 away: by the value
-    alone it is passed at once; with ``reach_distance`` it is pursued until the achieved
-    goal is that near it, and then passed."""
+    alone it is passed at once; with ``reach_rule="stopped"`` it is pursued while the
+    policy closes in on it, and passed once it stops (or is within a step of it)."""
     here, corner, beyond = np.array([-3.0, -2.5]), np.array([-2.4, -3.4]), np.array([-1.4, -3.2])
 
     def steps(observation, achieved_goal, desired_goal):
@@ -731,20 +740,30 @@ def test_reach_distance_keeps_a_sub_goal_the_value_calls_reached_from_afar(test_
     value = FunctionValue(lambda *args: -steps(*args[:3]), test_env.observation_space, steps)
     goal = np.array([0.0, -1.0])
 
-    def target_from(planner: PlanningWrapper, point: np.ndarray) -> np.ndarray:
+    def target_from(planner: PlanningWrapper, point: np.ndarray, came_from: np.ndarray, pursued):
         state = _EnvPlanState(goal=goal, subgoals=np.array([corner, beyond]), steps_left=5)
-        state.segment_start = point
+        state.segment_start, state.last_achieved = point, came_from
+        state.last_target = corner if pursued else None
+        state.last_distance = float(np.linalg.norm(came_from - corner))
         observation = {"observation": point, "achieved_goal": point, "desired_goal": goal}
         return planner._pursuit_by_steps(state, observation, planned=True)[0]
 
     by_value = PlanningWrapper(GreedyController(test_env), value_fn=value, seen_states=seen)
-    near = PlanningWrapper(
-        GreedyController(test_env), value_fn=value, seen_states=seen, reach_distance=0.3
+    stopped = PlanningWrapper(
+        GreedyController(test_env), value_fn=value, seen_states=seen, reach_rule="stopped"
     )
-    assert by_value.reach_distance == np.inf  # CEM: the value alone decides
-    np.testing.assert_array_equal(target_from(by_value, here), beyond)
-    np.testing.assert_array_equal(target_from(near, here), corner)
-    np.testing.assert_array_equal(target_from(near, corner + [0.2, 0.1]), beyond)
+    assert by_value.reach_rule == "value"  # the default here: CEM
+    above = here + [0.0, 0.25]
+    np.testing.assert_array_equal(target_from(by_value, here, above, False), beyond)
+    # first sight, 1.1 away after a 0.25 step: pursued
+    np.testing.assert_array_equal(target_from(stopped, here, above, False), corner)
+    # closing in (1.3 -> 1.1): pursued on
+    np.testing.assert_array_equal(target_from(stopped, here, above, True), corner)
+    # pressing against the wall, no nearer than a step ago: passed
+    np.testing.assert_array_equal(target_from(stopped, here, here + [0.0, 0.01], True), beyond)
+    # within the last step's length of it: passed at first sight
+    near = corner + [0.0, 0.2]
+    np.testing.assert_array_equal(target_from(stopped, near, near + [0, 0.25], False), beyond)
 
 
 # -------------------------------------------------------------------------- bad input
@@ -757,8 +776,7 @@ def test_reach_distance_keeps_a_sub_goal_the_value_calls_reached_from_afar(test_
         (dict(max_subgoals=0), "max_subgoals"),
         (dict(max_segment_steps=0), "max_segment_steps"),
         (dict(reach_steps=0.5), "reach_steps"),
-        (dict(reach_distance=0.0), "reach_distance"),
-        (dict(reach_distance=-1.0), "reach_distance"),
+        (dict(reach_rule="sometimes"), "reach_rule"),
         (dict(budget_factor=0.5), "budget_factor"),
         (dict(prior_weight=0.1), "prior_weight"),
         (dict(policy_horizon="remaining"), "policy_horizon"),

@@ -160,14 +160,6 @@ class GraphSearch:
         return len(self.goals)
 
     @property
-    def spacing(self) -> float:
-        """The median distance from a node's goal to its nearest other node's: how finely
-        the graph resolves the goal space."""
-        gaps = np.linalg.norm(self.goals[:, None] - self.goals[None, :], axis=-1)
-        np.fill_diagonal(gaps, np.inf)
-        return float(np.median(gaps.min(axis=1)))
-
-    @property
     def nbytes(self) -> int:
         """Memory of the graph: nodes, edges, distances and next hops."""
         arrays = (self.goals, self.observations, self.edge_steps, self.distances, self._after)

@@ -67,13 +67,19 @@ UNREACHABLE_STEPS = 1e6
 #: how much more a step beyond ``max_segment_steps`` costs than one within it: the value
 #: cannot vouch for those, so chains of segments it can judge win
 UNVOUCHED_FACTOR = 10.0
+#: a policy closing in on its sub-goal by less than this fraction of the distance per step
+#: has stopped closing (``reach_rule="stopped"``)
+CLOSING_FRACTION = 0.05
+REACH_RULES = ("value", "stopped")
 #: a segment that overran its budget is not planned again: no segment from within this
 #: fraction of its length of where it failed to as near its sub-goal (``failed_region``;
 #: 1.0 fixed a SAC+HER cell and cost seven TD3+HER ones: docs/planning.md)
 FAILED_REGION_FRACTION = 0.5
-#: ``max_segment_steps`` of values without a horizon (HER): half the paper's T. Their
-#: actors miss turns that their critics count about right, so they get shorter segments
-#: (25 left TD3+HER at 28% where it alone reached 40%; docs/planning.md)
+#: the paper's T: the segments of ``objective="value"`` for values without a horizon
+PAPER_SEGMENT_STEPS = 25
+#: ``max_segment_steps`` of ``objective="steps"`` for values without a horizon (HER): half
+#: the paper's T. Their actors miss turns that their critics count about right; with 25,
+#: CEM left TD3+HER at 28% where it alone reached 40% (docs/planning.md)
 SEGMENT_STEPS_WITHOUT_HORIZON = 12
 #: CEM's first spread around 0 for an unbounded goal space with a projection (a VAE's
 #: latent space: the paper's N(0, 1.5^2 I))
@@ -226,6 +232,10 @@ class _EnvPlanState:
     segment_steps: float = 0.0
     #: ``(where, subgoal)`` of each segment of this episode that overran its budget
     failures: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    #: at the previous step: the achieved goal, the target and the distance to it
+    last_achieved: np.ndarray | None = None
+    last_target: np.ndarray | None = None
+    last_distance: float = np.inf
 
 
 def repeats_failure(
@@ -310,14 +320,15 @@ class PlanningWrapper:
         needs observation and goal of the same shape
     :param reach_steps: ``"steps"``: a sub-goal counts as reached (and the plan is
         redone from there) once the value expects at most this many steps to it
-    :param reach_distance: ``"steps"``: a sub-goal also has to be within this distance of
-        the achieved goal (in goal space) to count as reached (``inf``: the value alone
-        decides). A value without a horizon input (HER) resolves short distances poorly:
-        it reads about one step for every point within a step or two, those round a
-        corner too, and a waypoint passed that early aims the policy at the next one
-        across the corner. Default: for ``planner="graph"`` with such a value, the graph's
-        node spacing (:attr:`~sb3_ptp.planning.graph.GraphSearch.spacing`); otherwise
-        ``inf`` (CEM's sub-goals did worse with it, and TDM's value counts single steps;
+    :param reach_rule: ``"steps"``: when a sub-goal the value calls reached (within
+        ``reach_steps``) is passed: ``"value"``, at once; ``"stopped"``, once the policy
+        stops closing in on it (it is within its last step's length of it, or gained less
+        than :data:`CLOSING_FRACTION` of the distance in a step of pursuing it). A value
+        without a horizon input (HER) resolves short distances poorly: it reads about one
+        step for every point within a step or two, those round a corner too, and a
+        waypoint passed that early aims the policy at the next one across the corner.
+        Default: ``"stopped"`` for ``planner="graph"`` with such a value, else ``"value"``
+        (TDM's value counts single steps; CEM with a HER value is unmeasured with it;
         docs/planning.md)
     :param budget_factor: ``"steps"``: a segment may take this many times the steps
         planned for it (plus one) before the plan is redone
@@ -354,7 +365,8 @@ class PlanningWrapper:
         the graph's longest edge, and in CEM plans each step beyond it counts
         :data:`UNVOUCHED_FACTOR` times (learned values are too optimistic far away, and
         a planner exploits that); default: the value's longest horizon (TDM: ``max_tau +
-        1``), or :data:`SEGMENT_STEPS_WITHOUT_HORIZON`
+        1``), or :data:`SEGMENT_STEPS_WITHOUT_HORIZON` (12; with ``objective="value"``,
+        where it only sets ``max_subgoals``' default, :data:`PAPER_SEGMENT_STEPS`)
     :param advance_distance: ``"value"``: if given, a segment also ends (and the plan is
         redone) as soon as the achieved goal is within this distance of the current
         sub-goal; None (default) keeps every segment T steps long, as the paper and
@@ -407,7 +419,7 @@ class PlanningWrapper:
         project: PointFunction | None = None,
         subgoal_to_observation: PointFunction | None = None,
         reach_steps: float = 2.0,
-        reach_distance: float | None = None,
+        reach_rule: str | None = None,
         budget_factor: float = 1.5,
         avoid_failed: bool = True,
         failed_region: float = FAILED_REGION_FRACTION,
@@ -464,10 +476,8 @@ class PlanningWrapper:
             )
         if not reach_steps >= 1:
             raise ValueError(f"reach_steps must be >= 1, got {reach_steps}")
-        if reach_distance is not None and not reach_distance > 0:
-            raise ValueError(
-                f"reach_distance must be > 0 (or None: the default), got {reach_distance}"
-            )
+        if reach_rule is not None and reach_rule not in REACH_RULES:
+            raise ValueError(f"reach_rule must be one of {REACH_RULES}, got {reach_rule!r}")
         if not budget_factor >= 1:
             raise ValueError(f"budget_factor must be >= 1, got {budget_factor}")
         if not horizon_tolerance >= 0:
@@ -501,7 +511,8 @@ class PlanningWrapper:
             )
         horizon = self.value.max_horizon
         if max_segment_steps is None:
-            max_segment_steps = horizon or SEGMENT_STEPS_WITHOUT_HORIZON
+            without = SEGMENT_STEPS_WITHOUT_HORIZON if objective == "steps" else PAPER_SEGMENT_STEPS
+            max_segment_steps = horizon or without
         if not max_segment_steps > 0:
             raise ValueError(f"max_segment_steps must be > 0, got {max_segment_steps}")
         if episode_steps is None:
@@ -511,7 +522,7 @@ class PlanningWrapper:
         if int(max_subgoals) != max_subgoals or max_subgoals < 1:
             raise ValueError(f"max_subgoals must be an integer >= 1, got {max_subgoals}")
         n_segments = max_subgoals + 1 if n_segments is None else n_segments
-        segment_steps = (horizon or 25) if segment_steps is None else segment_steps
+        segment_steps = (horizon or PAPER_SEGMENT_STEPS) if segment_steps is None else segment_steps
         if int(n_segments) != n_segments or n_segments < 1:
             raise ValueError(f"n_segments (K) must be an integer >= 1, got {n_segments}")
         if int(segment_steps) != segment_steps or segment_steps < 1:
@@ -634,10 +645,10 @@ class PlanningWrapper:
                 else self._as_observation,
                 seed=int(self._rng.integers(2**63)),
             )
-        if reach_distance is None:
+        if reach_rule is None:
             by_graph = self.graph is not None and not self.value.has_horizon
-            reach_distance = self.graph.spacing if by_graph else math.inf
-        self.reach_distance = float(reach_distance)
+            reach_rule = "stopped" if by_graph else "value"
+        self.reach_rule = reach_rule
         #: the plans of each env's previous episode
         self.last_episode_plans: list[list[Plan]] = []
         #: totals over every plan made so far
@@ -1134,9 +1145,9 @@ class PlanningWrapper:
         self, env: _EnvPlanState, achieved_goal: np.ndarray, steps: float
     ) -> bool:
         """Whether ``env``'s current target, ``steps`` away by the value, counts as reached
-        from ``achieved_goal``: within ``reach_steps`` (and ``reach_distance``, if set),
-        unless leaving that sub-goal for the target after it would repeat a segment that
-        failed (:func:`repeats_failure`).
+        from ``achieved_goal``: within ``reach_steps`` (with ``reach_rule="stopped"``: and
+        no longer closing in on it), unless leaving that sub-goal for the target after it
+        would repeat a segment that failed (:func:`repeats_failure`).
 
         Then the sub-goal is pursued although its value calls it reached: that value is
         the kind that was wrong here (a value that calls a point around a corner one step
@@ -1145,15 +1156,26 @@ class PlanningWrapper:
         """
         if steps > self.reach_steps:
             return False
-        if (
-            len(env.subgoals)
-            and np.linalg.norm(achieved_goal - env.subgoals[0]) > self.reach_distance
-        ):
+        closing = self.reach_rule == "stopped" and len(env.subgoals) > 0
+        if closing and not self._stopped_closing(env, achieved_goal):
             return False
         if not (self.avoid_failed and env.failures and len(env.subgoals)):
             return True
         following = env.subgoals[1] if len(env.subgoals) > 1 else env.goal
         return not self._repeats(env.failures, achieved_goal[None], following[None])[0]
+
+    @staticmethod
+    def _stopped_closing(env: _EnvPlanState, achieved_goal: np.ndarray) -> bool:
+        """Whether the policy no longer gets closer to its sub-goal: it is within the
+        length of its last step of it, or it pursued it last step and gained less than
+        :data:`CLOSING_FRACTION` of the distance."""
+        if env.last_achieved is None:
+            return True
+        distance = float(np.linalg.norm(achieved_goal - env.subgoals[0]))
+        if distance <= float(np.linalg.norm(achieved_goal - env.last_achieved)):
+            return True
+        pursued = env.last_target is not None and np.array_equal(env.last_target, env.subgoals[0])
+        return pursued and distance >= (1 - CLOSING_FRACTION) * env.last_distance
 
     def _pursuit_by_steps(
         self, env: _EnvPlanState, observation: dict[str, np.ndarray], planned: bool
@@ -1179,6 +1201,8 @@ class PlanningWrapper:
             env.steps_left = self._budget(steps)
             env.segment_start, env.segment_steps = achieved, steps
         told = env.steps_left if self.policy_horizon == "budget" else math.ceil(steps)
+        env.last_achieved, env.last_target = achieved, target.copy()
+        env.last_distance = float(np.linalg.norm(achieved - target))
         return target, max(min(told, self.value.max_horizon or self.episode_steps), 1)
 
     def predict(
