@@ -744,7 +744,6 @@ def test_stopped_rule_passes_a_sub_goal_only_once_the_policy_stops_closing_in(
         state = _EnvPlanState(goal=goal, subgoals=np.array([corner, beyond]), steps_left=5)
         state.segment_start, state.last_achieved = point, came_from
         state.last_target = corner if pursued else None
-        state.last_distance = float(np.linalg.norm(came_from - corner))
         observation = {"observation": point, "achieved_goal": point, "desired_goal": goal}
         return planner._pursuit_by_steps(state, observation, planned=True)[0]
 

@@ -82,10 +82,11 @@ def shortest_paths_from(
     for _ in range(n):
         through = distance[:, None] + steps
         best = np.argmin(through, axis=0)
-        shorter = through[best, np.arange(n)] < distance
+        best_steps = through[best, np.arange(n)]
+        shorter = best_steps < distance
         if not shorter.any():
             break
-        distance[shorter] = through[best, np.arange(n)][shorter]
+        distance[shorter] = best_steps[shorter]
         before[shorter] = best[shorter]
     return distance, before
 

@@ -232,10 +232,9 @@ class _EnvPlanState:
     segment_steps: float = 0.0
     #: ``(where, subgoal)`` of each segment of this episode that overran its budget
     failures: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
-    #: at the previous step: the achieved goal, the target and the distance to it
+    #: at the previous step: the achieved goal and the target
     last_achieved: np.ndarray | None = None
     last_target: np.ndarray | None = None
-    last_distance: float = np.inf
 
 
 def repeats_failure(
@@ -1174,8 +1173,10 @@ class PlanningWrapper:
         distance = float(np.linalg.norm(achieved_goal - env.subgoals[0]))
         if distance <= float(np.linalg.norm(achieved_goal - env.last_achieved)):
             return True
-        pursued = env.last_target is not None and np.array_equal(env.last_target, env.subgoals[0])
-        return pursued and distance >= (1 - CLOSING_FRACTION) * env.last_distance
+        if env.last_target is None or not np.array_equal(env.last_target, env.subgoals[0]):
+            return False  # not pursued last step
+        before = float(np.linalg.norm(env.last_achieved - env.last_target))
+        return distance >= (1 - CLOSING_FRACTION) * before
 
     def _pursuit_by_steps(
         self, env: _EnvPlanState, observation: dict[str, np.ndarray], planned: bool
@@ -1202,7 +1203,6 @@ class PlanningWrapper:
             env.segment_start, env.segment_steps = achieved, steps
         told = env.steps_left if self.policy_horizon == "budget" else math.ceil(steps)
         env.last_achieved, env.last_target = achieved, target.copy()
-        env.last_distance = float(np.linalg.norm(achieved - target))
         return target, max(min(told, self.value.max_horizon or self.episode_steps), 1)
 
     def predict(
