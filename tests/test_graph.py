@@ -57,6 +57,20 @@ def test_single_source_search_agrees_with_floyd_warshall(seed: int) -> None:
         assert length == pytest.approx(reached[node])
 
 
+@pytest.mark.parametrize(
+    "first, steps, match",
+    [
+        (np.zeros(3), np.zeros((3, 2)), "shape|steps"),
+        (np.zeros((3, 1)), np.zeros((3, 3)), "steps"),
+        (np.array([0.0, np.nan, 1.0]), np.zeros((3, 3)), "NaN"),
+        (np.zeros(3), -np.ones((3, 3)), ">= 0"),
+    ],
+)
+def test_single_source_search_refuses_bad_input(first, steps, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        shortest_paths_from(first, steps)
+
+
 def test_shortest_path_goes_round_the_wall(states) -> None:
     graph = GraphSearch(free_segment_steps, states, n_nodes=400, max_edge_steps=12, seed=0)
     start, goal = np.array([0.0, -0.3]), np.array([0.0, 3.0])  # inside the U, above the bar

@@ -75,9 +75,22 @@ def shortest_paths_from(
     :param steps: ``(n, n)`` edge steps (``inf``: no edge), all >= 0
     :return: the path steps to each node ``(n,)`` and each node's predecessor on its path
         ``(n,)`` (-1: linked to the source directly, or unreachable)
+    :raises ValueError: for shapes other than ``(n,)`` and ``(n, n)``, NaN or negative steps
     """
-    n = len(first_steps)
     distance = np.array(first_steps, dtype=float)
+    steps = np.asarray(steps, dtype=float)
+    n = len(distance)
+    if distance.ndim != 1 or steps.shape != (n, n):
+        raise ValueError(
+            f"need first_steps (n,) and steps (n, n), got {distance.shape} and {steps.shape}"
+        )
+    if (
+        np.isnan(distance).any()
+        or np.isnan(steps).any()
+        or (distance < 0).any()
+        or (steps < 0).any()
+    ):
+        raise ValueError("steps must be >= 0 or inf (no NaN)")
     before = np.full(n, -1)
     for _ in range(n):
         through = distance[:, None] + steps
