@@ -86,6 +86,45 @@ def test_shortest_path_goes_round_the_wall(states) -> None:
     assert shortest <= length <= 1.1 * shortest  # 400 random nodes: within 10%
 
 
+def thresholded_steps(observation, achieved_goal, desired_goal):
+    """A sparse-reward value's steps: one to every point within the 1.0 success threshold,
+    from the threshold on beyond it (``inf`` through walls)."""
+    distance = np.linalg.norm(desired_goal - achieved_goal, axis=-1)
+    steps = np.maximum(1.0, 1.0 + (distance - 1.0) / geometry.MAX_STEP)
+    return np.where(geometry.segments_free(achieved_goal, desired_goal), steps, np.inf)
+
+
+def test_waypoint_steps_charge_the_hops_a_thresholded_value_calls_free(states) -> None:
+    """Uncharged, a value that reads one step to everything within its threshold makes a
+    path of many short hops that it counts at a fraction of the steps walking them takes;
+    charged what each waypoint costs beyond that count (threshold / step length), the path
+    has few waypoints and its expected steps are the walk's."""
+    start, goal = np.array([0.0, -0.3]), np.array([0.0, 3.0])
+    observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
+
+    def path(waypoint_steps: float) -> tuple[np.ndarray, float, float]:
+        graph = GraphSearch(
+            thresholded_steps,
+            states,
+            n_nodes=400,
+            max_edge_steps=40,
+            waypoint_steps=waypoint_steps,
+            seed=0,
+        )
+        waypoints, steps, _ = graph.search(observation, direct_steps=np.inf)
+        chain = np.vstack([start, waypoints, goal])
+        assert geometry.segments_free(chain[:-1], chain[1:]).all()
+        walk = np.linalg.norm(np.diff(chain, axis=0), axis=1).sum() / geometry.MAX_STEP
+        return waypoints, steps, walk
+
+    hops, counted, walked = path(0.0)
+    assert counted < 0.5 * walked  # the short hops look almost free
+    charged, steps, walk = path(1.0 / geometry.MAX_STEP)
+    assert len(charged) < len(hops) / 2
+    assert steps == pytest.approx(walk, rel=0.02)
+    assert walk <= 1.1 * geometry.geodesic_distance(start, goal) / geometry.MAX_STEP
+
+
 def test_cut_edges_are_left_out_of_one_search(states) -> None:
     """Cutting every edge into the left of the arena sends the path round the right, for
     that search only."""
@@ -176,6 +215,8 @@ def test_projection_applies_to_every_node(states) -> None:
         (dict(max_edge_steps=0.0), "max_edge_steps"),
         (dict(max_edge_steps=-1.0), "max_edge_steps"),
         (dict(n_nodes=1), "n_nodes"),
+        (dict(waypoint_steps=-1.0), "waypoint_steps"),
+        (dict(waypoint_steps=np.inf), "waypoint_steps"),
     ],
 )
 def test_bad_parameters(states, kwargs: dict, match: str) -> None:

@@ -566,6 +566,7 @@ def test_reach_rule_defaults_to_stopped_for_a_graph_on_a_value_without_horizon(s
     )
     graph = PlanningWrapper(her, planner="graph", seen_states=seen, n_graph_nodes=40, seed=0)
     assert graph.reach_rule == "stopped"
+    assert graph.graph.waypoint_steps == graph.reach_steps == 2.0  # walked past the value
     cem = PlanningWrapper(her, seen_states=seen, **SMALL_CEM)
     assert cem.reach_rule == "value"
     assert cem.max_segment_steps == SEGMENT_STEPS_WITHOUT_HORIZON == 12
@@ -573,8 +574,11 @@ def test_reach_rule_defaults_to_stopped_for_a_graph_on_a_value_without_horizon(s
     tdm = small_tdm(env, seed=0)
     tdm_graph = PlanningWrapper(tdm, planner="graph", seen_states=seen, n_graph_nodes=40)
     assert tdm_graph.reach_rule == "value"  # TDM's value counts single steps
+    assert tdm_graph.graph.waypoint_steps == 0.0
     given = PlanningWrapper(her, planner="graph", seen_states=seen, reach_rule="value")
-    assert given.reach_rule == "value"
+    assert given.reach_rule == "value" and given.graph.waypoint_steps == 0.0
+    charged = PlanningWrapper(her, planner="graph", seen_states=seen, waypoint_steps=4.0)
+    assert charged.graph.waypoint_steps == 4.0
 
 
 def test_replay_buffer_gives_the_seen_states() -> None:
@@ -776,6 +780,8 @@ def test_stopped_rule_passes_a_sub_goal_only_once_the_policy_stops_closing_in(
         (dict(max_segment_steps=0), "max_segment_steps"),
         (dict(reach_steps=0.5), "reach_steps"),
         (dict(reach_rule="sometimes"), "reach_rule"),
+        (dict(waypoint_steps=1.0), "planner='graph'"),
+        (dict(planner="graph", waypoint_steps=-1.0), "waypoint_steps"),
         (dict(budget_factor=0.5), "budget_factor"),
         (dict(prior_weight=0.1), "prior_weight"),
         (dict(policy_horizon="remaining"), "policy_horizon"),

@@ -2,11 +2,12 @@
 
 Nodes are states the agent has seen (its replay buffer, or any given set); an edge
 ``i -> j`` weighs the steps the policy needs from ``i`` to ``j`` by its own value
-(``ValueAdapter.steps``), and edges longer than ``max_edge_steps`` are cut, since values
-are least trustworthy far away. All pairwise steps are computed once, in batched value
-passes, and all-pairs shortest paths once (Floyd-Warshall); each query then costs two
-passes (start to every node, every node to the goal). A query that leaves edges out
-(after failures) runs one single-source search from the start instead
+(``ValueAdapter.steps``), plus ``waypoint_steps`` for the waypoint it reaches, and edges
+longer than ``max_edge_steps`` are cut, since values are least trustworthy far away. All
+pairwise steps are computed once, in batched value passes, and all-pairs shortest paths
+once (Floyd-Warshall); each query then costs two passes (start to every node, every node
+to the goal). A query that leaves edges out (after failures) runs one single-source
+search from the start instead
 (:func:`shortest_paths_from`).
 """
 
@@ -114,13 +115,19 @@ class GraphSearch:
     :param n_nodes: nodes drawn (uniformly, without replacement) from ``states``
     :param max_edge_steps: edges (and the links of start and goal to the graph) longer
         than this are cut
+    :param waypoint_steps: steps added for every waypoint a path passes (on each edge and
+        each link from the start, after the cut): what reaching a waypoint costs beyond
+        the value's count of it. A value that reads one step to every point within a
+        reward threshold counts a chain of short hops as almost free, while a policy held
+        to each waypoint walks all of it (``PlanningWrapper``'s ``reach_rule="stopped"``)
     :param is_valid: if given, states whose goal it rejects are left out
     :param project: if given, applied to every node's goal (e.g. a VAE projection); the
         node's observation is then made from the projected goal
     :param subgoal_to_observation: observation of a projected node goal (default: the
         goal itself)
     :param seed: seed of the node draw
-    :raises ValueError: for fewer than 2 usable states or ``max_edge_steps <= 0``
+    :raises ValueError: for fewer than 2 usable states, ``max_edge_steps <= 0`` or
+        ``waypoint_steps`` negative or not finite
     """
 
     def __init__(
@@ -129,6 +136,7 @@ class GraphSearch:
         states: dict[str, np.ndarray],
         n_nodes: int = 300,
         max_edge_steps: float = 25.0,
+        waypoint_steps: float = 0.0,
         is_valid: PointFunction | None = None,
         project: PointFunction | None = None,
         subgoal_to_observation: PointFunction | None = None,
@@ -136,6 +144,8 @@ class GraphSearch:
     ) -> None:
         if not max_edge_steps > 0:
             raise ValueError(f"max_edge_steps must be > 0, got {max_edge_steps}")
+        if not 0 <= waypoint_steps < np.inf:
+            raise ValueError(f"waypoint_steps must be finite and >= 0, got {waypoint_steps}")
         if int(n_nodes) != n_nodes or n_nodes < 2:
             raise ValueError(f"n_nodes must be an integer >= 2, got {n_nodes}")
         if not isinstance(states, dict) or not {"observation", "achieved_goal"} <= set(states):
@@ -166,7 +176,8 @@ class GraphSearch:
             )
         self.steps_fn = steps
         self.max_edge_steps = float(max_edge_steps)
-        self.edge_steps = self._pairwise_steps()
+        self.waypoint_steps = float(waypoint_steps)
+        self.edge_steps = self._pairwise_steps() + self.waypoint_steps
         self.distances, self._after = all_pairs_shortest_paths(self.edge_steps)
 
     @property
@@ -183,7 +194,8 @@ class GraphSearch:
         return np.where(steps <= self.max_edge_steps, steps, np.inf)
 
     def _pairwise_steps(self) -> np.ndarray:
-        """Edge steps ``i -> j`` for every pair of nodes, in chunks of batched calls."""
+        """The value's steps ``i -> j`` for every pair of nodes (cut), in chunks of batched
+        calls."""
         n = self.n_nodes
         rows_from = np.repeat(np.arange(n), n)
         rows_to = np.tile(np.arange(n), n)
@@ -223,6 +235,7 @@ class GraphSearch:
         start_goal = np.broadcast_to(observation["achieved_goal"], self.goals.shape)
         goal = np.broadcast_to(observation["desired_goal"], self.goals.shape)
         to_nodes = self._cut(np.asarray(self.steps_fn(start_obs, start_goal, self.goals)))
+        to_nodes = to_nodes + self.waypoint_steps
         from_nodes = self._cut(np.asarray(self.steps_fn(self.observations, self.goals, goal)))
         cut_edges = None
         if cut is not None:

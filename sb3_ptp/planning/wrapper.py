@@ -329,6 +329,13 @@ class PlanningWrapper:
         Default: ``"stopped"`` for ``planner="graph"`` with such a value, else ``"value"``
         (TDM's value counts single steps; CEM with a HER value is unmeasured with it;
         docs/planning.md)
+    :param waypoint_steps: ``planner="graph"``: steps every waypoint of a path costs on top
+        of the value's count (:class:`~sb3_ptp.planning.graph.GraphSearch`). Held to a
+        waypoint by ``reach_rule="stopped"``, the policy walks up to ``reach_steps`` that
+        the value counted as done, at every waypoint; uncharged, a HER value made paths of
+        many short hops that the policy could not follow round corners (TD3+HER 100k seed
+        2: 34% against 79% alone; 98% charged, docs/planning.md). Default:
+        ``reach_steps`` with ``reach_rule="stopped"``, else 0
     :param budget_factor: ``"steps"``: a segment may take this many times the steps
         planned for it (plus one) before the plan is redone
     :param avoid_failed: ``"steps"``: after a segment overran its budget, no plan for the
@@ -419,6 +426,7 @@ class PlanningWrapper:
         subgoal_to_observation: PointFunction | None = None,
         reach_steps: float = 2.0,
         reach_rule: str | None = None,
+        waypoint_steps: float | None = None,
         budget_factor: float = 1.5,
         avoid_failed: bool = True,
         failed_region: float = FAILED_REGION_FRACTION,
@@ -448,6 +456,10 @@ class PlanningWrapper:
             raise ValueError(
                 "snap_to_seen moves CEM's sub-goals onto seen states, which the graph's nodes "
                 "are already: use it with planner='cem'"
+            )
+        if planner == "cem" and waypoint_steps is not None:
+            raise ValueError(
+                "waypoint_steps weighs the graph's waypoints: use it with planner='graph'"
             )
         if policy_horizon is not None and policy_horizon not in POLICY_HORIZONS:
             raise ValueError(
@@ -630,6 +642,12 @@ class PlanningWrapper:
             if len(seeds) > CEM_SEED_STATES:
                 seeds = seeds[self._rng.choice(len(seeds), CEM_SEED_STATES, replace=False)]
             self.cem_seeds = seeds
+        if reach_rule is None:
+            by_graph = planner == "graph" and not self.value.has_horizon
+            reach_rule = "stopped" if by_graph else "value"
+        self.reach_rule = reach_rule
+        if waypoint_steps is None:
+            waypoint_steps = self.reach_steps if reach_rule == "stopped" else 0.0
         self.graph: GraphSearch | None = None
         if planner == "graph":
             self.graph = GraphSearch(
@@ -637,6 +655,7 @@ class PlanningWrapper:
                 seen_states,
                 n_nodes=n_graph_nodes,
                 max_edge_steps=self.max_segment_steps,
+                waypoint_steps=waypoint_steps,
                 is_valid=is_valid,
                 project=None if project is None else self._project,
                 subgoal_to_observation=None
@@ -644,10 +663,6 @@ class PlanningWrapper:
                 else self._as_observation,
                 seed=int(self._rng.integers(2**63)),
             )
-        if reach_rule is None:
-            by_graph = self.graph is not None and not self.value.has_horizon
-            reach_rule = "stopped" if by_graph else "value"
-        self.reach_rule = reach_rule
         #: the plans of each env's previous episode
         self.last_episode_plans: list[list[Plan]] = []
         #: totals over every plan made so far
