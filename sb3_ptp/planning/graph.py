@@ -7,8 +7,7 @@ longer than ``max_edge_steps`` are cut, since values are least trustworthy far a
 pairwise steps are computed once, in batched value passes, and all-pairs shortest paths
 once (Floyd-Warshall); each query then costs two passes (start to every node, every node
 to the goal). A query that leaves edges out (after failures) runs one single-source
-search from the start instead
-(:func:`shortest_paths_from`).
+search from the start instead (:func:`shortest_paths_from`).
 """
 
 from __future__ import annotations

@@ -330,12 +330,13 @@ class PlanningWrapper:
         (TDM's value counts single steps; CEM with a HER value is unmeasured with it;
         docs/planning.md)
     :param waypoint_steps: ``planner="graph"``: steps every waypoint of a path costs on top
-        of the value's count (:class:`~sb3_ptp.planning.graph.GraphSearch`). Held to a
-        waypoint by ``reach_rule="stopped"``, the policy walks up to ``reach_steps`` that
-        the value counted as done, at every waypoint; uncharged, a HER value made paths of
-        many short hops that the policy could not follow round corners (TD3+HER 100k seed
-        2: 34% against 79% alone; 98% charged, docs/planning.md). Default:
-        ``reach_steps`` with ``reach_rule="stopped"``, else 0
+        of the value's count (:class:`~sb3_ptp.planning.graph.GraphSearch`). A HER value
+        reads about one step to every point within its reward's threshold, so it counts a
+        chain of short hops as almost free, while a policy held to each waypoint by
+        ``reach_rule="stopped"`` walks all of it; uncharged, the graph chose such chains,
+        which the policy could not follow round corners (TD3+HER 100k seed 2: 34% against
+        79% alone; 98% charged, docs/planning.md). Default: ``reach_steps`` with
+        ``reach_rule="stopped"``, else 0
     :param budget_factor: ``"steps"``: a segment may take this many times the steps
         planned for it (plus one) before the plan is redone
     :param avoid_failed: ``"steps"``: after a segment overran its budget, no plan for the
