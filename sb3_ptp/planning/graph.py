@@ -84,12 +84,7 @@ def shortest_paths_from(
         raise ValueError(
             f"need first_steps (n,) and steps (n, n), got {distance.shape} and {steps.shape}"
         )
-    if (
-        np.isnan(distance).any()
-        or np.isnan(steps).any()
-        or (distance < 0).any()
-        or (steps < 0).any()
-    ):
+    if not ((distance >= 0).all() and (steps >= 0).all()):  # NaN compares False
         raise ValueError("steps must be >= 0 or inf (no NaN)")
     before = np.full(n, -1)
     for _ in range(n):
@@ -176,7 +171,7 @@ class GraphSearch:
         self.steps_fn = steps
         self.max_edge_steps = float(max_edge_steps)
         self.waypoint_steps = float(waypoint_steps)
-        self.edge_steps = self._pairwise_steps() + self.waypoint_steps
+        self.edge_steps = self._pairwise_steps()
         self.distances, self._after = all_pairs_shortest_paths(self.edge_steps)
 
     @property
@@ -192,9 +187,14 @@ class GraphSearch:
     def _cut(self, steps: np.ndarray) -> np.ndarray:
         return np.where(steps <= self.max_edge_steps, steps, np.inf)
 
+    def _into_node(self, steps: np.ndarray) -> np.ndarray:
+        """Weights of hops into nodes from the value's ``steps``: cut, then charged
+        ``waypoint_steps`` for the waypoint each reaches."""
+        return self._cut(steps) + self.waypoint_steps
+
     def _pairwise_steps(self) -> np.ndarray:
-        """The value's steps ``i -> j`` for every pair of nodes (cut), in chunks of batched
-        calls."""
+        """Edge weights ``i -> j`` for every pair of nodes (:meth:`_into_node`), from
+        chunks of batched value calls."""
         n = self.n_nodes
         rows_from = np.repeat(np.arange(n), n)
         rows_to = np.tile(np.arange(n), n)
@@ -204,7 +204,7 @@ class GraphSearch:
             steps[lo : lo + CHUNK_ROWS] = self.steps_fn(
                 self.observations[i], self.goals[i], self.goals[j]
             )
-        return self._cut(steps.reshape(n, n))
+        return self._into_node(steps.reshape(n, n))
 
     @staticmethod
     def _nodes_between(first: int, last: int, after: np.ndarray) -> list[int]:
@@ -233,8 +233,7 @@ class GraphSearch:
         start_obs = np.broadcast_to(observation["observation"], (n, *self.observations.shape[1:]))
         start_goal = np.broadcast_to(observation["achieved_goal"], self.goals.shape)
         goal = np.broadcast_to(observation["desired_goal"], self.goals.shape)
-        to_nodes = self._cut(np.asarray(self.steps_fn(start_obs, start_goal, self.goals)))
-        to_nodes = to_nodes + self.waypoint_steps
+        to_nodes = self._into_node(np.asarray(self.steps_fn(start_obs, start_goal, self.goals)))
         from_nodes = self._cut(np.asarray(self.steps_fn(self.observations, self.goals, goal)))
         cut_edges = None
         if cut is not None:
