@@ -13,6 +13,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.her import HerReplayBuffer
 
 from gym_ptp import geometry
+from gym_ptp.envs.pointmass import SUCCESS_DISTANCE
 from sb3_ptp.planning import (
     FunctionValue,
     HerValue,
@@ -164,6 +165,7 @@ def test_her_adapter_counts_steps_only_for_a_sparse_reward(algo) -> None:
 
     sparse = HerValue(build("sparse"))
     assert sparse.reward == "sparse" and sparse.steps_unavailable is None
+    assert sparse.success_radius == pytest.approx(SUCCESS_DISTANCE)  # probed from the env
     points = np.zeros((4, 2), dtype=np.float32)
     q_values = sparse.values(points, points, points + 1.0, 1)
     np.testing.assert_allclose(
@@ -171,6 +173,7 @@ def test_her_adapter_counts_steps_only_for_a_sparse_reward(algo) -> None:
     )
     dense_model = build("dense")
     assert "sparse" in HerValue(dense_model).steps_unavailable
+    assert HerValue(dense_model).success_radius is None
     with pytest.raises(ValueError, match="reward is dense"):
         PlanningWrapper(dense_model)
     with pytest.raises(NotImplementedError, match="reward is dense"):
@@ -753,7 +756,10 @@ def test_stopped_rule_passes_a_sub_goal_only_once_the_policy_stops_closing_in(
 
     by_value = PlanningWrapper(GreedyController(test_env), value_fn=value, seen_states=seen)
     stopped = PlanningWrapper(
-        GreedyController(test_env), value_fn=value, seen_states=seen, reach_rule="stopped"
+        GreedyController(test_env),
+        value_fn=value,
+        seen_states=seen,
+        reach_rule="stopped",
     )
     assert by_value.reach_rule == "value"  # the default here: CEM
     above = here + [0.0, 0.25]
@@ -769,6 +775,66 @@ def test_stopped_rule_passes_a_sub_goal_only_once_the_policy_stops_closing_in(
     np.testing.assert_array_equal(target_from(stopped, near, near + [0, 0.25], False), beyond)
 
 
+def threshold_steps(observation, achieved_goal, desired_goal):
+    """A sparse-reward value's steps: one to every point within the reward's threshold
+    (1.0), full speed beyond it."""
+    distance = np.linalg.norm(desired_goal - achieved_goal, axis=-1)
+    return np.where(distance <= 1.0, 1.0, distance / geometry.MAX_STEP)
+
+
+def threshold_planner(env: gym.Env, seen: dict, **kwargs) -> PlanningWrapper:
+    value = FunctionValue(
+        lambda *args: -threshold_steps(*args[:3]), env.observation_space, threshold_steps
+    )
+    return PlanningWrapper(
+        GreedyController(env), value_fn=value, seen_states=seen, reach_rule="stopped", **kwargs
+    )
+
+
+def test_lead_aims_just_past_a_near_sub_goal_on_the_ray_through_it(test_env, seen) -> None:
+    assert threshold_planner(test_env, seen).lead_distance == 0.0  # no reward radius known
+    planner = threshold_planner(test_env, seen, lead_distance=1.2)
+    here = np.array([2.0, 2.0])
+    np.testing.assert_allclose(planner.lead(here, np.array([2.5, 2.0])), [3.2, 2.0])
+    np.testing.assert_array_equal(planner.lead(here, np.array([2.0, 0.5])), [2.0, 0.5])  # far
+    np.testing.assert_array_equal(planner.lead(here, here), here)
+    # a direction, not a sub-goal: not clipped to the goal bounds, not checked for validity
+    walled = threshold_planner(test_env, seen, lead_distance=1.2, is_valid=lambda p: p[..., 0] < 3)
+    end = np.array([geometry.ARENA_HIGH, 2.0])
+    np.testing.assert_allclose(walled.lead(end - [0.5, 0.0], end - [0.4, 0.0]), end + [0.7, 0])
+
+
+def closest_approach_to_held_subgoal(planner: PlanningWrapper) -> float:
+    """Walks a policy that stands still once its target is within the reward's
+    threshold (what a sparse-reward HER policy learns) from 2.0 before a sub-goal on to
+    the goal behind it, and returns how near it came to the sub-goal before passing it."""
+    position, subgoal, goal = np.array([-1.0, 3.0]), np.array([1.0, 3.0]), np.array([1.0, 0.0])
+    state = _EnvPlanState(goal=goal, subgoals=np.array([subgoal, goal]), steps_left=100)
+    state.segment_start, closest = position, np.inf
+    for _ in range(40):
+        closest = min(closest, float(np.linalg.norm(position - subgoal)))
+        observation = {"observation": position, "achieved_goal": position, "desired_goal": goal}
+        aim = planner._pursuit_by_steps(state, observation, planned=True)[0]
+        if len(state.subgoals) == 1:
+            return closest
+        offset = aim - position
+        distance = float(np.linalg.norm(offset))
+        if distance > 1.0:  # satisfied within the threshold
+            position = position + offset * min(1.0, geometry.MAX_STEP / distance)
+        state.steps_left -= 1
+    raise AssertionError("the sub-goal was never passed")
+
+
+def test_lead_walks_a_sparse_reward_policy_through_its_sub_goal(test_env, seen) -> None:
+    """Without the lead the policy stops at the threshold, 1.0 short of a sub-goal the
+    value calls reached, and the stopped rule passes it there; led, it walks on until it
+    is within a step of it."""
+    led = threshold_planner(test_env, seen, lead_distance=1.2)
+    assert closest_approach_to_held_subgoal(led) <= geometry.MAX_STEP
+    unled = threshold_planner(test_env, seen)
+    assert closest_approach_to_held_subgoal(unled) == pytest.approx(1.0)
+
+
 # -------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
     "kwargs, match",
@@ -782,6 +848,9 @@ def test_stopped_rule_passes_a_sub_goal_only_once_the_policy_stops_closing_in(
         (dict(reach_rule="sometimes"), "reach_rule"),
         (dict(waypoint_steps=1.0), "planner='graph'"),
         (dict(planner="graph", waypoint_steps=-1.0), "waypoint_steps"),
+        (dict(lead_distance=1.0), "lead_distance aims"),
+        (dict(planner="graph", lead_distance=-1.0), "lead_distance must"),
+        (dict(planner="graph", lead_distance=np.inf), "lead_distance must"),
         (dict(budget_factor=0.5), "budget_factor"),
         (dict(prior_weight=0.1), "prior_weight"),
         (dict(policy_horizon="remaining"), "policy_horizon"),

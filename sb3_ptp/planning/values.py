@@ -128,6 +128,9 @@ class ValueAdapter(ABC):
     has_horizon: bool = True
     #: why ``steps`` is unavailable (None: it is available)
     steps_unavailable: str | None = None
+    #: the distance within which the model's reward counts a goal reached, where it has
+    #: one (a sparse reward's threshold, probed from the env); None: unknown
+    success_radius: float | None = None
 
     def __init__(self, observation_space: spaces.Space) -> None:
         self.observation_space = check_goal_conditioned(observation_space)
@@ -257,6 +260,8 @@ class HerValue(_TorchValue):
             )
         elif not 0.0 < self.gamma < 1.0:
             self.steps_unavailable = f"step counts need 0 < gamma < 1, got gamma={self.gamma}"
+        if self.reward == "sparse":
+            self.success_radius = _success_radius(model)
 
     def steps(
         self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
@@ -324,6 +329,44 @@ def _detect_reward(model: BaseAlgorithm) -> str:
     zero_or_minus_one = np.isclose(rewards, 0.0) | np.isclose(rewards, -1.0)
     sparse = zero_or_minus_one.all() and np.isclose(rewards, -1.0).any()
     return "sparse" if sparse and np.allclose(at_goal, 0.0) else "dense"
+
+
+#: halvings of the bracket in the success-radius probe (2**-40 of its first width)
+RADIUS_BISECTIONS = 40
+
+
+def _success_radius(model: BaseAlgorithm) -> float | None:
+    """The median distance, from each probe goal in a fixed random direction, at which the
+    env's sparse reward turns from 0 (reached) to -1, by bisection; None without an env, or
+    where the reward does not turn within the goal space's extent (or a million units)."""
+    env = model.get_env()
+    if env is None:
+        return None
+    goals = _probe_goals(model).astype(float)
+    directions = np.random.default_rng(0).normal(size=goals.shape)
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    infos = [{} for _ in goals]
+    space = model.observation_space["desired_goal"]
+    span = space.high - space.low
+    far = float(np.linalg.norm(span)) if np.isfinite(span).all() else 1e6
+
+    def reached(distances: np.ndarray) -> np.ndarray:
+        others = (goals + distances[:, None] * directions).astype(space.dtype)
+        rewards = env.env_method(
+            "compute_reward", goals.astype(space.dtype), others, infos, indices=[0]
+        )[0]
+        return np.isclose(np.asarray(rewards, dtype=float), 0.0)
+
+    try:
+        turns = ~reached(np.full(len(goals), far))
+        low, high = np.zeros(len(goals)), np.full(len(goals), far)
+        for _ in range(RADIUS_BISECTIONS):
+            middle = (low + high) / 2
+            inside = reached(middle)
+            low, high = np.where(inside, middle, low), np.where(inside, high, middle)
+    except KeyError:
+        return None
+    return float(np.median(high[turns])) if turns.any() else None
 
 
 class TDMValue(_TorchValue):

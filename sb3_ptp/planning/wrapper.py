@@ -71,6 +71,9 @@ UNVOUCHED_FACTOR = 10.0
 #: has stopped closing (``reach_rule="stopped"``)
 CLOSING_FRACTION = 0.05
 REACH_RULES = ("value", "stopped")
+#: ``lead_distance``'s default in multiples of the reward's success radius: just outside
+#: it, where a sparse-reward policy still moves (1.2 and 1.5 measured alike, 78% without)
+LEAD_FACTOR = 1.2
 #: a segment that overran its budget is not planned again: no segment from within this
 #: fraction of its length of where it failed to as near its sub-goal (``failed_region``;
 #: 1.0 fixed a SAC+HER cell and cost seven TD3+HER ones: docs/planning.md)
@@ -337,6 +340,16 @@ class PlanningWrapper:
         which the policy could not follow round corners (TD3+HER 100k seed 2: 34% against
         79% alone; 98% charged, docs/planning.md). Default: ``reach_steps`` with
         ``reach_rule="stopped"``, else 0
+    :param lead_distance: ``reach_rule="stopped"``: while the value calls the current
+        sub-goal reached but the rule holds it (the policy still closes in), and the
+        sub-goal is nearer than this, aim the policy at the point this far away on the ray
+        from the achieved goal through it (:meth:`lead`). A policy trained with a sparse
+        reward slows down once its target is within the reward's threshold, so it stopped
+        short of waypoints at corners and was sent on across them (graph around TD3+HER 40k
+        seed 1, long family: 78% unled, 91% led; docs/planning.md). Default:
+        :data:`LEAD_FACTOR` times the value's ``success_radius`` (the sparse reward's
+        threshold, probed from the model's env) with ``reach_rule="stopped"``, else 0 (no
+        lead; so too where the radius is unknown)
     :param budget_factor: ``"steps"``: a segment may take this many times the steps
         planned for it (plus one) before the plan is redone
     :param avoid_failed: ``"steps"``: after a segment overran its budget, no plan for the
@@ -428,6 +441,7 @@ class PlanningWrapper:
         reach_steps: float = 2.0,
         reach_rule: str | None = None,
         waypoint_steps: float | None = None,
+        lead_distance: float | None = None,
         budget_factor: float = 1.5,
         avoid_failed: bool = True,
         failed_region: float = FAILED_REGION_FRACTION,
@@ -647,6 +661,17 @@ class PlanningWrapper:
             by_graph = planner == "graph" and not self.value.has_horizon
             reach_rule = "stopped" if by_graph else "value"
         self.reach_rule = reach_rule
+        if lead_distance is None:
+            radius = self.value.success_radius
+            lead_distance = LEAD_FACTOR * radius if reach_rule == "stopped" and radius else 0.0
+        if not 0.0 <= lead_distance < math.inf:
+            raise ValueError(f"lead_distance must be finite and >= 0, got {lead_distance}")
+        if lead_distance and reach_rule != "stopped":
+            raise ValueError(
+                "lead_distance aims past sub-goals held by reach_rule='stopped', "
+                f"not with reach_rule={reach_rule!r}"
+            )
+        self.lead_distance = float(lead_distance)
         if waypoint_steps is None:
             waypoint_steps = self.reach_steps if reach_rule == "stopped" else 0.0
         self.graph: GraphSearch | None = None
@@ -1219,7 +1244,26 @@ class PlanningWrapper:
             env.segment_start, env.segment_steps = achieved, steps
         told = env.steps_left if self.policy_horizon == "budget" else math.ceil(steps)
         env.last_achieved, env.last_target = achieved, target.copy()
+        if self.lead_distance and len(env.subgoals) and steps <= self.reach_steps:
+            target = self.lead(achieved, target)  # held although the value calls it reached
         return target, max(min(told, self.value.max_horizon or self.episode_steps), 1)
+
+    def lead(self, achieved_goal: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
+        """Where the policy is aimed at a ``subgoal`` nearer than ``lead_distance`` that its
+        value calls reached: that far along the ray from ``achieved_goal`` through it, so
+        that a policy which treats every target within its reward's threshold as done keeps
+        moving, through the sub-goal; the sub-goal itself where it is farther.
+
+        The aim is a direction, not a sub-goal: it is neither clipped to the goal bounds
+        nor checked by ``is_valid`` (it may lie outside the arena or in a wall; the policy
+        heads for it and the sub-goal on its way was checked). Clipping turned it off the
+        ray at the arena's edge (graph around TD3+HER 40k seed 1, long family: 75% against
+        88% on 40 episodes)."""
+        offset = subgoal - achieved_goal
+        distance = float(np.linalg.norm(offset))
+        if distance == 0.0 or distance >= self.lead_distance:
+            return subgoal
+        return achieved_goal + offset * (self.lead_distance / distance)
 
     def predict(
         self,
