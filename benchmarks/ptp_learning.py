@@ -112,6 +112,8 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
             model, env, n, seed, project=vae.project, cem_start="seen"
         ),
         "ptp_seen_calibrated": ptp_calibrated("seen"),
+        # PTP with CEM started from the shortest path over the replay buffer's latents
+        "ptp_graph_calibrated": ptp_calibrated("graph"),
     }
     planners = ("ptp", "no_projection", "graph")
     learners = {
@@ -124,6 +126,7 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
                 "ptp_calibrated",
                 "ptp_seen",
                 "ptp_seen_calibrated",
+                "ptp_graph_calibrated",
             ),
         ),
         "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", *planners)),

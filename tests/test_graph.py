@@ -230,3 +230,12 @@ def test_too_few_states() -> None:
         GraphSearch(free_segment_steps, {"observation": one, "achieved_goal": one})
     with pytest.raises(ValueError, match="'observation' and 'achieved_goal'"):
         GraphSearch(free_segment_steps, {"achieved_goal": one})
+
+
+def test_node_spacing_is_the_median_nearest_neighbour_distance() -> None:
+    grid = np.stack(np.meshgrid(np.arange(4.0), np.arange(3.0) * 0.5), -1).reshape(-1, 2)
+    states = {"observation": grid, "achieved_goal": grid}
+    graph = GraphSearch(
+        lambda o, a, d: np.linalg.norm(d - a, axis=-1), states, n_nodes=12, max_edge_steps=9
+    )
+    assert graph.node_spacing() == pytest.approx(0.5)  # rows 0.5 apart, columns 1.0

@@ -243,6 +243,46 @@ def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) ->
         assert step + 1 <= 1.6 * oracle
 
 
+def test_cem_from_the_graphs_path_refines_it(test_env, seen) -> None:
+    """``cem_start="graph"``: CEM's warm start is the graph's shortest path (thinned to
+    ``max_subgoals`` with its last waypoint kept), which CEM scores, so its plan is never
+    slower by the value than that path; and it solves the test task."""
+    planner = oracle_planner(
+        test_env, seen, cem_start="graph", is_valid=geometry.is_valid_state, seed=0, **SMALL_CEM
+    )
+    assert planner.graph is not None and planner._graph_start_std > 0
+    obs, _ = test_env.reset(seed=0)
+    one = {key: np.asarray(value, dtype=float) for key, value in obs.items()}
+    direct = float(
+        planner._steps(
+            one["observation"][None], one["achieved_goal"][None], one["desired_goal"][None]
+        )[0]
+    )
+    path = planner.graph.search(one, direct)[0]
+    start = planner.graph_start(one, direct)
+    if len(path) <= planner.max_subgoals:
+        np.testing.assert_array_equal(start, path)
+    else:
+        assert len(start) == planner.max_subgoals
+        np.testing.assert_array_equal(start[-1], path[-1])
+    path_steps = planner.chain_steps(one, path).sum()
+    plan = planner.plan_by_steps(one)
+    assert plan.segment_steps.sum() <= path_steps + 1e-9
+    for step in range(100):
+        action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
+        obs, _, _, _, info = test_env.step(action)
+        if info["is_success"]:
+            break
+    assert info["is_success"]
+
+
+def test_graph_start_thins_a_long_path_keeping_its_last_waypoint(test_env, seen) -> None:
+    planner = oracle_planner(test_env, seen, cem_start="graph", max_subgoals=2, **SMALL_CEM)
+    chain = np.array([[float(i), 0.0] for i in range(5)])
+    planner.graph.search = lambda observation, direct, cut=None: (chain, 0.0, "")
+    np.testing.assert_array_equal(planner.graph_start({}, 0.0), chain[[2, 4]])
+
+
 def test_reached_subgoal_replans(test_env, seen) -> None:
     # segments trusted for 25 steps: the oracle's run up to 20, none overruns its budget
     planner = oracle_planner(
@@ -541,14 +581,16 @@ def test_defaults_follow_the_time_limit_and_horizon() -> None:
     assert PlanningWrapper(short_tdm, **SMALL_CEM).max_subgoals == 1
 
 
-@pytest.mark.parametrize("planner_kind", ["cem", "graph"])
-def test_evaluate_policy_runs_on_every_planner(planner_kind: str, seen) -> None:
+@pytest.mark.parametrize(
+    "kwargs", [dict(planner="cem"), dict(planner="graph"), dict(cem_start="graph")]
+)
+def test_evaluate_policy_runs_on_every_planner(kwargs: dict, seen) -> None:
     env = make_vec_env(TRAIN_ID, n_envs=1)
     model = small_tdm(env, seed=0)
     model.learn(300)
     venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
     planner = PlanningWrapper(
-        model, planner=planner_kind, seen_states=seen, n_graph_nodes=40, seed=0, **SMALL_CEM
+        model, seen_states=seen, n_graph_nodes=40, seed=0, **SMALL_CEM, **kwargs
     )
     rewards, lengths = evaluate_policy(
         planner, venv, n_eval_episodes=2, return_episode_rewards=True
@@ -849,6 +891,7 @@ def test_lead_walks_a_sparse_reward_policy_through_its_sub_goal(test_env, seen) 
         (dict(waypoint_steps=1.0), "planner='graph'"),
         (dict(planner="graph", waypoint_steps=-1.0), "waypoint_steps"),
         (dict(lead_distance=1.0), "lead_distance aims"),
+        (dict(cem_start="graph", objective="value"), "cem_start='graph'"),
         (dict(planner="graph", lead_distance=-1.0), "lead_distance must"),
         (dict(planner="graph", lead_distance=np.inf), "lead_distance must"),
         (dict(budget_factor=0.5), "budget_factor"),

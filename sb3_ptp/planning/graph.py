@@ -184,6 +184,13 @@ class GraphSearch:
         arrays = (self.goals, self.observations, self.edge_steps, self.distances, self._after)
         return int(sum(np.asarray(array).nbytes for array in arrays))
 
+    def node_spacing(self) -> float:
+        """The median distance from a node to its nearest other node."""
+        offsets = self.goals[:, None] - self.goals[None, :]
+        distances = np.linalg.norm(offsets, axis=-1)
+        np.fill_diagonal(distances, np.inf)
+        return float(np.median(distances.min(axis=1)))
+
     def _cut(self, steps: np.ndarray) -> np.ndarray:
         return np.where(steps <= self.max_edge_steps, steps, np.inf)
 

@@ -51,7 +51,7 @@ PointFunction = Callable[[np.ndarray], np.ndarray]
 AGGREGATES = ("sum", "min")
 OBJECTIVES = ("steps", "value")
 PLANNERS = ("cem", "graph")
-CEM_STARTS = ("gaussian", "seen")
+CEM_STARTS = ("gaussian", "seen", "graph")
 #: ``"steps"``: what a policy with a horizon input (TDM) is told while it pursues a target
 POLICY_HORIZONS = ("budget", "estimate")
 #: seen states kept (drawn uniformly from the distinct ones) for ``cem_start="seen"``
@@ -306,7 +306,11 @@ class PlanningWrapper:
         uniform over the bounds, or the Gaussian of ``init_mean`` and ``init_std``) or
         ``"seen"`` (every sub-goal drawn from the seen states): for a latent space whose
         images lie on a thin sheet that the prior's draws miss, and project onto one
-        useless point (``docs/vae.md``)
+        useless point (``docs/vae.md``); or ``"graph"`` (``objective="steps"``): the first
+        Gaussian is centred on the shortest path of a graph over the seen states, built as
+        for ``planner="graph"`` (:meth:`graph_start`; in place of the previous plan's warm
+        start), with the nodes' spacing as its spread; that path is itself scored, so CEM
+        refines the graph's plan and never keeps one its objective scores worse
     :param goal_low: lower bounds of the sub-goal space (default: the model's
         ``desired_goal`` space bounds where finite, else the range of the seen states'
         achieved goals)
@@ -467,14 +471,17 @@ class PlanningWrapper:
             raise ValueError(f"cem_start must be one of {CEM_STARTS}, got {cem_start!r}")
         if planner == "graph" and cem_start != "gaussian":
             raise ValueError("cem_start sets CEM's first population: use it with planner='cem'")
+        if cem_start == "graph" and objective != "steps":
+            raise ValueError("cem_start='graph' starts from a path by steps: use objective='steps'")
         if planner == "graph" and snap_to_seen:
             raise ValueError(
                 "snap_to_seen moves CEM's sub-goals onto seen states, which the graph's nodes "
                 "are already: use it with planner='cem'"
             )
-        if planner == "cem" and waypoint_steps is not None:
+        if planner == "cem" and cem_start != "graph" and waypoint_steps is not None:
             raise ValueError(
-                "waypoint_steps weighs the graph's waypoints: use it with planner='graph'"
+                "waypoint_steps weighs the graph's waypoints: use it with planner='graph' "
+                "(or cem_start='graph')"
             )
         if policy_horizon is not None and policy_horizon not in POLICY_HORIZONS:
             raise ValueError(
@@ -645,6 +652,7 @@ class PlanningWrapper:
                 self.support = SeenStates(seen, seed=int(self._rng.integers(2**63)))
         #: CEM's candidates are moved onto their nearest seen states
         self.snap_to_seen = self.support is not None and bool(snap_to_seen)
+        self.cem_start = cem_start
         #: the points CEM's first sub-goals are drawn from (``cem_start="seen"``)
         self.cem_seeds: np.ndarray | None = None
         if cem_start == "seen":
@@ -674,8 +682,9 @@ class PlanningWrapper:
         self.lead_distance = float(lead_distance)
         if waypoint_steps is None:
             waypoint_steps = self.reach_steps if reach_rule == "stopped" else 0.0
+        #: the graph over the seen states (``planner="graph"``, or ``cem_start="graph"``)
         self.graph: GraphSearch | None = None
-        if planner == "graph":
+        if planner == "graph" or cem_start == "graph":
             self.graph = GraphSearch(
                 self._steps,
                 seen_states,
@@ -689,6 +698,8 @@ class PlanningWrapper:
                 else self._as_observation,
                 seed=int(self._rng.integers(2**63)),
             )
+        #: the spread of CEM's first Gaussian round the graph's path (``cem_start="graph"``)
+        self._graph_start_std = self.graph.node_spacing() if self.graph is not None else None
         #: the plans of each env's previous episode
         self.last_episode_plans: list[list[Plan]] = []
         #: totals over every plan made so far
@@ -913,6 +924,28 @@ class PlanningWrapper:
 
         return is_valid
 
+    def _cut(
+        self, failures: list[tuple[np.ndarray, np.ndarray]] | None
+    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+        """The graph's cut of the segments that repeat ``failures`` (None: none failed)."""
+        return functools.partial(self._repeats, failures) if failures else None
+
+    def graph_start(
+        self,
+        observation: dict[str, np.ndarray],
+        direct_steps: float,
+        failures: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    ) -> np.ndarray:
+        """CEM's warm start for ``cem_start="graph"``: the graph's shortest path from one
+        env's ``observation`` (``(m, goal_dim)``; empty where going straight is faster),
+        thinned to ``max_subgoals`` evenly spaced waypoints (the last kept) where longer."""
+        path = self.graph.search(observation, direct_steps, self._cut(failures))[0]
+        if len(path) > self.max_subgoals:
+            spacing = len(path) / self.max_subgoals
+            keep = len(path) - 1 - np.arange(self.max_subgoals) * spacing
+            path = path[np.round(keep).astype(int)[::-1]]
+        return path
+
     def _cem_subgoals(
         self,
         observation: dict[str, np.ndarray],
@@ -933,6 +966,7 @@ class PlanningWrapper:
                     -self.prefix_steps(observation, x.reshape(len(x), *shape), failures).min(1)
                 ),
                 init_mean=warm_start,
+                init_std=self._graph_start_std if self.cem_start == "graph" else None,
                 transform=self._cem_transform(n),
                 is_valid=self._subgoal_validity(n, observation["achieved_goal"], failures),
                 init_population=self._first_population(n),
@@ -967,10 +1001,11 @@ class PlanningWrapper:
         direct_failed = bool(failures) and bool(self._repeats(failures, start, goal)[0])
         if direct_failed:  # still the fallback when every other plan repeats a failure
             direct = UNREACHABLE_STEPS
-        if self.graph is not None:
-            cut = functools.partial(self._repeats, failures) if failures else None
-            subgoals, _, reason = self.graph.search(observation, direct, cut)
+        if self.planner == "graph":
+            subgoals, _, reason = self.graph.search(observation, direct, self._cut(failures))
         else:
+            if self.cem_start == "graph":
+                warm_start = self.graph_start(observation, direct, failures)
             best = self._cem_subgoals(observation, warm_start, failures)
             if best is None:
                 subgoals = np.empty((0, self.goal_dim))
