@@ -894,6 +894,7 @@ def test_lead_walks_a_sparse_reward_policy_through_its_sub_goal(test_env, seen) 
         (dict(cem_start="graph", objective="value"), "cem_start='graph'"),
         (dict(planner="graph", lead_distance=-1.0), "lead_distance must"),
         (dict(planner="graph", lead_distance=np.inf), "lead_distance must"),
+        (dict(planner="graph", lead_distance=np.nan), "lead_distance must"),
         (dict(budget_factor=0.5), "budget_factor"),
         (dict(prior_weight=0.1), "prior_weight"),
         (dict(policy_horizon="remaining"), "policy_horizon"),

@@ -19,6 +19,7 @@ to pursue a sub-goal with a given number of steps left.
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any
@@ -260,8 +261,10 @@ class HerValue(_TorchValue):
             )
         elif not 0.0 < self.gamma < 1.0:
             self.steps_unavailable = f"step counts need 0 < gamma < 1, got gamma={self.gamma}"
-        if self.reward == "sparse":
-            self.success_radius = _success_radius(model)
+
+    @functools.cached_property
+    def success_radius(self) -> float | None:  # probed on first use: only the lead needs it
+        return _success_radius(self.model) if self.reward == "sparse" else None
 
     def steps(
         self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray

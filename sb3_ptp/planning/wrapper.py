@@ -670,8 +670,8 @@ class PlanningWrapper:
             reach_rule = "stopped" if by_graph else "value"
         self.reach_rule = reach_rule
         if lead_distance is None:
-            radius = self.value.success_radius
-            lead_distance = LEAD_FACTOR * radius if reach_rule == "stopped" and radius else 0.0
+            radius = self.value.success_radius if reach_rule == "stopped" else None
+            lead_distance = LEAD_FACTOR * radius if radius else 0.0
         if not 0.0 <= lead_distance < math.inf:
             raise ValueError(f"lead_distance must be finite and >= 0, got {lead_distance}")
         if lead_distance and reach_rule != "stopped":
@@ -699,7 +699,7 @@ class PlanningWrapper:
                 seed=int(self._rng.integers(2**63)),
             )
         #: the spread of CEM's first Gaussian round the graph's path (``cem_start="graph"``)
-        self._graph_start_std = self.graph.node_spacing() if self.graph is not None else None
+        self._graph_start_std = self.graph.node_spacing() if cem_start == "graph" else None
         #: the plans of each env's previous episode
         self.last_episode_plans: list[list[Plan]] = []
         #: totals over every plan made so far
@@ -924,7 +924,7 @@ class PlanningWrapper:
 
         return is_valid
 
-    def _cut(
+    def _failure_cut(
         self, failures: list[tuple[np.ndarray, np.ndarray]] | None
     ) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
         """The graph's cut of the segments that repeat ``failures`` (None: none failed)."""
@@ -939,7 +939,7 @@ class PlanningWrapper:
         """CEM's warm start for ``cem_start="graph"``: the graph's shortest path from one
         env's ``observation`` (``(m, goal_dim)``; empty where going straight is faster),
         thinned to ``max_subgoals`` evenly spaced waypoints (the last kept) where longer."""
-        path = self.graph.search(observation, direct_steps, self._cut(failures))[0]
+        path = self.graph.search(observation, direct_steps, self._failure_cut(failures))[0]
         if len(path) > self.max_subgoals:
             spacing = len(path) / self.max_subgoals
             keep = len(path) - 1 - np.arange(self.max_subgoals) * spacing
@@ -1002,7 +1002,9 @@ class PlanningWrapper:
         if direct_failed:  # still the fallback when every other plan repeats a failure
             direct = UNREACHABLE_STEPS
         if self.planner == "graph":
-            subgoals, _, reason = self.graph.search(observation, direct, self._cut(failures))
+            subgoals, _, reason = self.graph.search(
+                observation, direct, self._failure_cut(failures)
+            )
         else:
             if self.cem_start == "graph":
                 warm_start = self.graph_start(observation, direct, failures)
