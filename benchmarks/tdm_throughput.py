@@ -84,13 +84,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=500, help="env steps per method and round")
     parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument(
-        "--threads", type=int, default=1, help="torch threads of TDM (its n_threads)"
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads of TDM (its n_threads; default: TDM's default, torch's setting)",
     )
     parser.add_argument(
         "--td3-threads",
         type=int,
-        default=1,
-        help="torch threads of the process, used by TD3+HER (-1: leave torch's default)",
+        default=-1,
+        help="torch threads of the process, used by TD3+HER and by TDM without --threads "
+        "(default -1: leave torch's setting)",
     )
     parser.add_argument(
         "--td3-flush-denormal",

@@ -86,6 +86,9 @@ def test_bad_input_is_refused_at_construction() -> None:
         make_model(relabel_ratios={"rollout": 0.5, "future": 0.4})
     with pytest.raises(ValueError, match="Unknown"):
         make_model(relabel_ratios={"her": 1.0})
+    for threads in (0, 1.5):
+        with pytest.raises(ValueError, match="n_threads"):
+            make_model(n_threads=threads)
 
 
 def test_tdm_reward_matches_equation_2() -> None:
@@ -261,7 +264,7 @@ def test_save_load_round_trip_and_learn_continues(tmp_path: Any) -> None:
     model = make_model()
     threads = th.get_num_threads()
     model.learn(300)
-    assert th.get_num_threads() == threads  # learn's single thread is restored
+    assert th.get_num_threads() == threads  # torch's setting is left as it was
     model.save(tmp_path / "tdm")
     model.save_replay_buffer(tmp_path / "buffer")
     env = DummyVecEnv([lambda: gym.make(ENV_ID)])
@@ -351,13 +354,18 @@ def test_load_without_env_is_for_inference(tmp_path: Any) -> None:
 
 
 @pytest.mark.parametrize("flushing", [False, True])
-def test_learn_restores_torch_settings(flushing: bool) -> None:
+@pytest.mark.parametrize("n_threads", [None, 1, 3])
+def test_learn_restores_torch_settings(flushing: bool, n_threads: int | None) -> None:
     from sb3_ptp.tdm.tdm import _flushes_denormals
 
     threads = th.get_num_threads()
     th.set_flush_denormal(flushing)
+    model = make_model(n_threads=n_threads)
+    seen: list[int] = []
+    model.train = lambda *args, **kwargs: seen.append(th.get_num_threads())  # type: ignore[method-assign]
     try:
-        make_model().learn(120)
+        model.learn(120)
+        assert seen and set(seen) == {threads if n_threads is None else n_threads}
         assert _flushes_denormals() == flushing
         assert th.get_num_threads() == threads
     finally:

@@ -62,8 +62,8 @@ class TDM(TD3):
     :param exploration_noise: std of the Gaussian action noise used when ``action_noise``
         is None (0 disables it)
     :param n_threads: torch intra-op threads used during ``learn`` (restored afterwards;
-        None leaves torch's setting). One thread is fastest for these small networks:
-        more only add synchronisation, which is costly on a loaded machine.
+        None, the default, leaves torch's setting, as SB3's algorithms do). Where several
+        trainings share the cores, 1 is faster: extra threads then wait for a busy core.
     :param flush_denormal: flush denormal floats to zero during ``learn`` (switched off
         again afterwards). Adam's moment estimates of parameters whose gradient is zero
         (dead ReLUs) decay into the denormal range, where CPU arithmetic is many times
@@ -107,7 +107,7 @@ class TDM(TD3):
         relabel_ratios: dict[str, float] | None = None,
         reward_scale: float = 1.0,
         exploration_noise: float = 0.1,
-        n_threads: int | None = 1,
+        n_threads: int | None = None,
         flush_denormal: bool = True,
         learning_rate: float | Schedule = 1e-3,
         buffer_size: int = 1_000_000,
@@ -140,6 +140,8 @@ class TDM(TD3):
             )
         if relabel_ratios is not None:
             check_relabel_ratios(relabel_ratios)
+        if n_threads is not None and (int(n_threads) != n_threads or n_threads < 1):
+            raise ValueError(f"n_threads must be an integer >= 1 or None, got {n_threads}.")
         self.max_tau = int(max_tau)
         self.default_tau = None if default_tau is None else int(default_tau)
         self.vectorized = vectorized
