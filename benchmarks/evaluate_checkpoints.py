@@ -4,8 +4,10 @@ Reads the JSON of ``pointmass_learning.py`` / ``sawyer_learning.py`` runs made w
 ``--save-dir``, loads the model of each chosen checkpoint into a freshly built learner
 (``set_parameters``) and runs the given evaluations on the test task, exactly as the
 learning benchmark would have (with the checkpoint's replay buffer where it was kept, the
-latest one). Writes JSON in the same format (with the training
-wall-clock of the original run), so ``learning_table.py`` reads it.
+latest one; with ``--buffer-prefix``, a checkpoint whose buffer was not kept gets the first
+transitions of a later checkpoint's buffer, the very states it had seen). Writes JSON in
+the same format (with the training wall-clock of the original run), so
+``learning_table.py`` reads it.
 
     .venv/bin/python benchmarks/evaluate_checkpoints.py \\
         benchmarks/results/pointmass_learning_100k_tdm_short.json --learner tdm_short \\
@@ -31,8 +33,40 @@ from pointmass_learning import (
     saved_runs,
 )
 from sawyer_learning import SAWYER
+from stable_baselines3.common.base_class import BaseAlgorithm
 
 SUITES = {"pointmass": POINTMASS, "sawyer": SAWYER}
+
+
+def cut_buffer(model: BaseAlgorithm, env_steps: int) -> None:
+    """Keep only the first ``env_steps`` transitions of ``model``'s loaded replay buffer:
+    the buffer a checkpoint at ``env_steps`` had, when the buffer has never wrapped (an
+    episode running across the cut is left unfinished, as it was then: a
+    ``HerReplayBuffer`` gives unfinished episodes length 0).
+
+    :raises ValueError: if the buffer wrapped or holds fewer transitions
+    """
+    buffer = model.replay_buffer
+    rows = env_steps // buffer.n_envs
+    if buffer.full or rows * buffer.n_envs != env_steps or rows > buffer.pos:
+        raise ValueError(
+            f"the saved buffer ({buffer.pos} rows of {buffer.n_envs} envs, full={buffer.full}) "
+            f"does not hold the first {env_steps} transitions unwrapped"
+        )
+    if hasattr(buffer, "ep_length"):  # HerReplayBuffer
+        buffer.ep_length[buffer.ep_start + buffer.ep_length > rows] = 0
+        buffer.ep_length[rows:] = 0
+    buffer.pos = rows
+
+
+def later_buffer(record: dict[str, Any], learner: str, seed: int, env_steps: int) -> Path | None:
+    """The saved buffer of the first checkpoint of ``record`` after ``env_steps``."""
+    for point in sorted(record["checkpoints"], key=lambda point: point["env_steps"]):
+        if point["env_steps"] > env_steps and "model" in point:
+            path = buffer_path(str(Path(point["model"]).parent), learner, seed, point["env_steps"])
+            if path.exists():
+                return path
+    return None
 
 
 def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> None:
@@ -47,6 +81,12 @@ def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> No
     parser.add_argument("--evaluations", nargs="+", required=True)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    parser.add_argument(
+        "--buffer-prefix",
+        action="store_true",
+        help="a checkpoint without its own buffer gets the first transitions of a later "
+        "checkpoint's buffer (exact while that buffer never wrapped)",
+    )
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     suite = suites[args.suite]
@@ -77,9 +117,15 @@ def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> No
             saved_buffer = buffer_path(
                 str(Path(point["model"]).parent), args.learner, seed, point["env_steps"]
             )
+            later = later_buffer(record, args.learner, seed, point["env_steps"])
             if saved_buffer.exists():  # kept for the latest checkpoint (graph nodes)
                 load_saved_buffer(model, env, saved_buffer)
+            elif args.buffer_prefix and later is not None:
+                load_saved_buffer(model, env, later)
+                cut_buffer(model, point["env_steps"])
             new = {key: point[key] for key in ("env_steps", "train_wall_s", "model")}
+            if not saved_buffer.exists() and args.buffer_prefix and later is not None:
+                new["buffer"] = f"first {point['env_steps']} transitions of {later}"
             for name in args.evaluations:
                 new[name] = evaluate(suite, name, model, eval_env, args.episodes, seed)
             results["runs"][-1]["checkpoints"].append(new)
