@@ -117,15 +117,15 @@ def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> No
             saved_buffer = buffer_path(
                 str(Path(point["model"]).parent), args.learner, seed, point["env_steps"]
             )
-            later = later_buffer(record, args.learner, seed, point["env_steps"])
+            new = {key: point[key] for key in ("env_steps", "train_wall_s", "model")}
             if saved_buffer.exists():  # kept for the latest checkpoint (graph nodes)
                 load_saved_buffer(model, env, saved_buffer)
-            elif args.buffer_prefix and later is not None:
-                load_saved_buffer(model, env, later)
-                cut_buffer(model, point["env_steps"])
-            new = {key: point[key] for key in ("env_steps", "train_wall_s", "model")}
-            if not saved_buffer.exists() and args.buffer_prefix and later is not None:
-                new["buffer"] = f"first {point['env_steps']} transitions of {later}"
+            elif args.buffer_prefix:
+                later = later_buffer(record, args.learner, seed, point["env_steps"])
+                if later is not None:
+                    load_saved_buffer(model, env, later)
+                    cut_buffer(model, point["env_steps"])
+                    new["buffer"] = f"first {point['env_steps']} transitions of {later}"
             for name in args.evaluations:
                 new[name] = evaluate(suite, name, model, eval_env, args.episodes, seed)
             results["runs"][-1]["checkpoints"].append(new)
