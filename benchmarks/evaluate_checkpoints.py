@@ -53,9 +53,8 @@ def cut_buffer(model: BaseAlgorithm, env_steps: int) -> None:
             f"the saved buffer ({buffer.pos} rows of {buffer.n_envs} envs, full={buffer.full}) "
             f"does not hold the first {env_steps} transitions unwrapped"
         )
-    if hasattr(buffer, "ep_length"):  # HerReplayBuffer
+    if hasattr(buffer, "ep_length"):  # HerReplayBuffer: every episode ending after the cut
         buffer.ep_length[buffer.ep_start + buffer.ep_length > rows] = 0
-        buffer.ep_length[rows:] = 0
     buffer.pos = rows
 
 

@@ -86,7 +86,7 @@ def test_bad_input_is_refused_at_construction() -> None:
         make_model(relabel_ratios={"rollout": 0.5, "future": 0.4})
     with pytest.raises(ValueError, match="Unknown"):
         make_model(relabel_ratios={"her": 1.0})
-    for threads in (0, 1.5):
+    for threads in (0, 1.5, float("nan"), "2"):
         with pytest.raises(ValueError, match="n_threads"):
             make_model(n_threads=threads)
 

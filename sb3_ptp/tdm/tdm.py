@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from numbers import Integral
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -140,7 +141,7 @@ class TDM(TD3):
             )
         if relabel_ratios is not None:
             check_relabel_ratios(relabel_ratios)
-        if n_threads is not None and (int(n_threads) != n_threads or n_threads < 1):
+        if n_threads is not None and not (isinstance(n_threads, Integral) and n_threads >= 1):
             raise ValueError(f"n_threads must be an integer >= 1 or None, got {n_threads}.")
         self.max_tau = int(max_tau)
         self.default_tau = None if default_tau is None else int(default_tau)
