@@ -71,18 +71,20 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         )
         return evaluate_goal_policy(planner, env, n, seed=seed)
 
-    def ptp_calibrated(cem_start: str) -> Evaluation:
+    def ptp_calibrated(cem_start: str, projected: bool = True) -> Evaluation:
         """PTP (the prior's spread, every candidate projected) with calibrated tolerances,
-        CEM's first population from ``cem_start``."""
+        CEM's first population from ``cem_start``; ``projected=False`` is the paper's
+        ablation, no projection and no check of the sub-goals."""
+        checks = {"project": vae.project} if projected else {"keep_near_seen": False}
         return lambda model, env, n, seed: calibrated(
             model,
             env,
             n,
             seed,
-            project=vae.project,
             init_mean=vae.prior_mean,
             init_std=vae.prior_std,
             cem_start=cem_start,
+            **checks,
         )
 
     evaluations = {
@@ -114,6 +116,8 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         "ptp_seen_calibrated": ptp_calibrated("seen"),
         # PTP with CEM started from the shortest path over the replay buffer's latents
         "ptp_graph_calibrated": ptp_calibrated("graph"),
+        # the same without projection (the paper's ablation on the start that works)
+        "graph_start_no_projection_calibrated": ptp_calibrated("graph", projected=False),
     }
     planners = ("ptp", "no_projection", "graph")
     learners = {
@@ -127,6 +131,7 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
                 "ptp_seen",
                 "ptp_seen_calibrated",
                 "ptp_graph_calibrated",
+                "graph_start_no_projection_calibrated",
             ),
         ),
         "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", *planners)),

@@ -1,12 +1,14 @@
 """Env+gradient steps per second of TDM against SB3's TD3 + HerReplayBuffer, in one process.
 
-All learn on ``ptp/PointmassUWall-v0`` with [400, 300] networks, batch 128, one gradient
-step per env step and the same number of envs: TDM on its explicit-gradient fast path,
+All learn on ``ptp/PointmassUWall-v0`` with [400, 300] networks (``--net-arch``), batch
+128, one gradient step per env step and the same number of envs: TDM on its
+explicit-gradient fast path,
 the same TDM through autograd (``policy.explicit_gradients = False``, the path of any
 other activation or features extractor) and TD3+HER. After the random warm-up, the
 methods take turns learning ``--steps`` env steps for ``--rounds`` rounds, so that load
-from other processes hits them alike; the median over rounds is reported. Prints a
-table and writes JSON.
+from other processes hits them alike. The speedup reported is the median over rounds of
+each round's ratio (the rates of one round are measured seconds apart). Prints a table
+and writes JSON.
 
     .venv/bin/python benchmarks/tdm_throughput.py --steps 500 --rounds 10 --n-envs 1
 """
@@ -41,12 +43,12 @@ def autograd_tdm(model: TDM) -> TDM:
 
 
 def builders(
-    buffer_size: int, n_envs: int, threads: int
+    buffer_size: int, n_envs: int, threads: int | None, net_arch: list[int]
 ) -> dict[str, Callable[[int], BaseAlgorithm]]:
     """Method name -> ``seed -> model``, all with the same networks, batch and UTD ratio
     (``gradient_steps=-1``: one gradient step per env step, whatever the number of envs)."""
     common = dict(buffer_size=buffer_size, batch_size=128, learning_starts=1000, gradient_steps=-1)
-    arch = dict(net_arch=[400, 300])
+    arch = dict(net_arch=list(net_arch))
 
     def env(n: int) -> gym.Env:
         return make_vec_env(ENV_ID, n_envs=n)
@@ -103,6 +105,14 @@ def main() -> None:
     )
     parser.add_argument("--buffer-size", type=int, default=1_000_000)
     parser.add_argument("--n-envs", type=int, default=1, help="envs of every method's VecEnv")
+    parser.add_argument(
+        "--net-arch",
+        type=int,
+        nargs="+",
+        default=[400, 300],
+        help="hidden layers of every network (tiny ones, e.g. 4 4, leave what is not "
+        "matrix products: each method's Python, buffer and optimizer floor)",
+    )
     parser.add_argument("--out", default="benchmarks/results/tdm_throughput.json")
     args = parser.parse_args()
     args.td3_threads = None if args.td3_threads == -1 else args.td3_threads
@@ -110,7 +120,9 @@ def main() -> None:
         th.set_num_threads(args.td3_threads)
     models = {
         name: build(0)
-        for name, build in builders(args.buffer_size, args.n_envs, args.threads).items()
+        for name, build in builders(
+            args.buffer_size, args.n_envs, args.threads, args.net_arch
+        ).items()
     }
     for name, model in models.items():
         th.set_flush_denormal(args.td3_flush_denormal and not name.startswith("TDM"))
@@ -123,10 +135,17 @@ def main() -> None:
             rates[name].append(measure(model, args.steps))
         print(f"round {round_index}: " + ", ".join(f"{n} {r[-1]:.1f}" for n, r in rates.items()))
     summary = {name: float(np.median(values)) for name, values in rates.items()}
-    speedup = summary["TDM"] / summary["TD3+HER"]
-    autograd_speedup = summary["TDM (autograd)"] / summary["TD3+HER"]
+    # each round's ratio pairs runs made seconds apart, so a change of the machine's speed
+    # during the run (other tenants) cancels in it; a ratio of medians would mix them
+    ratios = {
+        name: np.asarray(rates[name]) / np.asarray(rates["TD3+HER"])
+        for name in ("TDM", "TDM (autograd)")
+    }
+    speedup = float(np.median(ratios["TDM"]))
+    autograd_speedup = float(np.median(ratios["TDM (autograd)"]))
     print(
-        f"median steps/s: {summary}; TDM / TD3+HER = {speedup:.2f}x, "
+        f"median steps/s: {summary}; median of the rounds' ratios: TDM / TD3+HER = "
+        f"{speedup:.2f}x (rounds {ratios['TDM'].min():.2f}-{ratios['TDM'].max():.2f}), "
         f"TDM (autograd) / TD3+HER = {autograd_speedup:.2f}x"
     )
     result = dict(
@@ -136,6 +155,8 @@ def main() -> None:
         median_steps_per_s=summary,
         speedup=speedup,
         autograd_speedup=autograd_speedup,
+        round_speedups={name: values.tolist() for name, values in ratios.items()},
+        speedup_of_medians=summary["TDM"] / summary["TD3+HER"],
         torch=th.__version__,
         sb3=stable_baselines3.__version__,
         machine=platform.processor() or platform.machine(),

@@ -80,8 +80,9 @@ def test_bad_input_is_refused_at_construction() -> None:
         TDM("MultiInputPolicy", TinyGoalEnv(has_reward=False))
     with pytest.raises(ValueError, match="batch"):
         TDM("MultiInputPolicy", TinyGoalEnv(batched_reward=False))
-    with pytest.raises(ValueError, match="max_tau"):
-        make_model(max_tau=0)
+    for bad in (0, 2.5, float("nan"), float("inf"), "25", True):
+        with pytest.raises(ValueError, match="max_tau"):
+            make_model(max_tau=bad)
     with pytest.raises(ValueError, match="sum to 1"):
         make_model(relabel_ratios={"rollout": 0.5, "future": 0.4})
     with pytest.raises(ValueError, match="Unknown"):
@@ -318,7 +319,7 @@ def test_bare_tdm_works_with_sb3_evaluation_and_its_default_tau() -> None:
     np.testing.assert_array_equal(
         model.predict(obs, deterministic=True)[0], model.predict(obs, tau=2, deterministic=True)[0]
     )
-    for bad in (-1, MAX_TAU + 1, 1.5):
+    for bad in (-1, MAX_TAU + 1, 1.5, float("nan"), "2"):
         with pytest.raises(ValueError, match="default_tau"):
             make_model(default_tau=bad)
 

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from numbers import Integral
+import math
+from numbers import Integral, Real
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -22,6 +23,16 @@ from sb3_ptp.tdm.buffers import TDMReplayBuffer, check_relabel_ratios
 from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy
 
 SelfTDM = TypeVar("SelfTDM", bound="TDM")
+
+
+def _is_whole(value: Any) -> bool:
+    """Whether ``value`` is an integer or a float with an integer value (not a bool, NaN
+    or a string), so that the checks below give their own error for any bad input."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, Integral):
+        return True
+    return isinstance(value, Real) and math.isfinite(value) and float(value).is_integer()
 
 
 def _flushes_denormals() -> bool:
@@ -131,18 +142,16 @@ class TDM(TD3):
         device: th.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        if int(max_tau) != max_tau or max_tau < 1:
-            raise ValueError(f"max_tau must be an integer >= 1, got {max_tau}.")
-        if default_tau is not None and (
-            int(default_tau) != default_tau or not 0 <= default_tau <= max_tau
-        ):
+        if not (_is_whole(max_tau) and max_tau >= 1):
+            raise ValueError(f"max_tau must be an integer >= 1, got {max_tau!r}.")
+        if default_tau is not None and not (_is_whole(default_tau) and 0 <= default_tau <= max_tau):
             raise ValueError(
-                f"default_tau must be an integer in [0, max_tau={max_tau}], got {default_tau}."
+                f"default_tau must be an integer in [0, max_tau={max_tau}], got {default_tau!r}."
             )
         if relabel_ratios is not None:
             check_relabel_ratios(relabel_ratios)
         if n_threads is not None and not (isinstance(n_threads, Integral) and n_threads >= 1):
-            raise ValueError(f"n_threads must be an integer >= 1 or None, got {n_threads}.")
+            raise ValueError(f"n_threads must be an integer >= 1 or None, got {n_threads!r}.")
         self.max_tau = int(max_tau)
         self.default_tau = None if default_tau is None else int(default_tau)
         self.vectorized = vectorized
