@@ -36,6 +36,7 @@ from gymnasium import spaces
 
 from sb3_ptp.planning.cem import CEM
 from sb3_ptp.planning.graph import GraphSearch, replay_buffer_states
+from sb3_ptp.planning.options import AGGREGATES, check_options
 from sb3_ptp.planning.support import SeenStates
 from sb3_ptp.planning.values import (
     GOAL_KEYS,
@@ -48,12 +49,6 @@ from sb3_ptp.planning.values import (
 )
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
-AGGREGATES = ("sum", "min")
-OBJECTIVES = ("steps", "value")
-PLANNERS = ("cem", "graph")
-CEM_STARTS = ("gaussian", "seen", "graph")
-#: ``"steps"``: what a policy with a horizon input (TDM) is told while it pursues a target
-POLICY_HORIZONS = ("budget", "estimate")
 #: seen states kept (drawn uniformly from the distinct ones) for ``cem_start="seen"``
 CEM_SEED_STATES = 5000
 #: CEM settings per objective: the paper's 1000 x 15 for Eq. 3; the step objective scores
@@ -70,7 +65,6 @@ UNVOUCHED_FACTOR = 10.0
 #: a policy closing in on its sub-goal by less than this fraction of the distance per step
 #: has stopped closing (``reach_rule="stopped"``)
 CLOSING_FRACTION = 0.05
-REACH_RULES = ("value", "stopped")
 #: ``lead_distance``'s default in multiples of the reward's success radius: just outside
 #: it, where a sparse-reward policy still moves (1.2 and 1.5 measured alike, 78% without)
 LEAD_FACTOR = 1.2
@@ -461,60 +455,27 @@ class PlanningWrapper:
         policy_horizon: str | None = None,
         seed: int | None = None,
     ) -> None:
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-        if planner not in PLANNERS:
-            raise ValueError(f"planner must be one of {PLANNERS}, got {planner!r}")
-        if planner == "graph" and objective != "steps":
-            raise ValueError("planner='graph' plans by steps: use objective='steps'")
-        if cem_start not in CEM_STARTS:
-            raise ValueError(f"cem_start must be one of {CEM_STARTS}, got {cem_start!r}")
-        if planner == "graph" and cem_start != "gaussian":
-            raise ValueError("cem_start sets CEM's first population: use it with planner='cem'")
-        if cem_start == "graph" and objective != "steps":
-            raise ValueError("cem_start='graph' starts from a path by steps: use objective='steps'")
-        if planner == "graph" and snap_to_seen:
-            raise ValueError(
-                "snap_to_seen moves CEM's sub-goals onto seen states, which the graph's nodes "
-                "are already: use it with planner='cem'"
-            )
-        if planner == "cem" and cem_start != "graph" and waypoint_steps is not None:
-            raise ValueError(
-                "waypoint_steps weighs the graph's waypoints: use it with planner='graph' "
-                "(or cem_start='graph')"
-            )
-        if policy_horizon is not None and policy_horizon not in POLICY_HORIZONS:
-            raise ValueError(
-                f"policy_horizon must be one of {POLICY_HORIZONS}, got {policy_horizon!r}"
-            )
-        if objective == "value" and policy_horizon is not None:
-            raise ValueError(
-                "policy_horizon belongs to objective='steps'; objective='value' tells the steps "
-                "left of its fixed segments (or, with adaptive_horizon, the steps needed)"
-            )
-        if aggregate not in AGGREGATES:
-            raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
-        value_only = dict(
-            n_segments=n_segments,
-            segment_steps=segment_steps,
-            prior_weight=prior_weight or None,
-            advance_distance=advance_distance,
-            adaptive_horizon=adaptive_horizon or None,
+        check_options(
+            objective=objective,
+            planner=planner,
+            cem_start=cem_start,
+            aggregate=aggregate,
+            policy_horizon=policy_horizon,
+            reach_rule=reach_rule,
+            snap_to_seen=snap_to_seen,
+            waypoint_steps=waypoint_steps,
+            value_only=dict(
+                n_segments=n_segments,
+                segment_steps=segment_steps,
+                prior_weight=prior_weight or None,
+                advance_distance=advance_distance,
+                adaptive_horizon=adaptive_horizon or None,
+            ),
+            reach_steps=reach_steps,
+            budget_factor=budget_factor,
+            horizon_tolerance=horizon_tolerance,
+            failed_region=failed_region,
         )
-        given = sorted(name for name, setting in value_only.items() if setting is not None)
-        if objective == "steps" and given:
-            raise ValueError(
-                f"{', '.join(given)} belong to objective='value' (Eq. 3 with fixed segments); "
-                "objective='steps' chooses sub-goal counts and ends segments at sub-goals"
-            )
-        if not reach_steps >= 1:
-            raise ValueError(f"reach_steps must be >= 1, got {reach_steps}")
-        if reach_rule is not None and reach_rule not in REACH_RULES:
-            raise ValueError(f"reach_rule must be one of {REACH_RULES}, got {reach_rule!r}")
-        if not budget_factor >= 1:
-            raise ValueError(f"budget_factor must be >= 1, got {budget_factor}")
-        if not horizon_tolerance >= 0:
-            raise ValueError(f"horizon_tolerance must be >= 0, got {horizon_tolerance}")
         self.observation_space = check_goal_conditioned(model.observation_space)
         goal_space = self.observation_space["desired_goal"]
         if len(goal_space.shape) != 1:
@@ -591,8 +552,6 @@ class PlanningWrapper:
         self.max_segment_steps = float(max_segment_steps)
         self.budget_factor = float(budget_factor)
         self.avoid_failed = avoid_failed
-        if not failed_region > 0:
-            raise ValueError(f"failed_region must be > 0, got {failed_region}")
         self.failed_region = float(failed_region)
         self.advance_distance = advance_distance
         self.adaptive_horizon = adaptive_horizon
