@@ -6,9 +6,11 @@ every checkpoint each of its evaluations (``EVALUATIONS``) runs on
 horizon) and Planning TDM, TD3+HER serves both TD3+HER and TD3+HER with the planner, so
 every method at a checkpoint has had exactly the same experience. Steps to success are
 compared with the shortest-path oracle's on the same start and goal. The JSON is
-rewritten after every checkpoint, so a cut-off run keeps what it measured;
-``--save-dir`` keeps the model of every checkpoint too (to evaluate other planner
-settings on the same trained models, ``benchmarks/evaluate_checkpoints.py``).
+rewritten after every checkpoint and every evaluation, so a cut-off run keeps what it
+measured; ``--save-dir`` keeps the model of every checkpoint too, saved before its
+evaluations (``--resume`` then goes on from the last one, running the evaluations it
+lacks; to evaluate other planner settings on the same trained models,
+``benchmarks/evaluate_checkpoints.py``).
 
     .venv/bin/python benchmarks/pointmass_learning.py --steps 20000 40000 --seeds 0 1 2 \
         --evaluations mf_tdm_short planning_tdm_valid mf_tdm_long td3_her \
@@ -219,6 +221,18 @@ def resume(
     return loaded, float(last["train_wall_s"])
 
 
+def due_evaluations(spec: Learner, args: argparse.Namespace, final: bool) -> list[tuple[str, int]]:
+    """The evaluations a checkpoint gets, with their episodes: ``--evaluations`` at every
+    checkpoint, ``--final-evaluations`` at the last one only."""
+    due = []
+    for name in spec.evaluations:
+        if name in args.evaluations:
+            due.append((name, args.episodes))
+        elif final and name in args.final_evaluations:
+            due.append((name, args.final_episodes))
+    return due
+
+
 def run(
     suite: Suite,
     learner: str,
@@ -226,9 +240,12 @@ def run(
     args: argparse.Namespace,
     previous: dict[str, Any] | None = None,
 ) -> Iterator[dict]:
-    """Train ``learner`` with ``seed``, run its evaluations at every checkpoint; with
-    ``previous`` (this run's record in an earlier JSON) and its saved model and buffer,
-    go on from its last checkpoint instead of starting over."""
+    """Train ``learner`` with ``seed``, save each checkpoint, then run its evaluations one
+    by one, yielding the record after the save and after every evaluation (the caller
+    writes the JSON each time, so an interruption loses at most the evaluation under
+    way). With ``previous`` (this run's record in an earlier JSON) and its saved model
+    and buffer, go on from its last checkpoint instead of starting over, first running
+    the evaluations it still lacks."""
     spec = suite.learners[learner]
     env, eval_env = make_envs(suite, seed, args.env_kwargs, args.n_envs)
     model, train_seconds = spec.build(env, seed), 0.0
@@ -238,6 +255,9 @@ def run(
     else:
         model, train_seconds = resumed
     record: dict[str, Any] = previous or {"learner": learner, "seed": seed, "checkpoints": []}
+    if previous:  # the interrupted checkpoint's missing evaluations
+        point = record["checkpoints"][-1]
+        yield from evaluate_checkpoint(suite, spec, args, model, eval_env, seed, record, point)
     for steps in sorted(args.steps):
         if steps <= model.num_timesteps:
             continue  # measured before the interruption
@@ -248,15 +268,6 @@ def run(
             "env_steps": model.num_timesteps,
             "train_wall_s": round(train_seconds, 1),
         }
-        final = steps == max(args.steps)
-        for name in spec.evaluations:
-            if name in args.evaluations:
-                episodes = args.episodes
-            elif final and name in args.final_evaluations:
-                episodes = args.final_episodes
-            else:
-                continue
-            point[name] = evaluate(suite, name, model, eval_env, episodes, seed)
         if args.save_dir:
             path = Path(args.save_dir) / f"{learner}_seed{seed}_{model.num_timesteps}.zip"
             model.save(path)
@@ -265,13 +276,35 @@ def run(
             save_buffer_states(env, model.replay_buffer, buffer_states_path(buffer))
             point["model"] = str(path)
         record["checkpoints"].append(point)
-        print(json.dumps({"learner": learner, "seed": seed, **point}), flush=True)
-        yield record  # the caller writes the JSON before asking for the next checkpoint
+        yield record  # the caller writes the JSON before asking for more
         if args.save_dir:  # now the JSON names this checkpoint: older buffers can go
             kept = buffer_path(args.save_dir, learner, seed, model.num_timesteps)
             for old in Path(args.save_dir).glob(f"{learner}_seed{seed}_*_buffer*"):
                 if old not in (kept, buffer_states_path(kept)):
                     old.unlink()
+        yield from evaluate_checkpoint(suite, spec, args, model, eval_env, seed, record, point)
+
+
+def evaluate_checkpoint(
+    suite: Suite,
+    spec: Learner,
+    args: argparse.Namespace,
+    model: BaseAlgorithm,
+    eval_env: VecEnv,
+    seed: int,
+    record: dict[str, Any],
+    point: dict[str, Any],
+) -> Iterator[dict]:
+    """Run the evaluations ``point`` (a checkpoint of ``record``) is due and lacks,
+    yielding ``record`` after each one."""
+    final = point["env_steps"] >= max(args.steps)
+    for name, episodes in due_evaluations(spec, args, final):
+        if name in point:
+            continue  # measured before an interruption
+        point[name] = evaluate(suite, name, model, eval_env, episodes, seed)
+        yield record
+    summary = {key: value for key, value in point.items() if key != "model"}
+    print(json.dumps({"learner": record["learner"], "seed": seed, **summary}), flush=True)
 
 
 def main(
