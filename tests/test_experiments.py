@@ -299,6 +299,14 @@ def test_bad_configs_fail_before_running(
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.parametrize(
+    "name", sorted(path.stem for path in (CONFIG_DIR / "experiments").glob("*.yml"))
+)
+def test_every_packaged_experiment_passes_its_checks(name: str) -> None:
+    experiment = load_experiment(name)
+    assert experiment.name == name and experiment.learners
+
+
 def test_bad_names_fail_before_running(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"unknown experiment 'nope'"):
         run_experiment("nope", root=tmp_path)

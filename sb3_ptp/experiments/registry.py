@@ -20,6 +20,8 @@ from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.experiments.metrics import pointmass_oracle_steps
 from sb3_ptp.experiments.mpc_learner import MPCLearner
+from sb3_ptp.planning import calibrated_tolerances
+from sb3_ptp.planning.graph import replay_buffer_states
 from sb3_ptp.vae import ConvVAE
 
 #: Constructor arguments the runner sets itself (a YAML file may not).
@@ -145,6 +147,9 @@ class Evaluation:
     :param valid_only: give the planner the env's state-validity check
     :param latent_planner: the planner's arguments taken from the experiment's VAE (the
         evaluation needs one); they take precedence over the experiment's ``planner``
+    :param calibrated: give a TDM's planner tolerances scaled to the TDM's own error floor
+        on its replay buffer's states (:func:`~sb3_ptp.planning.calibrated_tolerances`):
+        on latents the defaults count most reachable goals as out of reach
     """
 
     methods: frozenset[str]
@@ -152,6 +157,7 @@ class Evaluation:
     planned: bool = False
     valid_only: bool = False
     latent_planner: Callable[[ConvVAE], dict[str, Any]] | None = None
+    calibrated: bool = False
 
     def policy(
         self,
@@ -173,6 +179,9 @@ class Evaluation:
                 if latent.get("objective") == "steps":  # Eq. 3's schedule is not for it
                     kwargs = {k: v for k, v in kwargs.items() if k not in VALUE_OBJECTIVE_ARGS}
                 kwargs.update(latent)
+            if self.calibrated:
+                tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
+                kwargs.update(horizon_tolerance=tolerance, reach_tolerance=reach)
             return PlanningWrapper(model, seed=seed, **kwargs), {}
         if self.tau_mode == "fixed":  # the short horizon it was trained with, restarting
             return model, {"tau_mode": "fixed", "tau": model.max_tau}
@@ -218,5 +227,40 @@ EVALUATIONS: dict[str, Evaluation] = {
         LATENT_METHODS,
         planned=True,
         latent_planner=lambda vae: dict(planner="graph", objective="steps", project=vae.project),
+    ),
+    # The same with the TDM's calibrated tolerances.
+    "graph_latent_calibrated": Evaluation(
+        frozenset({"tdm"}),
+        planned=True,
+        calibrated=True,
+        latent_planner=lambda vae: dict(planner="graph", objective="steps", project=vae.project),
+    ),
+    # PTP with CEM started from the graph's shortest path over the replay buffer's
+    # latents, every candidate projected, calibrated tolerances (not in the paper: from the
+    # prior, PTP solves nothing here; docs/vae.md).
+    "ptp_graph": Evaluation(
+        frozenset({"tdm"}),
+        planned=True,
+        calibrated=True,
+        latent_planner=lambda vae: dict(
+            objective="steps",
+            cem_start="graph",
+            project=vae.project,
+            init_mean=vae.prior_mean,
+            init_std=vae.prior_std,
+        ),
+    ),
+    # Its ablation: the same start, no projection and no check of the sub-goals.
+    "graph_start_no_projection": Evaluation(
+        frozenset({"tdm"}),
+        planned=True,
+        calibrated=True,
+        latent_planner=lambda vae: dict(
+            objective="steps",
+            cem_start="graph",
+            init_mean=vae.prior_mean,
+            init_std=vae.prior_std,
+            keep_near_seen=False,
+        ),
     ),
 }

@@ -2,8 +2,11 @@ description: >
   Paper Figure 2, pointmass from images: TDM and TD3 + HER on the latents of one VAE per
   experiment (trained first, here, on 50k image triples with the linear dynamics term),
   rewarded with the true-state reward (Eq. 2). The TDM is evaluated as MF TDM, PTP,
-  planning without projection and graph search over its buffer's latents; TD3 + HER alone
-  and with PTP. 3 seeds; hours of CPU (docs/experiments.md, image experiments).
+  planning without projection, graph search over its buffer's latents (default and
+  calibrated tolerances), and PTP started from the graph's path with and without
+  projection; TD3 + HER alone and with PTP. 3 seeds; hours of CPU (docs/experiments.md,
+  image experiments). pointmass_fig2_no_dynamics and pointmass_fig2_latent_reward are the
+  same grid without Eq. 5 and with the latent reward (Eq. 4).
 envs: [ptp/PointmassUWall-Image-v0]
 seeds: [0, 1, 2]
 budget: 100000
@@ -27,7 +30,8 @@ vae:
 learners:
   tdm:
     method: tdm
-    evaluations: [mf_tdm_short, ptp, planning_no_projection, graph_latent]
+    evaluations: [mf_tdm_short, ptp, planning_no_projection, graph_latent,
+                  graph_latent_calibrated, ptp_graph, graph_start_no_projection]
     hyperparams:
       buffer_size: 100000  # the whole budget: nothing is evicted
   td3_her:

@@ -20,7 +20,8 @@ vae:
 learners:
   tdm:
     method: tdm
-    evaluations: [mf_tdm_short, ptp, planning_no_projection, graph_latent]
+    evaluations: [mf_tdm_short, ptp, planning_no_projection, graph_latent,
+                  graph_latent_calibrated, ptp_graph, graph_start_no_projection]
     hyperparams: &tiny
       buffer_size: 1000
       learning_starts: 100
