@@ -134,6 +134,13 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
                 "graph_start_no_projection_calibrated",
             ),
         ),
+        # one scalar reward per transition (Eq. 4 or Eq. 2 as a distance, not per dimension)
+        "tdm_short_scalar": Learner(
+            lambda env, seed: TDM(
+                "MultiInputPolicy", env, max_tau=SHORT_TAU, vectorized=False, seed=seed
+            ),
+            ("mf_tdm_short", *planners, "graph_calibrated", "ptp_graph_calibrated"),
+        ),
         "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", *planners)),
     }
     return Suite(
