@@ -188,6 +188,19 @@ class Evaluation:
         return model, {"tau_mode": self.tau_mode} if self.tau_mode else {}
 
 
+def _graph_started_cem(vae: ConvVAE, projected: bool) -> dict[str, Any]:
+    """CEM by steps, started from the graph's path over seen latents, from the VAE's prior
+    spread; every candidate projected, or neither projected nor checked."""
+    checks = {"project": vae.project} if projected else {"keep_near_seen": False}
+    return dict(
+        objective="steps",
+        cem_start="graph",
+        init_mean=vae.prior_mean,
+        init_std=vae.prior_std,
+        **checks,
+    )
+
+
 #: The goal-conditioned methods a planner in latent space can run around.
 LATENT_METHODS = frozenset({"tdm", "td3_her", "sac_her"})
 
@@ -242,25 +255,13 @@ EVALUATIONS: dict[str, Evaluation] = {
         frozenset({"tdm"}),
         planned=True,
         calibrated=True,
-        latent_planner=lambda vae: dict(
-            objective="steps",
-            cem_start="graph",
-            project=vae.project,
-            init_mean=vae.prior_mean,
-            init_std=vae.prior_std,
-        ),
+        latent_planner=lambda vae: _graph_started_cem(vae, projected=True),
     ),
     # Its ablation: the same start, no projection and no check of the sub-goals.
     "graph_start_no_projection": Evaluation(
         frozenset({"tdm"}),
         planned=True,
         calibrated=True,
-        latent_planner=lambda vae: dict(
-            objective="steps",
-            cem_start="graph",
-            init_mean=vae.prior_mean,
-            init_std=vae.prior_std,
-            keep_near_seen=False,
-        ),
+        latent_planner=lambda vae: _graph_started_cem(vae, projected=False),
     ),
 }
