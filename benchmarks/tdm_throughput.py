@@ -2,13 +2,12 @@
 
 All learn on ``ptp/PointmassUWall-v0`` with [400, 300] networks (``--net-arch``), batch
 128, one gradient step per env step and the same number of envs: TDM on its
-explicit-gradient fast path,
-the same TDM through autograd (``policy.explicit_gradients = False``, the path of any
-other activation or features extractor) and TD3+HER. After the random warm-up, the
-methods take turns learning ``--steps`` env steps for ``--rounds`` rounds, so that load
-from other processes hits them alike. The speedup reported is the median over rounds of
-each round's ratio (the rates of one round are measured seconds apart). Prints a table
-and writes JSON.
+explicit-gradient fast path, the same TDM through autograd (``policy.explicit_gradients =
+False``, the path of any other activation or features extractor) and TD3+HER. After the
+random warm-up, the methods take turns learning ``--steps`` env steps for ``--rounds``
+rounds, so that load from other processes hits them alike. The speedup reported is the
+median over rounds of each round's ratio (the rates of one round are measured seconds
+apart). Prints a table and writes JSON.
 
     .venv/bin/python benchmarks/tdm_throughput.py --steps 500 --rounds 10 --n-envs 1
 """

@@ -215,6 +215,8 @@ def test_projection_applies_to_every_node(states) -> None:
         (dict(max_edge_steps=0.0), "max_edge_steps"),
         (dict(max_edge_steps=-1.0), "max_edge_steps"),
         (dict(n_nodes=1), "n_nodes"),
+        (dict(n_nodes=float("nan")), "n_nodes"),
+        (dict(n_nodes="300"), "n_nodes"),
         (dict(waypoint_steps=-1.0), "waypoint_steps"),
         (dict(waypoint_steps=np.inf), "waypoint_steps"),
     ],

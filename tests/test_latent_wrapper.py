@@ -141,8 +141,9 @@ def test_relabelling_goals_come_from_a_pool_encoded_once(
     assert len({goal.tobytes() for goal in goals}) <= 20
     states = env.goals.states.lookup(goals)  # each with the true state behind it
     assert geometry.is_valid_state(states).all()
-    with pytest.raises(ValueError, match="goal_pool_size"):
-        LatentGoalWrapper(gym.make(POINTMASS), vae, goal_pool_size=0)
+    for bad in (0, float("nan"), "10"):
+        with pytest.raises(ValueError, match="goal_pool_size"):
+            LatentGoalWrapper(gym.make(POINTMASS), vae, goal_pool_size=bad)
 
 
 def test_one_encoding_per_image(vae: ConvVAE, monkeypatch: pytest.MonkeyPatch) -> None:

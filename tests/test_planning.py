@@ -253,6 +253,8 @@ def test_model_without_goal_space_raises(test_env) -> None:
     "kwargs, match",
     [
         (dict(n_segments=0), "n_segments"),
+        (dict(n_segments=float("nan")), "n_segments"),
+        (dict(segment_steps="25"), "segment_steps"),
         (dict(segment_steps=0), "segment_steps"),
         (dict(aggregate="mean"), "aggregate"),
         (dict(value_fn=3), "value_fn"),

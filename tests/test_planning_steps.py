@@ -144,8 +144,9 @@ def test_tdm_adapter_steps_on_a_coarse_grid(seen) -> None:
     points = seen["achieved_goal"][:10]
     steps = adapter.steps(points, points, points[::-1])
     assert steps.shape == (10,) and (steps >= 1).all() and np.isfinite(steps).all()
-    with pytest.raises(ValueError, match="n_horizons"):
-        TDMValue(model, n_horizons=1)
+    for bad in (1, float("nan"), "8"):
+        with pytest.raises(ValueError, match="n_horizons"):
+            TDMValue(model, n_horizons=bad)
     with pytest.raises(ValueError, match="reach"):
         TDMValue(model, reach=0.0)
 
@@ -885,6 +886,8 @@ def test_lead_walks_a_sparse_reward_policy_through_its_sub_goal(test_env, seen) 
         (dict(planner="rrt"), "planner"),
         (dict(planner="graph", objective="value"), "plans by steps"),
         (dict(max_subgoals=0), "max_subgoals"),
+        (dict(max_subgoals=float("nan")), "max_subgoals"),
+        (dict(max_subgoals=2.5), "max_subgoals"),
         (dict(max_segment_steps=0), "max_segment_steps"),
         (dict(reach_steps=0.5), "reach_steps"),
         (dict(reach_rule="sometimes"), "reach_rule"),

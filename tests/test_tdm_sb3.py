@@ -223,6 +223,7 @@ def test_td3_policy_kwargs(tmp_path: Path, name: str) -> None:
         (dict(activation_fn=th.relu), "nn.Module class"),
         (dict(features_extractor_class=nn.Linear), "BaseFeaturesExtractor"),
         (dict(n_critics=0), "n_critics"),
+        (dict(n_critics=float("nan")), "n_critics"),
         (dict(share_features_extractor=True), "own features extractor"),
     ],
 )

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.planning.values import StepsFunction
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
@@ -140,7 +141,7 @@ class GraphSearch:
             raise ValueError(f"max_edge_steps must be > 0, got {max_edge_steps}")
         if not 0 <= waypoint_steps < np.inf:
             raise ValueError(f"waypoint_steps must be finite and >= 0, got {waypoint_steps}")
-        if int(n_nodes) != n_nodes or n_nodes < 2:
+        if not (is_whole_number(n_nodes) and n_nodes >= 2):
             raise ValueError(f"n_nodes must be an integer >= 2, got {n_nodes}")
         if not isinstance(states, dict) or not {"observation", "achieved_goal"} <= set(states):
             raise ValueError("graph states must be a dict with 'observation' and 'achieved_goal'")

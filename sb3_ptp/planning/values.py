@@ -30,6 +30,7 @@ from gymnasium import spaces
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.tdm import TDM
 from sb3_ptp.tdm.policies import TAU_KEY
 
@@ -408,7 +409,7 @@ class TDMValue(_TorchValue):
             raise ValueError(f"tolerance must be >= 0, got {tolerance}")
         if not reach > 0:
             raise ValueError(f"reach must be > 0, got {reach}")
-        if int(n_horizons) != n_horizons or n_horizons < 2:
+        if not (is_whole_number(n_horizons) and n_horizons >= 2):
             raise ValueError(f"n_horizons must be an integer >= 2, got {n_horizons}")
         self.reduction = reduction
         self.tolerance = float(tolerance)

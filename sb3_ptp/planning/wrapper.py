@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.planning.cem import CEM
 from sb3_ptp.planning.graph import GraphSearch, replay_buffer_states
 from sb3_ptp.planning.options import AGGREGATES, check_options
@@ -513,13 +514,13 @@ class PlanningWrapper:
             episode_steps = _time_limit(model) or 100
         if max_subgoals is None:
             max_subgoals = max(1, math.ceil(episode_steps / max_segment_steps) - 1)
-        if int(max_subgoals) != max_subgoals or max_subgoals < 1:
+        if not (is_whole_number(max_subgoals) and max_subgoals >= 1):
             raise ValueError(f"max_subgoals must be an integer >= 1, got {max_subgoals}")
         n_segments = max_subgoals + 1 if n_segments is None else n_segments
         segment_steps = (horizon or PAPER_SEGMENT_STEPS) if segment_steps is None else segment_steps
-        if int(n_segments) != n_segments or n_segments < 1:
+        if not (is_whole_number(n_segments) and n_segments >= 1):
             raise ValueError(f"n_segments (K) must be an integer >= 1, got {n_segments}")
-        if int(segment_steps) != segment_steps or segment_steps < 1:
+        if not (is_whole_number(segment_steps) and segment_steps >= 1):
             raise ValueError(f"segment_steps (T) must be an integer >= 1, got {segment_steps}")
         if horizon is not None and segment_steps > horizon:
             raise ValueError(

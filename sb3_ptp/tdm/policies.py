@@ -22,6 +22,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from sb3_ptp.common.fast_ops import relu_backward_
+from sb3_ptp.common.validation import is_whole_number
 
 TAU_KEY = "tau"
 #: the entries of the Dict observation that the networks see
@@ -625,7 +626,7 @@ def _check_policy_kwargs(
             "features_extractor_class must be a BaseFeaturesExtractor subclass, got "
             f"{features_extractor_class!r}"
         )
-    if int(n_critics) != n_critics or n_critics < 1:
+    if not (is_whole_number(n_critics) and n_critics >= 1):
         raise ValueError(f"n_critics must be an integer >= 1, got {n_critics}")
     if share_features_extractor:
         raise ValueError(

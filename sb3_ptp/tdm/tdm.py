@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import math
-from numbers import Integral, Real
+from numbers import Integral
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -19,20 +18,11 @@ from stable_baselines3.common.utils import obs_as_tensor
 
 from sb3_ptp.common.fast_ops import adam_step, polyak_update_, step_is_wrapped
 from sb3_ptp.common.goal_env import check_goal_env, vector_reward_dim
+from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.tdm.buffers import TDMReplayBuffer, check_relabel_ratios
 from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy
 
 SelfTDM = TypeVar("SelfTDM", bound="TDM")
-
-
-def _is_whole(value: Any) -> bool:
-    """Whether ``value`` is an integer or a float with an integer value (not a bool, NaN
-    or a string), so that the checks below give their own error for any bad input."""
-    if isinstance(value, bool):
-        return False
-    if isinstance(value, Integral):
-        return True
-    return isinstance(value, Real) and math.isfinite(value) and float(value).is_integer()
 
 
 def _flushes_denormals() -> bool:
@@ -142,9 +132,11 @@ class TDM(TD3):
         device: th.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        if not (_is_whole(max_tau) and max_tau >= 1):
+        if not (is_whole_number(max_tau) and max_tau >= 1):
             raise ValueError(f"max_tau must be an integer >= 1, got {max_tau!r}.")
-        if default_tau is not None and not (_is_whole(default_tau) and 0 <= default_tau <= max_tau):
+        if default_tau is not None and not (
+            is_whole_number(default_tau) and 0 <= default_tau <= max_tau
+        ):
             raise ValueError(
                 f"default_tau must be an integer in [0, max_tau={max_tau}], got {default_tau!r}."
             )

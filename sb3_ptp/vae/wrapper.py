@@ -33,6 +33,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
+from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.vae.model import ConvVAE
 
 REWARDS = ("state", "latent")
@@ -158,7 +159,7 @@ class LatentGoals:
         #: per-dimension rewards for vectorized TDM: the state's dimensions, or None
         #: (latent reward: TDM takes the latents' own dimensions)
         self.vector_reward_dim = self.state_dim if reward == "state" else None
-        if int(goal_pool_size) != goal_pool_size or goal_pool_size < 1:
+        if not (is_whole_number(goal_pool_size) and goal_pool_size >= 1):
             raise ValueError(f"goal_pool_size must be an integer >= 1, got {goal_pool_size}")
         self.goal_pool_size = int(goal_pool_size)
         self._goal_pool: np.ndarray | None = None
