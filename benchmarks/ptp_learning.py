@@ -24,7 +24,7 @@ from typing import Any
 
 import gymnasium as gym
 from evaluate_checkpoints import main as evaluate_checkpoints
-from pointmass_learning import SHORT_TAU, Evaluation, Learner, Suite, main
+from pointmass_learning import EPISODE_STEPS, SHORT_TAU, Evaluation, Learner, Suite, main
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -34,7 +34,7 @@ from sb3_ptp.common.baselines import make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.planning import calibrated_tolerances
 from sb3_ptp.planning.graph import replay_buffer_states
-from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
+from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, latent_planner_kwargs, train_vae
 from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
 TRAIN_ID = "ptp/PointmassUWall-Image-v0"
@@ -58,45 +58,50 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
     """Learners and evaluations on the latents of ``vae``."""
 
     def planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
-        planner = PlanningWrapper(
-            model, init_mean=vae.prior_mean, init_std=vae.prior_std, seed=seed, **kwargs
-        )
-        return evaluate_goal_policy(planner, env, n, seed=seed)
+        return evaluate_goal_policy(PlanningWrapper(model, seed=seed, **kwargs), env, n, seed=seed)
 
     def calibrated(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
         """The planner with TDM's tolerances scaled to its own error floor on latents."""
         tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
-        planner = PlanningWrapper(
-            model, horizon_tolerance=tolerance, reach_tolerance=reach, seed=seed, **kwargs
+        return planned(
+            model, env, n, seed, horizon_tolerance=tolerance, reach_tolerance=reach, **kwargs
         )
-        return evaluate_goal_policy(planner, env, n, seed=seed)
 
     def ptp_calibrated(cem_start: str, projected: bool = True) -> Evaluation:
-        """PTP (the prior's spread, every candidate projected) with calibrated tolerances,
-        CEM's first population from ``cem_start``; ``projected=False`` is the paper's
-        ablation, no projection and no check of the sub-goals."""
-        checks = {"project": vae.project} if projected else {"keep_near_seen": False}
-        return lambda model, env, n, seed: calibrated(
-            model,
-            env,
-            n,
-            seed,
-            init_mean=vae.prior_mean,
-            init_std=vae.prior_std,
-            cem_start=cem_start,
-            **checks,
-        )
+        """PTP with calibrated tolerances, CEM's first population from ``cem_start``;
+        ``projected=False`` is the paper's ablation (no projection, no sub-goal check)."""
+        options = latent_planner_kwargs(vae, projected=projected, cem_start=cem_start)
+        return lambda model, env, n, seed: calibrated(model, env, n, seed, **options)
 
+    ptp = latent_planner_kwargs(vae)
     evaluations = {
         "mf_tdm_short": lambda model, env, n, seed: evaluate_goal_policy(
             model, env, n, tau_mode="fixed", tau=SHORT_TAU, seed=seed
         ),
+        # MF TDM, long horizon: told the steps left in the episode
+        "mf_tdm_long": lambda model, env, n, seed: evaluate_goal_policy(
+            model, env, n, tau_mode="remaining", seed=seed
+        ),
         "td3_her": lambda model, env, n, seed: evaluate_goal_policy(model, env, n, seed=seed),
+        # PTP by value (Eq. 3, K = 4 segments of T = 25 steps, the CEM budget of the
+        # pointmass_fig2 experiment): the planner for learners without step counts (TD3 + HER)
+        "ptp_value": lambda model, env, n, seed: planned(
+            model,
+            env,
+            n,
+            seed,
+            objective="value",
+            n_segments=4,
+            segment_steps=SHORT_TAU,
+            population_size=200,
+            n_iterations=8,
+            **ptp,
+        ),
         # the step planner from the latent prior, every candidate projected (PTP) or not
-        "ptp": lambda model, env, n, seed: planned(model, env, n, seed, project=vae.project),
+        "ptp": lambda model, env, n, seed: planned(model, env, n, seed, **ptp),
         # the paper's ablation: no projection and no check of the sub-goals at all
         "no_projection": lambda model, env, n, seed: planned(
-            model, env, n, seed, keep_near_seen=False
+            model, env, n, seed, **latent_planner_kwargs(vae, projected=False)
         ),
         # shortest paths over the replay buffer's latents, nodes projected
         "graph": lambda model, env, n, seed: evaluate_goal_policy(
@@ -111,7 +116,7 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         "ptp_calibrated": ptp_calibrated("gaussian"),
         # PTP with CEM's first sub-goals drawn from the replay buffer's latents
         "ptp_seen": lambda model, env, n, seed: planned(
-            model, env, n, seed, project=vae.project, cem_start="seen"
+            model, env, n, seed, **latent_planner_kwargs(vae, cem_start="seen")
         ),
         "ptp_seen_calibrated": ptp_calibrated("seen"),
         # PTP with CEM started from the shortest path over the replay buffer's latents
@@ -141,7 +146,14 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
             ),
             ("mf_tdm_short", *planners, "graph_calibrated", "ptp_graph_calibrated"),
         ),
-        "td3_her": Learner(lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", *planners)),
+        "tdm_long": Learner(
+            lambda env, seed: TDM("MultiInputPolicy", env, max_tau=EPISODE_STEPS - 1, seed=seed),
+            ("mf_tdm_long",),
+        ),
+        # dense reward: no step counts to plan by, so the value planner only
+        "td3_her": Learner(
+            lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", "ptp_value")
+        ),
     }
     return Suite(
         TRAIN_ID,

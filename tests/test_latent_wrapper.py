@@ -390,3 +390,18 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
         assert vae.decode_images(plan.subgoals).shape == (len(plan.subgoals), 48, 48, 3)
     mean, _ = evaluate_policy(planner, env, n_eval_episodes=1)
     assert np.isfinite(mean)
+
+
+def test_latent_planner_kwargs_build_ptp_and_its_ablation(vae: ConvVAE) -> None:
+    """The helper's settings: PTP projects with the VAE and starts from its prior; the
+    ablation neither projects nor keeps sub-goals near seen latents."""
+    from sb3_ptp.vae import latent_planner_kwargs
+
+    ptp = latent_planner_kwargs(vae, cem_start="seen")
+    assert ptp["project"] == vae.project and "keep_near_seen" not in ptp
+    assert ptp["cem_start"] == "seen"
+    np.testing.assert_array_equal(ptp["init_mean"], vae.prior_mean)
+    np.testing.assert_array_equal(ptp["init_std"], vae.prior_std)
+    ablation = latent_planner_kwargs(vae, projected=False)
+    assert ablation["keep_near_seen"] is False and "project" not in ablation
+    assert ablation["cem_start"] == "gaussian"

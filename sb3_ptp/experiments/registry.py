@@ -22,7 +22,7 @@ from sb3_ptp.experiments.metrics import pointmass_oracle_steps
 from sb3_ptp.experiments.mpc_learner import MPCLearner
 from sb3_ptp.planning import calibrated_tolerances
 from sb3_ptp.planning.graph import replay_buffer_states
-from sb3_ptp.vae import ConvVAE
+from sb3_ptp.vae import ConvVAE, latent_planner_kwargs
 
 #: Constructor arguments the runner sets itself (a YAML file may not).
 RUNNER_ARGUMENTS = frozenset({"self", "policy", "env", "seed", "tensorboard_log"})
@@ -188,19 +188,6 @@ class Evaluation:
         return model, {"tau_mode": self.tau_mode} if self.tau_mode else {}
 
 
-def _graph_started_cem(vae: ConvVAE, projected: bool) -> dict[str, Any]:
-    """CEM by steps, started from the graph's path over seen latents, from the VAE's prior
-    spread; every candidate projected, or neither projected nor checked."""
-    checks = {"project": vae.project} if projected else {"keep_near_seen": False}
-    return dict(
-        objective="steps",
-        cem_start="graph",
-        init_mean=vae.prior_mean,
-        init_std=vae.prior_std,
-        **checks,
-    )
-
-
 #: The goal-conditioned methods a planner in latent space can run around.
 LATENT_METHODS = frozenset({"tdm", "td3_her", "sac_her"})
 
@@ -223,17 +210,13 @@ EVALUATIONS: dict[str, Evaluation] = {
     "ptp": Evaluation(
         LATENT_METHODS,
         planned=True,
-        latent_planner=lambda vae: dict(
-            project=vae.project, init_mean=vae.prior_mean, init_std=vae.prior_std
-        ),
+        latent_planner=latent_planner_kwargs,
     ),
     # The paper's ablation: the same CEM, no projection and no check of the sub-goals.
     "planning_no_projection": Evaluation(
         LATENT_METHODS,
         planned=True,
-        latent_planner=lambda vae: dict(
-            init_mean=vae.prior_mean, init_std=vae.prior_std, keep_near_seen=False
-        ),
+        latent_planner=lambda vae: latent_planner_kwargs(vae, projected=False),
     ),
     # Shortest paths over the replay buffer's latents, nodes projected (plans by steps).
     "graph_latent": Evaluation(
@@ -255,13 +238,18 @@ EVALUATIONS: dict[str, Evaluation] = {
         frozenset({"tdm"}),
         planned=True,
         calibrated=True,
-        latent_planner=lambda vae: _graph_started_cem(vae, projected=True),
+        latent_planner=lambda vae: dict(
+            objective="steps", **latent_planner_kwargs(vae, cem_start="graph")
+        ),
     ),
     # Its ablation: the same start, no projection and no check of the sub-goals.
     "graph_start_no_projection": Evaluation(
         frozenset({"tdm"}),
         planned=True,
         calibrated=True,
-        latent_planner=lambda vae: _graph_started_cem(vae, projected=False),
+        latent_planner=lambda vae: dict(
+            objective="steps",
+            **latent_planner_kwargs(vae, projected=False, cem_start="graph"),
+        ),
     ),
 }
