@@ -26,13 +26,9 @@ from sb3_ptp.planning import (
     sparse_reward_steps,
     tdm_steps,
 )
+from sb3_ptp.planning.plans import FAILED_REGION_FRACTION
 from sb3_ptp.planning.support import CELL_INDEX_MAX_DIM
-from sb3_ptp.planning.wrapper import (
-    FAILED_REGION_FRACTION,
-    SEGMENT_STEPS_WITHOUT_HORIZON,
-    STUCK_FRACTION,
-    _EnvPlanState,
-)
+from sb3_ptp.planning.wrapper import SEGMENT_STEPS_WITHOUT_HORIZON, STUCK_FRACTION, _EnvPlanState
 from sb3_ptp.tdm import TDM
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"

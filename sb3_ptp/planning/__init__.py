@@ -3,6 +3,8 @@ sub-goals and graph search over seen states, both by the policy's own step count
 
 from sb3_ptp.planning.cem import CEM, CEMResult
 from sb3_ptp.planning.graph import GraphSearch, all_pairs_shortest_paths, shortest_paths_from
+from sb3_ptp.planning.objective import plan_steps, planning_objective, steps_needed
+from sb3_ptp.planning.plans import Plan, PlanStats, repeats_failure
 from sb3_ptp.planning.support import SeenStates
 from sb3_ptp.planning.values import (
     FunctionValue,
@@ -14,15 +16,7 @@ from sb3_ptp.planning.values import (
     sparse_reward_steps,
     tdm_steps,
 )
-from sb3_ptp.planning.wrapper import (
-    Plan,
-    PlanningWrapper,
-    PlanStats,
-    plan_steps,
-    planning_objective,
-    repeats_failure,
-    steps_needed,
-)
+from sb3_ptp.planning.wrapper import PlanningWrapper
 
 __all__ = [
     "CEM",

@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from gym_ptp.plotting import draw_pointmass_map  # noqa: E402
-from sb3_ptp.planning.wrapper import Plan  # noqa: E402
+from sb3_ptp.planning.plans import Plan  # noqa: E402
 
 
 def plot_pointmass_plan(

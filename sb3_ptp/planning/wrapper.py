@@ -37,7 +37,9 @@ from gymnasium import spaces
 from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.planning.cem import CEM
 from sb3_ptp.planning.graph import GraphSearch, replay_buffer_states
-from sb3_ptp.planning.options import AGGREGATES, check_options
+from sb3_ptp.planning.objective import plan_steps, planning_objective, steps_needed
+from sb3_ptp.planning.options import check_options
+from sb3_ptp.planning.plans import FAILED_REGION_FRACTION, Plan, PlanStats, repeats_failure
 from sb3_ptp.planning.support import SeenStates
 from sb3_ptp.planning.values import (
     GOAL_KEYS,
@@ -69,10 +71,6 @@ CLOSING_FRACTION = 0.05
 #: ``lead_distance``'s default in multiples of the reward's success radius: just outside
 #: it, where a sparse-reward policy still moves (1.2 and 1.5 measured alike, 78% without)
 LEAD_FACTOR = 1.2
-#: a segment that overran its budget is not planned again: no segment from within this
-#: fraction of its length of where it failed to as near its sub-goal (``failed_region``;
-#: 1.0 fixed a SAC+HER cell and cost seven TD3+HER ones: docs/planning.md)
-FAILED_REGION_FRACTION = 0.5
 #: the paper's T: the segments of ``objective="value"`` for values without a horizon
 PAPER_SEGMENT_STEPS = 25
 #: ``max_segment_steps`` of ``objective="steps"`` for values without a horizon (HER): half
@@ -82,105 +80,6 @@ SEGMENT_STEPS_WITHOUT_HORIZON = 12
 #: CEM's first spread around 0 for an unbounded goal space with a projection (a VAE's
 #: latent space: the paper's N(0, 1.5^2 I))
 LATENT_INIT_STD = 1.5
-
-
-def steps_needed(values: np.ndarray, tolerance: float) -> int:
-    """Fewest steps ``h`` that do (almost) as well as all of them: the smallest ``h`` with
-    ``V(s, g, h) >= V(s, g, n) - tolerance``, from ``values`` = ``V(s, g, h)`` for
-    ``h = 1 .. n``.
-
-    A TDM is trained to be at its goal when its horizon runs out, not before: told the
-    ``n`` steps left of a segment, it takes all of them. Told ``steps_needed`` (recomputed
-    every step) it goes straight to the sub-goal.
-    """
-    good = np.asarray(values) >= values[-1] - tolerance
-    return int(np.argmax(good)) + 1
-
-
-def planning_objective(
-    segment_values: np.ndarray,
-    aggregate: str = "sum",
-    subgoals: np.ndarray | None = None,
-    prior_weight: float = 0.0,
-    prior_mean: float | np.ndarray = 0.0,
-    prior_std: float | np.ndarray = 1.0,
-) -> np.ndarray:
-    """Score of candidate plans from their segment values (paper Eq. 3).
-
-    ``"sum"`` is Eq. 3: ``V(s, s_T, T) + sum_k V(s_kT, s_(k+1)T, T) + V(s_(K-1)T, g, T)``;
-    ``"min"`` scores a plan by its worst segment (the reference code's variant). With
-    ``prior_weight > 0`` the Gaussian log-density of the sub-goals (up to a constant)
-    is added, ``-prior_weight / 2 * sum(((s_k - mean) / std)^2)`` (the reference code's
-    latent prior term).
-
-    :param segment_values: ``(n, K)`` values of each candidate's K segments
-    :param aggregate: ``"sum"`` or ``"min"``
-    :param subgoals: ``(n, K - 1, goal_dim)`` sub-goals (needed for the prior term)
-    :param prior_weight: weight of the prior term
-    :param prior_mean: mean of the prior
-    :param prior_std: standard deviation of the prior
-    :return: ``(n,)`` objective values
-    """
-    if aggregate == "sum":
-        score = segment_values.sum(axis=1)
-    elif aggregate == "min":
-        score = segment_values.min(axis=1)
-    else:
-        raise ValueError(f"aggregate must be one of {AGGREGATES}, got {aggregate!r}")
-    if prior_weight:
-        if subgoals is None:
-            raise ValueError("the prior term needs the sub-goals")
-        z = (subgoals - prior_mean) / prior_std
-        score = score - 0.5 * prior_weight * (z * z).sum(axis=(1, 2))
-    return score
-
-
-def plan_steps(chain_steps: np.ndarray, to_goal_steps: np.ndarray) -> np.ndarray:
-    """Total steps of the plans made of each candidate's first ``k`` sub-goals.
-
-    The step-count objective (Eq. 3 with every value read as steps): the plan with
-    sub-goals ``s_1 .. s_k`` takes ``steps(s, s_1) + ... + steps(s_(k-1), s_k) +
-    steps(s_k, g)``.
-
-    :param chain_steps: ``(c, n)`` steps of ``s -> s_1``, ``s_1 -> s_2``, ..., ``s_(n-1) -> s_n``
-    :param to_goal_steps: ``(c, n + 1)`` steps of ``s -> g`` (the direct plan),
-        ``s_1 -> g``, ..., ``s_n -> g``
-    :return: ``(c, n + 1)`` total steps of the plans with ``k = 0 .. n`` sub-goals
-    """
-    reach_subgoal = np.concatenate(
-        [np.zeros((len(chain_steps), 1)), np.cumsum(chain_steps, axis=1)], axis=1
-    )
-    return reach_subgoal + to_goal_steps
-
-
-@dataclass
-class Plan:
-    """One (re)planning: what CEM chose and what the value function thought of it.
-
-    :param step: episode step at which the plan was made
-    :param start: achieved goal at that step
-    :param goal: the episode's goal
-    :param subgoals: ``(n, goal_dim)`` remaining sub-goals, in order
-    :param segment_values: ``(n + 1,)`` value of each segment, ``V(start, s_1, T)`` first
-    :param objective: the planning objective of the plan (``"steps"``: minus its steps)
-    :param seconds: wall-clock time spent planning
-    :param value_seconds: of which in the value function (the compute floor)
-    :param segment_steps: ``(n + 1,)`` steps expected for each segment (``"steps"``)
-    :param direct_steps: steps expected going straight to the goal (``"steps"``)
-    :param reason: why this plan was chosen
-    """
-
-    step: int
-    start: np.ndarray
-    goal: np.ndarray
-    subgoals: np.ndarray
-    segment_values: np.ndarray
-    objective: float
-    seconds: float
-    value_seconds: float = 0.0
-    segment_steps: np.ndarray | None = None
-    direct_steps: float | None = None
-    reason: str = ""
 
 
 def _has_filled_buffer(model: Any) -> bool:
@@ -196,24 +95,6 @@ def _time_limit(model: Any) -> int | None:
         return None
     spec = env.get_attr("spec", indices=[0])[0]
     return None if spec is None else spec.max_episode_steps
-
-
-@dataclass
-class PlanStats:
-    """Running totals over every plan a wrapper made (for latency and diagnostics)."""
-
-    plans: int = 0
-    seconds: float = 0.0
-    value_seconds: float = 0.0
-    subgoals: int = 0
-    direct: int = 0
-
-    def record(self, plan: Plan) -> None:
-        self.plans += 1
-        self.seconds += plan.seconds
-        self.value_seconds += plan.value_seconds
-        self.subgoals += len(plan.subgoals)
-        self.direct += int(len(plan.subgoals) == 0)
 
 
 @dataclass
@@ -233,30 +114,6 @@ class _EnvPlanState:
     #: at the previous step: the achieved goal and the target
     last_achieved: np.ndarray | None = None
     last_target: np.ndarray | None = None
-
-
-def repeats_failure(
-    failures: list[tuple[np.ndarray, np.ndarray]],
-    sources: np.ndarray,
-    targets: np.ndarray,
-    fraction: float = FAILED_REGION_FRACTION,
-) -> np.ndarray:
-    """Which segments ``sources -> targets`` repeat one that failed: the source within
-    ``fraction`` of the failed segment's length of where it failed, and the target as near
-    its sub-goal. ``sources`` and ``targets`` (``(..., goal_dim)``) broadcast against each
-    other: ``(m, d)`` and ``(m, d)`` pair them row by row, ``(a, 1, d)`` and ``(1, b, d)``
-    give every source with every target, ``(a, b)``.
-
-    A sub-goal the policy could not reach in its budget is one its value is wrong about
-    from there (it expected the steps, the policy did not take them); the same segment
-    planned again would fail the same way.
-    """
-    repeats = np.zeros(np.broadcast_shapes(sources.shape[:-1], targets.shape[:-1]), dtype=bool)
-    for where, subgoal in failures:
-        radius = fraction * float(np.linalg.norm(subgoal - where))
-        near_where = np.linalg.norm(sources - where, axis=-1) <= radius
-        repeats |= near_where & (np.linalg.norm(targets - subgoal, axis=-1) <= radius)
-    return repeats
 
 
 class PlanningWrapper:

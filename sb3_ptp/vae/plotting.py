@@ -14,8 +14,8 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from gym_ptp.plotting import draw_pointmass_map  # noqa: E402
+from sb3_ptp.planning.plans import Plan  # noqa: E402
 from sb3_ptp.planning.plotting import save_figure  # noqa: E402
-from sb3_ptp.planning.wrapper import Plan  # noqa: E402
 from sb3_ptp.vae.model import ConvVAE  # noqa: E402
 
 
