@@ -24,7 +24,15 @@ from typing import Any
 
 import gymnasium as gym
 from evaluate_checkpoints import main as evaluate_checkpoints
-from pointmass_learning import EPISODE_STEPS, SHORT_TAU, Evaluation, Learner, Suite, main
+from pointmass_learning import (
+    EVALUATIONS,
+    LEARNERS,
+    SHORT_TAU,
+    Evaluation,
+    Learner,
+    Suite,
+    main,
+)
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -75,14 +83,8 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
 
     ptp = latent_planner_kwargs(vae)
     evaluations = {
-        "mf_tdm_short": lambda model, env, n, seed: evaluate_goal_policy(
-            model, env, n, tau_mode="fixed", tau=SHORT_TAU, seed=seed
-        ),
-        # MF TDM, long horizon: told the steps left in the episode
-        "mf_tdm_long": lambda model, env, n, seed: evaluate_goal_policy(
-            model, env, n, tau_mode="remaining", seed=seed
-        ),
-        "td3_her": lambda model, env, n, seed: evaluate_goal_policy(model, env, n, seed=seed),
+        # the model-free evaluations of the state benchmark, unchanged on latents
+        **{name: EVALUATIONS[name] for name in ("mf_tdm_short", "mf_tdm_long", "td3_her")},
         # PTP by value (Eq. 3, K = 4 segments of T = 25 steps, the CEM budget of the
         # pointmass_fig2 experiment): the planner for learners without step counts (TD3 + HER)
         "ptp_value": lambda model, env, n, seed: planned(
@@ -104,11 +106,8 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
             model, env, n, seed, **latent_planner_kwargs(vae, projected=False)
         ),
         # shortest paths over the replay buffer's latents, nodes projected
-        "graph": lambda model, env, n, seed: evaluate_goal_policy(
-            PlanningWrapper(model, planner="graph", project=vae.project, seed=seed),
-            env,
-            n,
-            seed=seed,
+        "graph": lambda model, env, n, seed: planned(
+            model, env, n, seed, planner="graph", project=vae.project
         ),
         "graph_calibrated": lambda model, env, n, seed: calibrated(
             model, env, n, seed, planner="graph", project=vae.project
@@ -146,10 +145,7 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
             ),
             ("mf_tdm_short", *planners, "graph_calibrated", "ptp_graph_calibrated"),
         ),
-        "tdm_long": Learner(
-            lambda env, seed: TDM("MultiInputPolicy", env, max_tau=EPISODE_STEPS - 1, seed=seed),
-            ("mf_tdm_long",),
-        ),
+        "tdm_long": LEARNERS["tdm_long"],
         # dense reward: no step counts to plan by, so the value planner only
         "td3_her": Learner(
             lambda env, seed: make_td3_her(env, seed=seed), ("td3_her", "ptp_value")
