@@ -187,9 +187,37 @@ def test_env_strategy_falls_back_to_stored_goals(
 ) -> None:
     buffer = filled.replay_buffer
     monkeypatch.setattr(buffer.env, "has_attr", lambda name: False)
+    buffer._goal_chunk_env = None  # asked once per env: ask this one again
     stored = buffer.observations["desired_goal"][: buffer.pos, 0]
     for goal in buffer._env_goals(50):
         assert (stored == goal).all(axis=1).any()
+
+
+def test_env_goals_come_in_chunks_each_used_once(
+    filled: TDM, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    buffer = filled.replay_buffer
+    calls: list[int] = []
+    counter = iter(range(10**6))
+
+    def numbered_goals(method: str, n: int, indices: list[int]) -> list[np.ndarray]:
+        calls.append(n)  # goal i is (i, -i): every goal says where it came in the stream
+        return [np.array([[i, -i] for i in (next(counter) for _ in range(n))], np.float32)]
+
+    monkeypatch.setattr(buffer.env, "env_method", numbered_goals)
+    buffer._goal_chunk_env = None  # forget the goals drawn before the patch
+    sizes = [26, 700, 500, 3000, 1]
+    drawn = np.concatenate([buffer._env_goals(n) for n in sizes])
+    np.testing.assert_array_equal(drawn[:, 0], np.arange(sum(sizes)))  # in order, none twice
+    assert calls == [1024, 1024, 2178, 1024]  # a chunk at a time, larger when one asks more
+
+    state = buffer.__getstate__()
+    assert state["_goal_chunk"] is None and state["_goal_chunk_env"] is None
+    old_state = {k: v for k, v in state.items() if not k.startswith(("_goal", "_env_samples"))}
+    buffer.__setstate__(old_state)  # a buffer pickled before the chunks were kept
+    buffer.set_env(filled.env)
+    monkeypatch.undo()
+    assert np.all(np.abs(buffer._env_goals(5)) <= 3.5)  # fresh goals from the new env
 
 
 def test_batched_mlp_equals_separate_networks() -> None:

@@ -19,6 +19,8 @@ RELABEL_STRATEGIES = ("rollout", "env", "buffer", "future")
 #: Reference ratios (SPEC.md): 20% rollout goal, 20% env goal distribution,
 #: 20% any achieved state in the buffer, 40% a future state of the same trajectory.
 DEFAULT_RELABEL_RATIOS = {"rollout": 0.2, "env": 0.2, "buffer": 0.2, "future": 0.4}
+#: env goals drawn per ``sample_goals`` call (:meth:`TDMReplayBuffer._env_goals`)
+ENV_GOAL_CHUNK = 1024
 
 
 def check_relabel_ratios(ratios: dict[str, float]) -> np.ndarray:
@@ -132,13 +134,23 @@ class TDMReplayBuffer(HerReplayBuffer):
         self.reward_scale = reward_scale
         self._reward_dim: int | None = None
         self._reward_dim_env: VecEnv | None = None
+        # env goals drawn ahead in chunks (see _env_goals), for the env they came from
+        self._goal_chunk_env: VecEnv | None = None
+        self._goal_chunk: np.ndarray | None = None
+        self._goal_cursor = 0
+        self._env_samples_goals = False
 
     def __getstate__(self) -> dict[str, Any]:
         """The buffer without its env (as ``HerReplayBuffer`` saves itself): envs need
         not pickle, and a saved buffer is loaded with ``set_env``."""
         state = super().__getstate__()
-        state["_reward_dim_env"] = None
+        state["_reward_dim_env"] = state["_goal_chunk_env"] = state["_goal_chunk"] = None
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore a pickled buffer (one saved before the env-goal chunks gets none)."""
+        fresh = {"_goal_chunk_env": None, "_goal_chunk": None, "_goal_cursor": 0}
+        super().__setstate__({**fresh, "_env_samples_goals": False, **state})
 
     def _sample_transitions(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``n`` uniform draws among transitions of complete episodes: (batch, env) indices.
@@ -161,12 +173,30 @@ class TDMReplayBuffer(HerReplayBuffer):
         return np.divmod(flat, self.n_envs)
 
     def _env_goals(self, n: int) -> np.ndarray:
-        """``n`` goals of the env's goal distribution (see the class docstring)."""
+        """``n`` goals of the env's goal distribution (see the class docstring).
+
+        ``sample_goals`` is called for :data:`ENV_GOAL_CHUNK` goals at a time and each goal
+        is used once, in order: the same independent draws as one call per minibatch, at
+        a fraction of the calls (through a VecEnv, a call costs more than the draws).
+        """
         assert self.env is not None, "Call set_env() before sampling."
-        if self.env.has_attr("sample_goals"):
-            return np.asarray(self.env.env_method("sample_goals", n, indices=[0])[0])
-        batch_indices, env_indices = self._sample_transitions(n)
-        return self.observations["desired_goal"][batch_indices, env_indices]
+        if self._goal_chunk_env is not self.env:  # a new env: asked once, its own goals
+            self._goal_chunk_env, self._goal_chunk, self._goal_cursor = self.env, None, 0
+            self._env_samples_goals = self.env.has_attr("sample_goals")
+        if not self._env_samples_goals:
+            batch_indices, env_indices = self._sample_transitions(n)
+            return self.observations["desired_goal"][batch_indices, env_indices]
+        parts = []
+        while n > 0:
+            if self._goal_chunk is None or self._goal_cursor == len(self._goal_chunk):
+                size = max(n, ENV_GOAL_CHUNK)
+                chunk = self.env.env_method("sample_goals", size, indices=[0])[0]
+                self._goal_chunk, self._goal_cursor = np.asarray(chunk), 0
+            taken = self._goal_chunk[self._goal_cursor : self._goal_cursor + n]
+            self._goal_cursor += len(taken)
+            n -= len(taken)
+            parts.append(taken)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     def relabel_goals(
         self, batch_indices: np.ndarray, env_indices: np.ndarray
@@ -230,12 +260,14 @@ class TDMReplayBuffer(HerReplayBuffer):
             rewarded before normalisation)
         """
         batch_indices, env_indices = self._sample_transitions(batch_size)
-        obs = {key: value[batch_indices, env_indices] for key, value in self.observations.items()}
-        next_obs = {
-            key: value[batch_indices, env_indices] for key, value in self.next_observations.items()
-        }
         goals, _ = self.relabel_goals(batch_indices, env_indices)
-        obs["desired_goal"] = next_obs["desired_goal"] = goals
+        obs, next_obs = (
+            {
+                key: goals if key == "desired_goal" else value[batch_indices, env_indices]
+                for key, value in stored.items()
+            }
+            for stored in (self.observations, self.next_observations)
+        )
         tau = np.random.randint(0, self.max_tau + 1, size=batch_size)
         infos = self.infos[batch_indices, env_indices] if self.copy_info_dict else None
         rewards, terminals = tdm_reward(
