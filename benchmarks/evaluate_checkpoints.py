@@ -2,7 +2,8 @@
 
 Reads the JSON of ``pointmass_learning.py`` / ``sawyer_learning.py`` runs made with
 ``--save-dir``, loads the model of each chosen checkpoint into a freshly built learner
-(``set_parameters``) and runs the given evaluations on the test task, exactly as the
+(``set_parameters``) and runs the given evaluations on the test task (``--task train``:
+on the training distribution instead), exactly as the
 learning benchmark would have (with the checkpoint's replay buffer where it was kept, the
 latest one; with ``--buffer-prefix``, a checkpoint whose buffer was not kept gets the first
 transitions of a later checkpoint's buffer, the very states it had seen). Writes JSON in
@@ -18,6 +19,7 @@ the same format (with the training wall-clock of the original run), so
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -86,9 +88,18 @@ def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> No
         help="a checkpoint without its own buffer gets the first transitions of a later "
         "checkpoint's buffer (exact while that buffer never wrapped)",
     )
+    parser.add_argument(
+        "--task",
+        default="test",
+        choices=["test", "train"],
+        help="evaluate on the suite's test task or on its training distribution (whether "
+        "a learner reaches the goals it trained on at all)",
+    )
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     suite = suites[args.suite]
+    if args.task == "train":
+        suite = dataclasses.replace(suite, test_id=suite.train_id)
     if args.learner not in suite.learners:
         parser.error(f"unknown learner {args.learner!r}; choose from {list(suite.learners)}")
     allowed = suite.learners[args.learner].evaluations
