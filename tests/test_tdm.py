@@ -19,7 +19,7 @@ from sb3_ptp.common.baselines import make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy, horizon_for_step
 from sb3_ptp.common.goal_env import tdm_reward
 from sb3_ptp.tdm import RELABEL_STRATEGIES, TDM
-from sb3_ptp.tdm.buffers import TDMReplayBufferSamples
+from sb3_ptp.tdm.buffers import NO_ENV_FACTS, TDMReplayBufferSamples
 from sb3_ptp.tdm.policies import BatchedMLP
 
 ENV_ID = "ptp/PointmassUWall-v0"
@@ -187,7 +187,7 @@ def test_env_strategy_falls_back_to_stored_goals(
 ) -> None:
     buffer = filled.replay_buffer
     monkeypatch.setattr(buffer.env, "has_attr", lambda name: False)
-    buffer._goal_chunk_env = None  # asked once per env: ask this one again
+    buffer._facts_env = None  # asked once per env: ask this one again
     stored = buffer.observations["desired_goal"][: buffer.pos, 0]
     for goal in buffer._env_goals(50):
         assert (stored == goal).all(axis=1).any()
@@ -205,15 +205,15 @@ def test_env_goals_come_in_chunks_each_used_once(
         return [np.array([[i, -i] for i in (next(counter) for _ in range(n))], np.float32)]
 
     monkeypatch.setattr(buffer.env, "env_method", numbered_goals)
-    buffer._goal_chunk_env = None  # forget the goals drawn before the patch
+    buffer._facts_env = None  # forget the goals drawn before the patch
     sizes = [26, 700, 500, 3000, 1]
     drawn = np.concatenate([buffer._env_goals(n) for n in sizes])
     np.testing.assert_array_equal(drawn[:, 0], np.arange(sum(sizes)))  # in order, none twice
     assert calls == [1024, 1024, 2178, 1024]  # a chunk at a time, larger when one asks more
 
     state = buffer.__getstate__()
-    assert state["_goal_chunk"] is None and state["_goal_chunk_env"] is None
-    old_state = {k: v for k, v in state.items() if not k.startswith(("_goal", "_env_samples"))}
+    assert state["_goal_chunk"] is None and state["_facts_env"] is None
+    old_state = {k: v for k, v in state.items() if k not in NO_ENV_FACTS}
     buffer.__setstate__(old_state)  # a buffer pickled before the chunks were kept
     buffer.set_env(filled.env)
     monkeypatch.undo()
@@ -332,7 +332,7 @@ def test_the_saved_replay_buffer_holds_no_env(tmp_path: Any) -> None:
     model.get_env().unpicklable = Unpicklable()
     model.save_replay_buffer(tmp_path / "buffer")
     saved = load_from_pkl(tmp_path / "buffer")
-    assert saved.env is None and saved._reward_dim_env is None
+    assert saved.env is None and saved._facts_env is None
     assert saved.pos == model.replay_buffer.pos
 
 

@@ -21,6 +21,14 @@ RELABEL_STRATEGIES = ("rollout", "env", "buffer", "future")
 DEFAULT_RELABEL_RATIOS = {"rollout": 0.2, "env": 0.2, "buffer": 0.2, "future": 0.4}
 #: env goals drawn per ``sample_goals`` call (:meth:`TDMReplayBuffer._env_goals`)
 ENV_GOAL_CHUNK = 1024
+#: what a buffer knows of no env yet (:meth:`TDMReplayBuffer._ask_env` fills it per env)
+NO_ENV_FACTS: dict[str, Any] = {
+    "_facts_env": None,
+    "_reward_dim": None,
+    "_env_samples_goals": False,
+    "_goal_chunk": None,
+    "_goal_cursor": 0,
+}
 
 
 def check_relabel_ratios(ratios: dict[str, float]) -> np.ndarray:
@@ -132,25 +140,28 @@ class TDMReplayBuffer(HerReplayBuffer):
         self.relabel_probs = check_relabel_ratios(self.relabel_ratios)
         self._relabel_cdf = np.cumsum(self.relabel_probs)
         self.reward_scale = reward_scale
-        self._reward_dim: int | None = None
-        self._reward_dim_env: VecEnv | None = None
-        # env goals drawn ahead in chunks (see _env_goals), for the env they came from
-        self._goal_chunk_env: VecEnv | None = None
-        self._goal_chunk: np.ndarray | None = None
-        self._goal_cursor = 0
-        self._env_samples_goals = False
+        self.__dict__.update(NO_ENV_FACTS)
 
     def __getstate__(self) -> dict[str, Any]:
         """The buffer without its env (as ``HerReplayBuffer`` saves itself): envs need
         not pickle, and a saved buffer is loaded with ``set_env``."""
         state = super().__getstate__()
-        state["_reward_dim_env"] = state["_goal_chunk_env"] = state["_goal_chunk"] = None
-        return state
+        return {**state, **NO_ENV_FACTS}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        """Restore a pickled buffer (one saved before the env-goal chunks gets none)."""
-        fresh = {"_goal_chunk_env": None, "_goal_chunk": None, "_goal_cursor": 0}
-        super().__setstate__({**fresh, "_env_samples_goals": False, **state})
+        """Restore a pickled buffer; what it knew of its env is asked again (the state of
+        an older version may hold other such keys, or none)."""
+        super().__setstate__({**state, **NO_ENV_FACTS})
+
+    def _ask_env(self) -> None:
+        """Ask a new env, once, what sampling needs of it (its per-dimension reward size,
+        whether it samples goals), and drop the goals drawn from the previous one."""
+        assert self.env is not None, "Call set_env() before sampling."
+        if self._facts_env is not self.env:
+            self._reward_dim = vector_reward_dim(self.env)
+            self._env_samples_goals = self.env.has_attr("sample_goals")
+            self._goal_chunk, self._goal_cursor = None, 0
+            self._facts_env = self.env
 
     def _sample_transitions(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``n`` uniform draws among transitions of complete episodes: (batch, env) indices.
@@ -179,10 +190,7 @@ class TDMReplayBuffer(HerReplayBuffer):
         is used once, in order: the same independent draws as one call per minibatch, at
         a fraction of the calls (through a VecEnv, a call costs more than the draws).
         """
-        assert self.env is not None, "Call set_env() before sampling."
-        if self._goal_chunk_env is not self.env:  # a new env: asked once, its own goals
-            self._goal_chunk_env, self._goal_chunk, self._goal_cursor = self.env, None, 0
-            self._env_samples_goals = self.env.has_attr("sample_goals")
+        self._ask_env()
         if not self._env_samples_goals:
             batch_indices, env_indices = self._sample_transitions(n)
             return self.observations["desired_goal"][batch_indices, env_indices]
@@ -234,8 +242,7 @@ class TDMReplayBuffer(HerReplayBuffer):
         """Per-dimension rewards of the env's ``vector_reward`` (None: the goal's own)."""
         if self.env is None:
             return None
-        if self._reward_dim_env is not self.env:  # asked once per env
-            self._reward_dim, self._reward_dim_env = vector_reward_dim(self.env), self.env
+        self._ask_env()
         return self._reward_dim
 
     def _vector_reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
