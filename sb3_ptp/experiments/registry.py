@@ -200,6 +200,7 @@ EVALUATIONS: dict[str, Evaluation] = {
     "planning_tdm_valid": Evaluation(frozenset({"tdm"}), planned=True, valid_only=True),
     # The model-free baselines alone and with the same planner.
     "td3_her": Evaluation(frozenset({"td3_her"})),
+    "planning_td3_her": Evaluation(frozenset({"td3_her"}), planned=True),
     "planning_td3_her_valid": Evaluation(frozenset({"td3_her"}), planned=True, valid_only=True),
     "sac_her": Evaluation(frozenset({"sac_her"})),
     "planning_sac_her_valid": Evaluation(frozenset({"sac_her"}), planned=True, valid_only=True),
