@@ -9,7 +9,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.noise import NormalActionNoise
-from stable_baselines3.common.type_aliases import GymEnv
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, GymEnv
+from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.her import HerReplayBuffer
 
 #: TD3+HER settings matched to TDM's defaults (networks, batch, learning rate, one
@@ -28,15 +29,49 @@ TD3_HER_DEFAULTS: dict[str, Any] = dict(
 )
 
 
-def make_td3_her(env: GymEnv | str, exploration_noise: float = 0.1, **kwargs: Any) -> TD3:
-    """SB3 TD3 + HerReplayBuffer on ``env`` with :data:`TD3_HER_DEFAULTS` (``kwargs`` override).
+class ScaledHerReplayBuffer(HerReplayBuffer):
+    """SB3's HerReplayBuffer with every sampled reward, real or relabelled, multiplied by
+    ``reward_scale``: the knob TDM has (SPEC.md: 10 for push and reach), so that a tuning
+    grid can give the HER baselines the same.
+
+    :param reward_scale: factor applied to the rewards of each sampled minibatch (> 0)
+    """
+
+    def __init__(self, *args: Any, reward_scale: float = 1.0, **kwargs: Any) -> None:
+        if not (np.isfinite(reward_scale) and reward_scale > 0):
+            raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale}")
+        super().__init__(*args, **kwargs)
+        self.reward_scale = float(reward_scale)
+
+    def sample(  # type: ignore[override]
+        self, batch_size: int, env: VecNormalize | None = None
+    ) -> DictReplayBufferSamples:
+        samples = super().sample(batch_size, env)
+        if self.reward_scale == 1.0:
+            return samples
+        return samples._replace(rewards=samples.rewards * self.reward_scale)
+
+
+def _her_settings(kwargs: dict[str, Any], reward_scale: float) -> dict[str, Any]:
+    """:data:`TD3_HER_DEFAULTS` updated by ``kwargs``, with the scaled HER buffer."""
+    settings = {**TD3_HER_DEFAULTS, **kwargs}
+    buffer_kwargs = {**settings.get("replay_buffer_kwargs", {}), "reward_scale": reward_scale}
+    return {**settings, "replay_buffer_kwargs": buffer_kwargs}
+
+
+def make_td3_her(
+    env: GymEnv | str, exploration_noise: float = 0.1, reward_scale: float = 1.0, **kwargs: Any
+) -> TD3:
+    """SB3 TD3 + HER (:class:`ScaledHerReplayBuffer`) on ``env`` with
+    :data:`TD3_HER_DEFAULTS` (``kwargs`` override).
 
     :param env: a goal env
     :param exploration_noise: std of the Gaussian action noise (unless ``action_noise`` given)
+    :param reward_scale: factor applied to every reward the critic learns from
     :param kwargs: any other TD3 argument
     """
-    settings = {**TD3_HER_DEFAULTS, **kwargs}
-    model = TD3("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, **settings)
+    settings = _her_settings(kwargs, reward_scale)
+    model = TD3("MultiInputPolicy", env, replay_buffer_class=ScaledHerReplayBuffer, **settings)
     if "action_noise" not in kwargs and exploration_noise > 0:
         assert isinstance(model.action_space, spaces.Box)
         n_actions = model.action_space.shape[0]
@@ -46,12 +81,14 @@ def make_td3_her(env: GymEnv | str, exploration_noise: float = 0.1, **kwargs: An
     return model
 
 
-def make_sac_her(env: GymEnv | str, **kwargs: Any) -> SAC:
-    """SB3 SAC + HerReplayBuffer on ``env`` with :data:`TD3_HER_DEFAULTS` (``kwargs``
-    override); SAC explores through its own entropy term, so no action noise is added.
+def make_sac_her(env: GymEnv | str, reward_scale: float = 1.0, **kwargs: Any) -> SAC:
+    """SB3 SAC + HER (:class:`ScaledHerReplayBuffer`) on ``env`` with
+    :data:`TD3_HER_DEFAULTS` (``kwargs`` override); SAC explores through its own entropy
+    term, so no action noise is added.
 
     :param env: a goal env
+    :param reward_scale: factor applied to every reward the critic learns from
     :param kwargs: any other SAC argument
     """
-    settings = {**TD3_HER_DEFAULTS, **kwargs}
-    return SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, **settings)
+    settings = _her_settings(kwargs, reward_scale)
+    return SAC("MultiInputPolicy", env, replay_buffer_class=ScaledHerReplayBuffer, **settings)

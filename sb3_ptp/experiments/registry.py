@@ -81,7 +81,7 @@ METHODS: dict[str, Method] = {
     "sac_her": Method(
         build=lambda env, seed, log, **kw: make_sac_her(env, seed=seed, tensorboard_log=log, **kw),
         load=_sb3_load(SAC),
-        signatures=(SAC.__init__,),
+        signatures=(make_sac_her, SAC.__init__),
         fixed=frozenset({"replay_buffer_class"}),
     ),
     "mpc": Method(

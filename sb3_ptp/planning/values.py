@@ -235,7 +235,9 @@ class HerValue(_TorchValue):
     ``-1 / 0`` reward (0 on success) the value counts steps (:func:`sparse_reward_steps`
     with the model's ``gamma``; for SAC the entropy bonus makes that approximate). A dense
     reward sums distances along the way, which no step count can be read from without
-    the policy's speed, so ``steps`` refuses it.
+    the policy's speed, so ``steps`` refuses it. A reward scale
+    (:class:`~sb3_ptp.common.baselines.ScaledHerReplayBuffer`) is divided out of the step
+    counts.
 
     :param model: the trained model
     :param reward: ``"sparse"``, ``"dense"``, or ``"auto"``: ask the model's env's
@@ -253,6 +255,7 @@ class HerValue(_TorchValue):
             raise ValueError(f"reward must be one of {HER_REWARDS}, got {reward!r}")
         self._is_sac = isinstance(model, SAC)
         self.gamma = float(model.gamma)
+        self._scale = float(model.replay_buffer_kwargs.get("reward_scale", 1.0))
         self.reward = _detect_reward(model) if reward == "auto" else reward
         if self.reward != "sparse":
             self.steps_unavailable = (
@@ -273,7 +276,7 @@ class HerValue(_TorchValue):
         if self.steps_unavailable:
             return super().steps(observation, achieved_goal, desired_goal)
         q_values = self.values(observation, achieved_goal, desired_goal, 1)
-        return sparse_reward_steps(q_values, self.gamma)
+        return sparse_reward_steps(q_values / self._scale, self.gamma)  # -1 / 0 per step
 
     def values(
         self,
