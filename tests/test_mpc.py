@@ -72,6 +72,42 @@ def test_ensemble_learns_the_dynamics(open_model: DynamicsEnsemble) -> None:
     assert error < 0.03, error  # steps are up to 0.35 long
 
 
+def test_sampled_propagation_gives_each_member_its_block(open_model: DynamicsEnsemble) -> None:
+    states, actions = th.randn(10, 2), th.rand(10, 2) * 2 - 1
+    with th.no_grad():
+        sampled = open_model.sampled_forward(states, actions)
+        for rows, member in zip(th.arange(10).tensor_split(3), range(3), strict=True):
+            alone = DynamicsEnsemble(DynamicsConfig(2, 2, n_models=1, net_arch=[64, 64]))
+            alone.load_state_dict(
+                {
+                    key.replace(f"members.{member}.", "members.0."): value
+                    for key, value in open_model.state_dict().items()
+                    if not key.startswith("members.") or key.startswith(f"members.{member}.")
+                }
+            )
+            np.testing.assert_allclose(sampled[rows], alone(states[rows], actions[rows]), rtol=1e-6)
+            # with one member, sampled and mean propagation are the same model
+            np.testing.assert_allclose(
+                alone.sampled_forward(states, actions), alone(states, actions), rtol=1e-6
+            )
+
+
+@pytest.mark.parametrize("propagation", ["sampled", "mean"])
+def test_every_env_gets_its_own_best_sequence(
+    open_model: DynamicsEnsemble, propagation: str
+) -> None:
+    """Planning three envs at once gives each the action it gets planned alone."""
+    space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+    states = np.array([[0.0, 0.0], [1.0, 1.0], [-1.0, 0.5]], np.float32)
+    goals = states + np.array([[3.0, 0.0], [0.0, -3.0], [-2.1, 2.1]], np.float32)  # 3 apart
+    actions = RandomShootingMPC(
+        open_model, space, horizon=4, n_sequences=300, propagation=propagation, seed=0
+    ).plan(states, goals)
+    direction = (goals - states) / np.linalg.norm(goals - states, axis=1, keepdims=True)
+    cosine = (actions * direction).sum(axis=1) / np.linalg.norm(actions, axis=1)
+    assert (cosine > 0.5).all(), cosine  # each heads for its own goal, none for another's
+
+
 def test_mpc_reaches_goals_in_the_open(open_model: DynamicsEnsemble) -> None:
     env = make_vec_env(OpenPointEnv, n_envs=2, seed=3)
     mpc = RandomShootingMPC(open_model, env.action_space, horizon=8, n_sequences=1000, seed=0)
@@ -108,3 +144,5 @@ def test_save_load_and_bad_input(open_model: DynamicsEnsemble, tmp_path: Path) -
         RandomShootingMPC(open_model, spaces.Box(-1, 1, (3,)))
     with pytest.raises(ValueError, match=">= 1"):
         RandomShootingMPC(open_model, spaces.Box(-1, 1, (2,)), horizon=0)
+    with pytest.raises(ValueError, match="propagation"):
+        RandomShootingMPC(open_model, spaces.Box(-1, 1, (2,)), propagation="average")

@@ -30,6 +30,8 @@ class MPCLearner:
     :param learning_rate: Adam's learning rate of the fit
     :param horizon: MPC's planning horizon (steps)
     :param n_sequences: random action sequences scored per step
+    :param propagation: how a rollout goes through the ensemble
+        (:class:`~sb3_ptp.mpc.RandomShootingMPC`)
     :param seed: seed of the random actions, the fit and MPC's draws
     """
 
@@ -43,6 +45,7 @@ class MPCLearner:
         learning_rate: float = 1e-3,
         horizon: int = 15,
         n_sequences: int = 1000,
+        propagation: str = "sampled",
         seed: int = 0,
     ) -> None:
         if not isinstance(env.action_space, spaces.Box):
@@ -56,7 +59,7 @@ class MPCLearner:
             net_arch=list(net_arch or [200, 200]),
         )
         self.fit_kwargs = dict(epochs=epochs, batch_size=batch_size, learning_rate=learning_rate)
-        self.mpc_kwargs = dict(horizon=horizon, n_sequences=n_sequences)
+        self.mpc_kwargs = dict(horizon=horizon, n_sequences=n_sequences, propagation=propagation)
         self.seed = seed
         self.num_timesteps = 0
         self.transitions = {

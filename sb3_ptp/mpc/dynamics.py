@@ -57,6 +57,15 @@ class DynamicsEnsemble(nn.Module):
         deltas = th.stack([member(inputs) for member in self.members]).mean(dim=0)
         return states + deltas * self.delta_std + self.delta_mean
 
+    def sampled_forward(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """Predicted next states with the batch cut into ``n_models`` contiguous blocks,
+        each predicted by one member (PETS' trajectory sampling): a row rolled out step
+        after step follows one member all the way, at ``1 / n_models`` of the mean's cost."""
+        inputs = (th.cat([states, actions], dim=-1) - self.input_mean) / self.input_std
+        blocks = inputs.tensor_split(len(self.members))
+        deltas = th.cat([member(block) for member, block in zip(self.members, blocks)])
+        return states + deltas * self.delta_std + self.delta_mean
+
     def fit(
         self,
         states: np.ndarray,

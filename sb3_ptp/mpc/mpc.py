@@ -16,6 +16,9 @@ from gymnasium import spaces
 
 from sb3_ptp.mpc.dynamics import DynamicsEnsemble
 
+#: How a rollout goes through the ensemble (:class:`RandomShootingMPC`'s ``propagation``).
+PROPAGATIONS = ("sampled", "mean")
+
 
 def collect_transitions(
     env: gym.Env, n_steps: int, seed: int | None = None
@@ -43,6 +46,9 @@ class RandomShootingMPC:
     :param horizon: steps of each action sequence
     :param n_sequences: sequences per env and step
     :param state_to_goal: the achieved goal of a batch of states (default: the state)
+    :param propagation: ``"sampled"``: each member rolls out its share of every env's
+        sequences (:meth:`DynamicsEnsemble.sampled_forward`); ``"mean"``: every sequence
+        through the ensemble's mean (``n_models`` times the arithmetic)
     :param seed: seed of the sequence draws
     """
 
@@ -53,10 +59,13 @@ class RandomShootingMPC:
         horizon: int = 15,
         n_sequences: int = 1000,
         state_to_goal: Callable[[th.Tensor], th.Tensor] | None = None,
+        propagation: str = "sampled",
         seed: int | None = None,
     ) -> None:
         if horizon < 1 or n_sequences < 1:
             raise ValueError(f"horizon and n_sequences must be >= 1, got {horizon}, {n_sequences}")
+        if propagation not in PROPAGATIONS:
+            raise ValueError(f"propagation must be one of {PROPAGATIONS}, got {propagation!r}")
         if not isinstance(action_space, spaces.Box) or action_space.shape != (
             dynamics.config.action_dim,
         ):
@@ -66,6 +75,7 @@ class RandomShootingMPC:
         self.horizon = horizon
         self.n_sequences = n_sequences
         self.state_to_goal = state_to_goal or (lambda states: states)
+        self._step = dynamics.sampled_forward if propagation == "sampled" else dynamics.forward
         self._low = th.as_tensor(action_space.low, dtype=th.float32)
         self._high = th.as_tensor(action_space.high, dtype=th.float32)
         self._generator = th.Generator().manual_seed(0 if seed is None else seed)
@@ -75,15 +85,17 @@ class RandomShootingMPC:
         """The best first action for each of ``states`` ``(n, state_dim)`` towards
         ``goals`` ``(n, goal_dim)``: minimum predicted final distance."""
         n, m = len(states), self.n_sequences
-        shape = (n * m, self.horizon, len(self._low))
+        # Row j * n + i is sequence j of env i: the members' contiguous blocks of rows
+        # (sampled propagation) then share out every env's sequences.
+        shape = (m * n, self.horizon, len(self._low))
         sequences = self._low + (self._high - self._low) * th.rand(shape, generator=self._generator)
-        predicted = th.as_tensor(states, dtype=th.float32).repeat_interleave(m, dim=0)
+        predicted = th.as_tensor(states, dtype=th.float32).repeat(m, 1)
         for step in range(self.horizon):
-            predicted = self.dynamics(predicted, sequences[:, step])
-        goal = th.as_tensor(goals, dtype=th.float32).repeat_interleave(m, dim=0)
-        distances = (self.state_to_goal(predicted) - goal).norm(dim=-1).reshape(n, m)
-        best = distances.argmin(dim=1)
-        return sequences.reshape(n, m, *shape[1:])[th.arange(n), best, 0].numpy()
+            predicted = self._step(predicted, sequences[:, step])
+        goal = th.as_tensor(goals, dtype=th.float32).repeat(m, 1)
+        distances = (self.state_to_goal(predicted) - goal).norm(dim=-1).reshape(m, n)
+        best = distances.argmin(dim=0)
+        return sequences.reshape(m, n, *shape[1:])[best, th.arange(n), 0].numpy()
 
     def predict(
         self,

@@ -9,3 +9,4 @@ default:
   learning_rate: 1.0e-3
   horizon: 15
   n_sequences: 1000
+  propagation: sampled  # each member rolls out its share of the sequences (PETS)
