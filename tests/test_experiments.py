@@ -29,6 +29,7 @@ from sb3_ptp import TDM
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.experiments import (
     ConfigError,
+    experiment_tables,
     load_experiment,
     plot_experiment,
     run_experiment,
@@ -237,6 +238,25 @@ def test_plots_from_fixture_csvs(tmp_path: Path) -> None:
     assert all(p.stat().st_size > 10_000 for p in written)  # not blank
     with pytest.raises(FileNotFoundError, match="no evaluations.csv"):
         plot_experiment("no_such_grid", FIXTURES, out=tmp_path)
+
+
+def test_tables_from_fixture_csvs() -> None:
+    text = experiment_tables("fixture_grid", FIXTURES, ("success_final", "steps_to_success"))
+    lines = text.splitlines()
+    assert lines[0] == "ptp/PointmassUWall-v0"
+    assert "| success_final | 1,000 | 2,000 | 3,000 |" in lines
+    # the mean over seeds, then each seed's value in seed order
+    assert (
+        "| `planning_tdm_valid` (2 seeds) | 25% (20% / 30%) | 55% (50% / 60%) | 85% (80% / 90%) |"
+        in lines
+    )
+    # a metric missing for a seed (no success: no steps) averages the seeds that have it
+    assert (
+        "| `mf_tdm_short` (2 seeds) | 60.00 | 60.00 (60.00 / 60.00) | 60.00 (60.00 / 60.00) |"
+        in lines
+    )
+    with pytest.raises(FileNotFoundError, match="no evaluations"):
+        experiment_tables("no_such_grid", FIXTURES, ("success_final",))
 
 
 def test_metrics_are_computed_once_from_the_episodes() -> None:

@@ -1,4 +1,5 @@
-"""``python -m sb3_ptp.experiments run NAME`` / ``plot NAME``: see ``docs/experiments.md``."""
+"""``python -m sb3_ptp.experiments run NAME`` / ``plot NAME`` / ``table NAME``: see
+``docs/experiments.md``."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ import sys
 
 from sb3_ptp.experiments.config import ConfigError
 from sb3_ptp.experiments.experiment import BACKENDS, DEFAULT_ROOT, RunsFailed, run_experiment
+from sb3_ptp.experiments.metrics import METRICS
 from sb3_ptp.experiments.plots import plot_experiment
+from sb3_ptp.experiments.tables import experiment_tables
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,6 +29,12 @@ def main(argv: list[str] | None = None) -> int:
     plot.add_argument("name", help="the experiment's name")
     plot.add_argument("--root", default=DEFAULT_ROOT, help="folder of the run directories")
     plot.add_argument("--no-gif", action="store_true", help="skip the planned-episode GIFs")
+    table = commands.add_parser("table", help="markdown tables of an experiment's CSVs")
+    table.add_argument("name", help="the experiment's name")
+    table.add_argument("--root", default=DEFAULT_ROOT, help="folder of the run directories")
+    table.add_argument(
+        "--metrics", nargs="+", default=["success_final", "final_distance"], choices=METRICS
+    )
     args = parser.parse_args(argv)
     try:
         if args.command == "run":
@@ -43,10 +52,12 @@ def main(argv: list[str] | None = None) -> int:
                     f"{result.name}: {result.env_steps} env steps (from {result.resumed_from}), "
                     f"{result.wall_s:.1f} s"
                 )
-        else:
+        elif args.command == "plot":
             for path in plot_experiment(args.name, args.root, gif=not args.no_gif):
                 print(path)
-    except (ConfigError, RunsFailed) as error:
+        else:
+            print(experiment_tables(args.name, args.root, tuple(args.metrics)))
+    except (ConfigError, RunsFailed, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     return 0
