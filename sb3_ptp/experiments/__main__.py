@@ -8,9 +8,8 @@ import sys
 
 from sb3_ptp.experiments.config import ConfigError
 from sb3_ptp.experiments.experiment import BACKENDS, DEFAULT_ROOT, RunsFailed, run_experiment
-from sb3_ptp.experiments.metrics import METRICS
 from sb3_ptp.experiments.plots import plot_experiment
-from sb3_ptp.experiments.tables import experiment_tables
+from sb3_ptp.experiments.tables import COLUMNS, experiment_tables
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     table.add_argument("name", help="the experiment's name")
     table.add_argument("--root", default=DEFAULT_ROOT, help="folder of the run directories")
     table.add_argument(
-        "--metrics", nargs="+", default=["success_final", "final_distance"], choices=METRICS
+        "--metrics", nargs="+", default=["success_final", "final_distance"], choices=COLUMNS
     )
     args = parser.parse_args(argv)
     try:

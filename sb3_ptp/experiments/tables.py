@@ -8,7 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_ptp.experiments.metrics import METRICS
 from sb3_ptp.experiments.plots import Curves, read_curves
+
+#: The CSV columns a table can show: the metrics and the seconds spent.
+COLUMNS = (*METRICS, "train_wall_s", "eval_wall_s")
 
 
 def _cell(values: list[float], percent: bool) -> str:
@@ -35,7 +39,8 @@ def metric_table(curves: Curves, env: str, metric: str) -> str:
             _cell([seeds[seed][step] for seed in sorted(seeds) if step in seeds[seed]], percent)
             for step in steps
         ]
-        lines.append(f"| `{label}` ({len(seeds)} seeds) | " + " | ".join(cells) + " |")
+        count = f"{len(seeds)} seed" + ("s" if len(seeds) > 1 else "")
+        lines.append(f"| `{label}` ({count}) | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
