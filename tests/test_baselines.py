@@ -62,6 +62,15 @@ def test_the_reward_scale_survives_save_and_load(tmp_path) -> None:
     assert isinstance(loaded.replay_buffer, ScaledHerReplayBuffer)
     assert loaded.replay_buffer.reward_scale == 10.0
     assert loaded.replay_buffer_kwargs["reward_scale"] == 10.0
+    # replay_buffer_kwargs=None, as SB3 allows, gives SB3's HER defaults plus the scale
+    plain = make_td3_her(
+        gym.make(ENV_ID),
+        replay_buffer_kwargs=None,
+        reward_scale=2.0,
+        policy_kwargs=SMALL,
+        buffer_size=100,
+    )
+    assert plain.replay_buffer.reward_scale == 2.0
 
 
 def test_step_counts_divide_the_reward_scale_out() -> None:

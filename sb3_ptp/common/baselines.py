@@ -55,7 +55,7 @@ class ScaledHerReplayBuffer(HerReplayBuffer):
 def _her_settings(kwargs: dict[str, Any], reward_scale: float) -> dict[str, Any]:
     """:data:`TD3_HER_DEFAULTS` updated by ``kwargs``, with the scaled HER buffer."""
     settings = {**TD3_HER_DEFAULTS, **kwargs}
-    buffer_kwargs = {**settings.get("replay_buffer_kwargs", {}), "reward_scale": reward_scale}
+    buffer_kwargs = {**(settings.get("replay_buffer_kwargs") or {}), "reward_scale": reward_scale}
     return {**settings, "replay_buffer_kwargs": buffer_kwargs}
 
 

@@ -4,6 +4,7 @@ ensemble of small MLPs predicting the change of the state, ``s_t+1 - s_t``, from
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -53,18 +54,30 @@ class DynamicsEnsemble(nn.Module):
 
     def forward(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Predicted next states ``(n, state_dim)`` (the ensemble mean), batched."""
-        inputs = (th.cat([states, actions], dim=-1) - self.input_mean) / self.input_std
-        deltas = th.stack([member(inputs) for member in self.members]).mean(dim=0)
-        return states + deltas * self.delta_std + self.delta_mean
+        return self._next_states(
+            states, actions, lambda x: th.stack([member(x) for member in self.members]).mean(0)
+        )
 
     def sampled_forward(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """Predicted next states with the batch cut into ``n_models`` contiguous blocks,
         each predicted by one member (PETS' trajectory sampling): a row rolled out step
         after step follows one member all the way, at ``1 / n_models`` of the mean's cost."""
+
+        def deltas(inputs: th.Tensor) -> th.Tensor:
+            blocks = inputs.tensor_split(len(self.members))
+            return th.cat([member(block) for member, block in zip(self.members, blocks)])
+
+        return self._next_states(states, actions, deltas)
+
+    def _next_states(
+        self,
+        states: th.Tensor,
+        actions: th.Tensor,
+        deltas: Callable[[th.Tensor], th.Tensor],
+    ) -> th.Tensor:
+        """``states`` plus the change ``deltas`` predicts, both in normalised units."""
         inputs = (th.cat([states, actions], dim=-1) - self.input_mean) / self.input_std
-        blocks = inputs.tensor_split(len(self.members))
-        deltas = th.cat([member(block) for member, block in zip(self.members, blocks)])
-        return states + deltas * self.delta_std + self.delta_mean
+        return states + deltas(inputs) * self.delta_std + self.delta_mean
 
     def fit(
         self,
