@@ -1,0 +1,144 @@
+"""How well latent TDMs' step counts and the latent distance track the true shortest path.
+
+The planners (graph search, PTP) read from a vectorized TDM the steps it needs between
+two states (``TDMValue.steps``, with the tolerances calibrated to the TDM's error floor,
+as the benchmarks plan). On random pairs of valid pointmass states, rendered and
+encoded by the VAE, this compares those counts with the true fewest steps (the
+geodesic distance round the U's walls over the largest step), for each TDM given, and
+also compares the latent L1 distance (what Eq. 4's reward is made of) with the geodesic
+and with the straight-line distance. It reports the rank correlations with the true
+steps (of the counts, and of the value at the largest horizon, which no tolerance
+touches), and for the pairs within one planning segment (true steps <= ``--segment``)
+and beyond it, how many the TDM counts as within a segment. Prints and writes JSON.
+
+    .venv/bin/python benchmarks/latent_step_counts.py --vae outputs/ptp26/vae_dyn1 \\
+        --model latent_s0=outputs/ptp26/latent/tdm_short_seed0_100000.zip \\
+        --model state_s0=outputs/ptp27/dyn1/tdm_short_seed0_100000.zip \\
+        --out benchmarks/results/latent_step_counts.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import gym_ptp  # noqa: F401  (registers the ids)
+from gym_ptp.geometry import MAX_STEP, geodesic_distance
+from sb3_ptp.planning.values import TDMValue, calibrated_tolerances
+from sb3_ptp.tdm import TDM
+from sb3_ptp.vae import ConvVAE, collect_dataset
+
+#: bins of the true fewest steps in the report
+STEP_BINS = ((1, 5), (6, 12), (13, 25), (26, 50), (51, 1000))
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation (ties broken by order; the data here are continuous)."""
+    rank_x, rank_y = np.argsort(np.argsort(x)), np.argsort(np.argsort(y))
+    return float(np.corrcoef(rank_x, rank_y)[0, 1])
+
+
+def within_segment(counts: np.ndarray, true_steps: np.ndarray, segment: int) -> dict:
+    """Share of the pairs counted as within ``segment`` steps, among those truly within it
+    (recall) and among those truly beyond it (false reach)."""
+    counted = counts <= segment
+    near = true_steps <= segment
+    return {
+        "recall": float(counted[near].mean()) if near.any() else None,
+        "false_reach": float(counted[~near].mean()) if (~near).any() else None,
+        "pairs_within": int(near.sum()),
+    }
+
+
+def by_bin(values: np.ndarray, true_steps: np.ndarray) -> dict[str, float | None]:
+    """Median of ``values`` per bin of the true steps."""
+    medians: dict[str, float | None] = {}
+    for low, high in STEP_BINS:
+        rows = (true_steps >= low) & (true_steps <= high)
+        medians[f"{low}-{high}"] = float(np.median(values[rows])) if rows.any() else None
+    return medians
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--vae", required=True, help="VAE path (ConvVAE.save)")
+    parser.add_argument(
+        "--model", action="append", required=True, help="NAME=path of a latent TDM (.zip)"
+    )
+    parser.add_argument("--env-id", default="ptp/PointmassUWall-Image-v0")
+    parser.add_argument("--states", type=int, default=1500)
+    parser.add_argument("--pairs", type=int, default=4000)
+    parser.add_argument("--segment", type=int, default=25, help="steps of one planning segment")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--out", default="benchmarks/results/latent_step_counts.json")
+    args = parser.parse_args()
+
+    vae = ConvVAE.load(Path(args.vae))
+    env = gym.make(args.env_id)
+    samples = collect_dataset(env, args.states, seed=args.seed, progress_bar=False).samples
+    env.close()
+    latents, positions = vae.embed(samples["image"]), samples["state"].astype(np.float64)
+    rng = np.random.default_rng(args.seed)
+    first, second = rng.integers(0, len(latents), size=(2, args.pairs))
+    keep = first != second
+    first, second = first[keep], second[keep]
+    geodesic = geodesic_distance(positions[first], positions[second])
+    true_steps = np.ceil(geodesic / MAX_STEP - 1e-9)
+    straight = np.linalg.norm(positions[first] - positions[second], axis=1)
+    latent_l1 = np.abs(latents[first] - latents[second]).sum(1)
+
+    results: dict = {
+        "settings": vars(args),
+        "latent_l1": {
+            "spearman_vs_true_steps": spearman(latent_l1, true_steps),
+            "spearman_vs_straight_line": spearman(latent_l1, straight),
+            "median_by_true_steps": by_bin(latent_l1, true_steps),
+        },
+        "models": {},
+    }
+    print(
+        f"{len(first)} pairs; latent L1 vs true steps: rank corr "
+        f"{results['latent_l1']['spearman_vs_true_steps']:.2f}, vs straight line "
+        f"{results['latent_l1']['spearman_vs_straight_line']:.2f}"
+    )
+    for spec in args.model:
+        name, _, path = spec.partition("=")
+        model = TDM.load(path, device="cpu")
+        tolerance, reach = calibrated_tolerances(
+            model, {"observation": latents, "achieved_goal": latents}
+        )
+        value = TDMValue(model, tolerance=tolerance, reach=reach)
+        counts = value.steps(latents[first], latents[first], latents[second])
+        # the value at the largest horizon, free of any tolerance: minus the distance the
+        # TDM expects to leave
+        left = -value.values(latents[first], latents[first], latents[second], value.max_horizon)
+        results["models"][name] = {
+            "path": path,
+            "tolerance": tolerance,
+            "reach": reach,
+            "spearman_vs_true_steps": spearman(counts, true_steps),
+            "value_spearman_vs_true_steps": spearman(left, true_steps),
+            "value_spearman_vs_latent_l1": spearman(left, latent_l1),
+            "median_value_left_by_true_steps": by_bin(left, true_steps),
+            **within_segment(counts, true_steps, args.segment),
+            "median_count_by_true_steps": by_bin(counts, true_steps),
+        }
+        row = results["models"][name]
+        print(
+            f"{name}: floor-calibrated tolerance {tolerance:.3f}, reach {reach:.3f}; rank corr "
+            f"{row['spearman_vs_true_steps']:.2f} (its value at the largest horizon: "
+            f"{row['value_spearman_vs_true_steps']:.2f}; with the latent L1: "
+            f"{row['value_spearman_vs_latent_l1']:.2f}); within {args.segment} steps: recall "
+            f"{row['recall']:.2f}, false reach {row['false_reach']:.2f}; median counts "
+            f"{row['median_count_by_true_steps']}"
+        )
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
