@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -63,11 +64,52 @@ def by_bin(values: np.ndarray, true_steps: np.ndarray) -> dict[str, float | None
     return medians
 
 
+@dataclass(frozen=True)
+class StatePairs:
+    """Random pairs of rendered valid states: their images, true positions and steps."""
+
+    images: np.ndarray  # (n_states, H, W, 3) uint8, the states' images
+    first: np.ndarray  # (n_pairs,) index of each pair's start
+    second: np.ndarray  # (n_pairs,) index of each pair's goal
+    true_steps: np.ndarray  # (n_pairs,) fewest env steps round the walls
+    straight: np.ndarray  # (n_pairs,) straight-line distance, walls ignored
+
+
+def state_pairs(env_id: str, n_states: int, n_pairs: int, seed: int) -> StatePairs:
+    """``n_states`` valid states of ``env_id`` (rendered as the VAE's data is) and up to
+    ``n_pairs`` random pairs of distinct ones."""
+    env = gym.make(env_id)
+    samples = collect_dataset(env, n_states, seed=seed, progress_bar=False).samples
+    env.close()
+    positions = samples["state"].astype(np.float64)
+    first, second = np.random.default_rng(seed).integers(0, n_states, size=(2, n_pairs))
+    keep = first != second
+    first, second = first[keep], second[keep]
+    geodesic = geodesic_distance(positions[first], positions[second])
+    return StatePairs(
+        images=samples["image"],
+        first=first,
+        second=second,
+        true_steps=np.ceil(geodesic / MAX_STEP - 1e-9),
+        straight=np.linalg.norm(positions[first] - positions[second], axis=1),
+    )
+
+
+def latent_distance_report(latents: np.ndarray, pairs: StatePairs) -> dict:
+    """How the latent L1 distance of the pairs (Eq. 4's reward) tracks their true steps."""
+    latent_l1 = np.abs(latents[pairs.first] - latents[pairs.second]).sum(1)
+    return {
+        "spearman_vs_true_steps": spearman(latent_l1, pairs.true_steps),
+        "spearman_vs_straight_line": spearman(latent_l1, pairs.straight),
+        "median_by_true_steps": by_bin(latent_l1, pairs.true_steps),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--vae", required=True, help="VAE path (ConvVAE.save)")
     parser.add_argument(
-        "--model", action="append", required=True, help="NAME=path of a latent TDM (.zip)"
+        "--model", action="append", default=[], help="NAME=path of a latent TDM (.zip)"
     )
     parser.add_argument("--env-id", default="ptp/PointmassUWall-Image-v0")
     parser.add_argument("--states", type=int, default=1500)
@@ -78,26 +120,13 @@ def main() -> None:
     args = parser.parse_args()
 
     vae = ConvVAE.load(Path(args.vae))
-    env = gym.make(args.env_id)
-    samples = collect_dataset(env, args.states, seed=args.seed, progress_bar=False).samples
-    env.close()
-    latents, positions = vae.embed(samples["image"]), samples["state"].astype(np.float64)
-    rng = np.random.default_rng(args.seed)
-    first, second = rng.integers(0, len(latents), size=(2, args.pairs))
-    keep = first != second
-    first, second = first[keep], second[keep]
-    geodesic = geodesic_distance(positions[first], positions[second])
-    true_steps = np.ceil(geodesic / MAX_STEP - 1e-9)
-    straight = np.linalg.norm(positions[first] - positions[second], axis=1)
+    pairs = state_pairs(args.env_id, args.states, args.pairs, args.seed)
+    latents = vae.embed(pairs.images)
+    first, second, true_steps = pairs.first, pairs.second, pairs.true_steps
     latent_l1 = np.abs(latents[first] - latents[second]).sum(1)
-
     results: dict = {
         "settings": vars(args),
-        "latent_l1": {
-            "spearman_vs_true_steps": spearman(latent_l1, true_steps),
-            "spearman_vs_straight_line": spearman(latent_l1, straight),
-            "median_by_true_steps": by_bin(latent_l1, true_steps),
-        },
+        "latent_l1": latent_distance_report(latents, pairs),
         "models": {},
     }
     print(
