@@ -2,10 +2,10 @@
 
 Eq. 4's reward is the distance between latents; it helps a planner only where that
 distance grows with the true distance. For each weight of the linear latent dynamics
-term (Eq. 5), a VAE is trained on the same fresh image triples (same seed, samples and
-epochs), and on random pairs of rendered valid states its latent L1 distance is compared
-with the true fewest steps round the walls (``latent_step_counts.py``'s report), next to
-the VAE's held-out losses. Prints and writes JSON.
+term (Eq. 5), a VAE is trained from the same initial weights on the same fresh image
+triples (same seed, samples and epochs), and on random pairs of rendered valid states
+its latent L1 distance is compared with the true fewest steps round the walls
+(``latent_step_counts.py``'s report), next to the VAE's held-out losses. Prints and writes JSON.
 
     .venv/bin/python benchmarks/vae_dynamics_weight.py --weights 1 10 100 --samples 20000 \\
         --epochs 10 --out benchmarks/results/vae_dynamics_weight_30.json
@@ -46,6 +46,7 @@ def main() -> None:
     pairs = state_pairs(args.env_id, args.states, args.pairs, args.seed)
     results = {}
     for weight in args.weights:
+        th.manual_seed(0)  # the same initial networks for every weight
         vae = ConvVAE(VAEConfig(action_dim=dataset.action_dim, dynamics_weight=weight))
         history = train_vae(vae, dataset, epochs=args.epochs, progress_bar=False)
         if args.save_dir is not None:
