@@ -37,10 +37,18 @@ from sb3_ptp.vae import ConvVAE, collect_dataset
 STEP_BINS = ((1, 5), (6, 12), (13, 25), (26, 50), (51, 1000))
 
 
+def average_ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks of ``x`` from 0, tied values sharing the mean of their ranks."""
+    ranks = np.empty(len(x))
+    ranks[np.argsort(x, kind="stable")] = np.arange(len(x))
+    _, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)
+    return (np.bincount(inverse, weights=ranks) / counts)[inverse]
+
+
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman's rank correlation (ties broken by order; the data here are continuous)."""
-    rank_x, rank_y = np.argsort(np.argsort(x)), np.argsort(np.argsort(y))
-    return float(np.corrcoef(rank_x, rank_y)[0, 1])
+    """Spearman's rank correlation, ties at their average rank (the true steps are whole
+    numbers and many step counts sit at their floor of 1, so ties are common)."""
+    return float(np.corrcoef(average_ranks(x), average_ranks(y))[0, 1])
 
 
 def within_segment(counts: np.ndarray, true_steps: np.ndarray, segment: int) -> dict:
@@ -95,9 +103,13 @@ def state_pairs(env_id: str, n_states: int, n_pairs: int, seed: int) -> StatePai
     )
 
 
-def latent_distance_report(latents: np.ndarray, pairs: StatePairs) -> dict:
-    """How the latent L1 distance of the pairs (Eq. 4's reward) tracks their true steps."""
-    latent_l1 = np.abs(latents[pairs.first] - latents[pairs.second]).sum(1)
+def pair_latent_l1(latents: np.ndarray, pairs: StatePairs) -> np.ndarray:
+    """L1 distance between the latents of each pair's two states (Eq. 4's reward)."""
+    return np.abs(latents[pairs.first] - latents[pairs.second]).sum(1)
+
+
+def latent_distance_report(latent_l1: np.ndarray, pairs: StatePairs) -> dict:
+    """How the pairs' latent L1 distances (:func:`pair_latent_l1`) track their true steps."""
     return {
         "spearman_vs_true_steps": spearman(latent_l1, pairs.true_steps),
         "spearman_vs_straight_line": spearman(latent_l1, pairs.straight),
@@ -123,10 +135,10 @@ def main() -> None:
     pairs = state_pairs(args.env_id, args.states, args.pairs, args.seed)
     latents = vae.embed(pairs.images)
     first, second, true_steps = pairs.first, pairs.second, pairs.true_steps
-    latent_l1 = np.abs(latents[first] - latents[second]).sum(1)
+    latent_l1 = pair_latent_l1(latents, pairs)
     results: dict = {
         "settings": vars(args),
-        "latent_l1": latent_distance_report(latents, pairs),
+        "latent_l1": latent_distance_report(latent_l1, pairs),
         "models": {},
     }
     print(

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import torch as th
-from latent_step_counts import latent_distance_report, state_pairs
+from latent_step_counts import latent_distance_report, pair_latent_l1, state_pairs
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
@@ -54,7 +54,9 @@ def main() -> None:
         results[f"{weight:g}"] = {
             "held_out": history.held_out[-1],
             "training_s": history.seconds,
-            "latent_l1": latent_distance_report(vae.embed(pairs.images), pairs),
+            "latent_l1": latent_distance_report(
+                pair_latent_l1(vae.embed(pairs.images), pairs), pairs
+            ),
         }
         row = results[f"{weight:g}"]
         print(
