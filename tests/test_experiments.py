@@ -98,6 +98,17 @@ def test_smoke_grid_runs_locally_and_plots(tmp_path: Path) -> None:
     assert all(p.stat().st_size > 10_000 for p in written if p.suffix == ".png")
     frames = iio.imread(tmp_path / "smoke" / "plots" / f"{ENV_DIR}_planned_episode.gif", index=None)
     assert frames.shape[1:] == (240, 240, 3) and len(frames) > 1  # equal frames are merged
+    # Its results alone (CSV, state and fingerprint, as a results folder keeps them) still
+    # make a finished run; an unfinished one whose checkpoint is gone fails before running.
+    shutil.rmtree(spec.run_dir / "checkpoints")
+    for path in spec.run_dir.glob("replay_buffer_*"):
+        path.unlink()
+    results = run_experiment("smoke", root=tmp_path, learners=["tdm"])
+    assert [(r.resumed_from, r.env_steps) for r in results] == [(300, 300)]
+    assert rows(spec.run_dir) == before
+    (spec.run_dir / "state.json").write_text(json.dumps({"env_steps": 150, "train_wall_s": 1.0}))
+    with pytest.raises(ConfigError, match=r"checkpoint at 150 env steps, but .*model.zip"):
+        run_experiment("smoke", root=tmp_path, learners=["tdm"])
 
 
 def test_smoke_grid_on_a_local_ray(tmp_path: Path) -> None:
