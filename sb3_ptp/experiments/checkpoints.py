@@ -65,15 +65,16 @@ class RunDirectory:
         data = json.loads(self.state_path.read_text())
         return RunState(int(data["env_steps"]), float(data["train_wall_s"]))
 
-    def finished(self) -> bool:
-        """Whether the run reached its budget: then its CSV, state and fingerprint are all
-        it needs (the checkpoints may be gone, e.g. results kept without their models)."""
-        state = self.state()
+    def finished(self, state: RunState | None) -> bool:
+        """Whether ``state`` (:meth:`state`) is at the budget: then the run's CSV, state and
+        fingerprint are all it needs (the checkpoints may be gone, e.g. results kept
+        without their models)."""
         return state is not None and state.env_steps >= self.spec.eval_steps[-1]
 
     def check_fingerprint(self) -> None:
         """:raises ConfigError: if the directory holds a run of another experiment or config,
-        or an unfinished run whose last checkpoint (model or replay buffer) is missing"""
+        or an unfinished run whose last checkpoint (model, replay buffer or an image run's
+        latent states) is missing"""
         if not self.fingerprint_path.exists():
             return
         found = json.loads(self.fingerprint_path.read_text())
@@ -94,7 +95,7 @@ class RunDirectory:
                 f"{self.path}: its last checkpoint is at {state.env_steps} env steps, not one of "
                 f"this grid's eval_steps {list(self.spec.eval_steps)}"
             )
-        if state is not None and not self.finished():
+        if state is not None and not self.finished(state):
             needed = [self.model_path(state.env_steps), self.buffer_path(state.env_steps)]
             if self.spec.vae is not None:  # image runs: the true states of the buffer too
                 needed.append(self.latent_states_path(state.env_steps))

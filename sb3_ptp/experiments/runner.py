@@ -86,7 +86,7 @@ def run_one(spec: RunSpec, on_checkpoint: CheckpointHook | None = None) -> RunRe
     started = time.perf_counter()
     run = RunDirectory(spec)
     state = run.start()
-    if run.finished():  # nothing left to train or evaluate: load nothing
+    if run.finished(state):  # nothing left to train or evaluate: load nothing
         steps = spec.eval_steps[-1]
         return RunResult(spec.name, steps, steps, time.perf_counter() - started)
     method, suite = METHODS[spec.method], ENVS[spec.env_id]
