@@ -1,12 +1,15 @@
 """Costs of the image pipeline, each next to its floor measured in the same process.
 
 - The latent goal wrapper's step against the bare image env's step plus one encoder
-  forward of the new image (what the wrapper cannot avoid).
-- PTP's replanning (CEM with projection) against the time spent inside the projection
-  (decode and encode) and the value function for the same candidates.
-- VAE training throughput (images per second over the training split).
+  forward of the new image (what the wrapper cannot avoid). The three variants take
+  turns for ``--rounds`` rounds of ``--steps`` steps, so that load from other processes
+  hits them alike; the ratio reported is the median of the rounds' ratios.
+- PTP's replanning (CEM with projection) against its floor: the bare passes it cannot
+  avoid, i.e. the same decode-and-encode and value calls on the same candidates, recorded
+  during the plans and replayed outside the planner.
+- VAE training: seconds and images per second over the training split.
 
-    .venv/bin/python benchmarks/latent_costs.py --steps 300 --plans 10
+    .venv/bin/python benchmarks/latent_costs.py --steps 200 --rounds 5 --plans 5
 """
 
 from __future__ import annotations
@@ -15,7 +18,9 @@ import argparse
 import json
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -30,67 +35,108 @@ from sb3_ptp.vae.wrapper import LatentGoalWrapper
 ENV_ID = "ptp/PointmassUWall-Image-v0"
 
 
-def step_costs(vae: ConvVAE, steps: int, seed: int) -> dict[str, float]:
-    """Seconds per step: bare env, bare env + encoder forward, and the wrapper."""
+def step_costs(vae: ConvVAE, steps: int, rounds: int, seed: int) -> dict[str, Any]:
+    """Seconds per step of the bare env, the bare env + one encoder forward, and the
+    wrapper (medians over rounds), and the median of the rounds' wrapper/floor ratios."""
     bare = gym.make(ENV_ID)
     wrapped = LatentGoalWrapper(gym.make(ENV_ID), vae)
     actions = np.random.default_rng(seed).uniform(-1, 1, (steps, 2)).astype(np.float32)
-    timings = {"bare_s": 0.0, "bare_plus_encode_s": 0.0, "wrapper_s": 0.0}
-    for name in timings:
-        env = wrapped if name == "wrapper_s" else bare
-        env.reset(seed=seed)
+    names = ("bare_s", "bare_plus_encode_s", "wrapper_s")
+    per_round: dict[str, list[float]] = {name: [] for name in names}
+    for _ in range(rounds):
+        for name in names:
+            env = wrapped if name == "wrapper_s" else bare
+            env.reset(seed=seed)
+            started = time.perf_counter()
+            for action in actions:
+                obs, _, _, truncated, _ = env.step(action)
+                if name == "bare_plus_encode_s":
+                    vae.embed(obs["observation"][None])
+                if truncated:
+                    env.reset()
+            per_round[name].append((time.perf_counter() - started) / steps)
+    ratios = np.array(per_round["wrapper_s"]) / np.array(per_round["bare_plus_encode_s"])
+    return {
+        **{name: float(np.median(values)) for name, values in per_round.items()},
+        "wrapper_over_floor": float(np.median(ratios)),
+        "wrapper_over_floor_range": [float(ratios.min()), float(ratios.max())],
+        "rounds": per_round,
+    }
+
+
+class CallRecorder:
+    """Wraps functions so that each outermost call's arguments (copies) are kept for a
+    replay: a wrapped function that calls another (TDM's ``steps`` calls its ``values``)
+    is replayed once, with what it calls inside."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[Callable, tuple]] = []
+        self._inside = False
+
+    def wrap(self, function: Callable) -> Callable:
+        def recorded(*args: Any) -> Any:
+            if self._inside:
+                return function(*args)
+            self.calls.append((function, tuple(np.array(arg, copy=True) for arg in args)))
+            self._inside = True
+            try:
+                return function(*args)
+            finally:
+                self._inside = False
+
+        return recorded
+
+    def replay_seconds(self) -> float:
+        """Seconds the recorded calls take when made again directly, one after another."""
         started = time.perf_counter()
-        for action in actions:
-            obs, _, _, truncated, _ = env.step(action)
-            if name == "bare_plus_encode_s":
-                vae.embed(obs["observation"][None])
-            if truncated:
-                env.reset()
-        timings[name] = (time.perf_counter() - started) / steps
-    timings["wrapper_over_floor"] = timings["wrapper_s"] / timings["bare_plus_encode_s"]
-    return timings
+        for function, args in self.calls:
+            function(*args)
+        return time.perf_counter() - started
 
 
 def planning_costs(vae: ConvVAE, plans: int, seed: int) -> dict[str, float]:
-    """Seconds per PTP plan, and the part inside projection and value."""
+    """Seconds per PTP plan, and per plan of its floor: its projection and value calls
+    (same candidates) made again outside the planner."""
     env = make_vec_env(
         ENV_ID, n_envs=1, seed=seed, wrapper_class=LatentGoalWrapper, wrapper_kwargs=dict(vae=vae)
     )
     model = TDM("MultiInputPolicy", env, max_tau=25, learning_starts=1000, seed=seed)
     model.learn(1200)  # a filled buffer (seen states) and trained-for-a-moment networks
-    projection = {"seconds": 0.0}
-
-    def project(latents: np.ndarray) -> np.ndarray:
-        started = time.perf_counter()
-        result = vae.project(latents)
-        projection["seconds"] += time.perf_counter() - started
-        return result
-
+    projections, values = CallRecorder(), CallRecorder()
     planner = PlanningWrapper(
-        model, project=project, init_mean=vae.prior_mean, init_std=vae.prior_std, seed=seed
+        model,
+        project=projections.wrap(vae.project),
+        init_mean=vae.prior_mean,
+        init_std=vae.prior_std,
+        seed=seed,
     )
-    obs = env.reset()
-    single = {key: value[0] for key, value in obs.items()}
+    adapter = planner.value
+    adapter.values = values.wrap(adapter.values)  # type: ignore[method-assign]
+    adapter.steps = values.wrap(adapter.steps)  # type: ignore[method-assign]
+    single = {key: value[0] for key, value in env.reset().items()}
     planner.plan_by_steps(single)  # warm-up
-    projection["seconds"] = 0.0
-    total = value = 0.0
+    projections.calls.clear()
+    values.calls.clear()
+    started = time.perf_counter()
     for _ in range(plans):
-        plan = planner.plan_by_steps(single)
-        total += plan.seconds
-        value += plan.value_seconds
-    floor = projection["seconds"] + value
+        planner.plan_by_steps(single)
+    plan_s = (time.perf_counter() - started) / plans
+    project_s = projections.replay_seconds() / plans
+    value_s = values.replay_seconds() / plans
     return {
-        "plan_s": total / plans,
-        "project_s": projection["seconds"] / plans,
-        "value_s": value / plans,
-        "plan_over_floor": total / floor,
+        "plan_s": plan_s,
+        "project_s": project_s,
+        "value_s": value_s,
+        "projected_candidates_per_plan": sum(len(args[0]) for _, args in projections.calls) / plans,
+        "plan_over_floor": plan_s / (project_s + value_s),
     }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=300, help="timed env steps per variant")
-    parser.add_argument("--plans", type=int, default=10, help="timed replannings")
+    parser.add_argument("--steps", type=int, default=200, help="timed env steps per round")
+    parser.add_argument("--rounds", type=int, default=5, help="rounds of the step variants")
+    parser.add_argument("--plans", type=int, default=5, help="timed replannings")
     parser.add_argument("--samples", type=int, default=2000, help="VAE training data")
     parser.add_argument("--epochs", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
@@ -104,13 +150,15 @@ def main() -> None:
     history = train_vae(vae, data, epochs=args.epochs, progress_bar=False, seed=args.seed)
     result = {
         "settings": vars(args),
+        "vae_training_s": history.seconds,
         "vae_images_per_s": history.images_per_second,
-        "step": step_costs(vae, args.steps, args.seed),
+        "step": step_costs(vae, args.steps, args.rounds, args.seed),
         "planning": planning_costs(vae, args.plans, args.seed),
         "torch": th.__version__,
         "machine": platform.processor() or platform.machine(),
     }
-    print(json.dumps(result, indent=2))
+    print(json.dumps({key: value for key, value in result.items() if key != "step"}, indent=2))
+    print(json.dumps({k: v for k, v in result["step"].items() if k != "rounds"}, indent=2))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
 

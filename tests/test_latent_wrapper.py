@@ -20,6 +20,7 @@ from stable_baselines3.her import HerReplayBuffer
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp import geometry
+from gym_ptp.envs.state_stamp import read_state
 from sb3_ptp.planning import HerValue
 from sb3_ptp.tdm import TDM
 from sb3_ptp.vae import ConvVAE, VAEConfig
@@ -34,7 +35,7 @@ from sb3_ptp.vae.wrapper import (
 POINTMASS = "ptp/PointmassUWall-Image-v0"
 IMAGE_IDS = [POINTMASS, "ptp/SawyerPushAndReach-Image-v0"]
 LATENT = 6
-NO_ENV_GOALS = dict(rollout=0.3, env=0.0, buffer=0.3, future=0.4)
+ALL_GOALS = dict(rollout=0.2, env=0.2, buffer=0.2, future=0.4)  # the env's: the goal pool
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +69,21 @@ class StateRecorder(BaseCallback):
 
     def lookup(self, latents: np.ndarray) -> np.ndarray:
         return np.stack([self.states[row.tobytes()] for row in np.asarray(latents, np.float32)])
+
+
+def record_encoded_states(
+    vae: ConvVAE, recorder: StateRecorder, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Make ``recorder`` also learn the state stamped into every image the VAE encodes
+    (so it knows the goals of the wrapper's goal pool, which no rollout showed)."""
+    embed = vae.embed
+
+    def recording_embed(images: np.ndarray) -> np.ndarray:
+        latents = embed(images)
+        recorder._remember(latents, list(read_state(images, 2, (48, 48, 3))))
+        return latents
+
+    monkeypatch.setattr(vae, "embed", recording_embed)
 
 
 def relabelling_sac(env: Any, buffer_size: int) -> SAC:
@@ -173,28 +189,39 @@ def test_stamped_state_does_not_reach_the_latents(vae: ConvVAE) -> None:
     np.testing.assert_array_equal(env.goals.encode(image[None]), env.goals.encode(other[None]))
 
 
-def tdm_samples(env: Any, vectorized: bool) -> tuple[Any, StateRecorder]:
-    recorder = StateRecorder()
+def tdm_samples(env: Any, vectorized: bool, recorder: StateRecorder) -> tuple[Any, np.ndarray]:
+    """600 transitions of TDM's buffer (every relabelling strategy) after 240 steps, and
+    whether each one's goal came from the env's goal pool (it is no latent the buffer
+    stores, as a goal or as an achieved state)."""
     model = TDM(
         "MultiInputPolicy",
         env,
         max_tau=3,
         vectorized=vectorized,
-        relabel_ratios=NO_ENV_GOALS,
+        relabel_ratios=ALL_GOALS,
         learning_starts=10_000,
         policy_kwargs=dict(net_arch=[8]),
         seed=0,
     )
     model.learn(240, callback=recorder)
-    if vectorized:
-        assert model.policy.critic.q_nets.weights[-1].shape[-1] == 2  # the state's dims
-    return model.replay_buffer.sample(600), recorder
+    data = model.replay_buffer.sample(600)
+    buffer = model.replay_buffer
+    stored = {
+        row.tobytes()
+        for key, part in (
+            ("desired_goal", buffer.observations),
+            ("achieved_goal", buffer.next_observations),
+        )
+        for row in part[key][: buffer.pos].reshape(-1, part[key].shape[-1])
+    }
+    goals = data.observations["desired_goal"].numpy()
+    return data, np.array([goal.tobytes() not in stored for goal in goals])
 
 
 @pytest.mark.parametrize("n_envs, vec_wrapper", [(1, False), (2, False), (2, True)])
 @pytest.mark.parametrize("vectorized", [False, True])
 def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
-    vae: ConvVAE, n_envs: int, vec_wrapper: bool, vectorized: bool
+    vae: ConvVAE, n_envs: int, vec_wrapper: bool, vectorized: bool, monkeypatch: Any
 ) -> None:
     pool = 50  # goals of TDM's "env" relabelling, encoded once
     if vec_wrapper:
@@ -209,7 +236,9 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
             wrapper_class=LatentGoalWrapper,
             wrapper_kwargs=dict(vae=vae, states=states, goal_pool_size=pool),
         )
-    data, recorder = tdm_samples(env, vectorized)
+    recorder = StateRecorder()
+    record_encoded_states(vae, recorder, monkeypatch)
+    data, from_pool = tdm_samples(env, vectorized, recorder)
     tau = data.observations["tau"].numpy()[:, 0]
     achieved = recorder.lookup(data.next_observations["achieved_goal"].numpy())
     desired = recorder.lookup(data.observations["desired_goal"].numpy())
@@ -218,7 +247,39 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
     else:
         expected = (-pointmass_distance(achieved, desired) * (tau == 0))[:, None]
     assert (tau == 0).sum() > 50
+    assert data.rewards.shape[1] == (2 if vectorized else 1)  # the state's dims
     assert_true_state_rewards(data.rewards.numpy(), expected)
+    assert 0.1 < from_pool.mean() < 0.3  # the env strategy's 20%: goals of the pool
+    assert_true_state_rewards(data.rewards.numpy()[from_pool], expected[from_pool])
+
+
+@pytest.mark.parametrize("vec_wrapper", [False, True])
+@pytest.mark.parametrize("vectorized", [False, True])
+def test_latent_rewards_are_latent_distances_for_goals_relabelled_by_tdm(
+    vae: ConvVAE, vec_wrapper: bool, vectorized: bool
+) -> None:
+    if vec_wrapper:
+        env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=2, seed=0), vae, reward="latent")
+    else:
+        env = make_vec_env(
+            POINTMASS,
+            n_envs=1,
+            seed=0,
+            wrapper_class=LatentGoalWrapper,
+            wrapper_kwargs=dict(vae=vae, reward="latent"),
+        )
+    data, from_pool = tdm_samples(env, vectorized, StateRecorder())
+    assert from_pool.any()
+    tau = data.observations["tau"].numpy()[:, 0]
+    offset = (
+        data.next_observations["achieved_goal"].numpy() - data.observations["desired_goal"].numpy()
+    )
+    if vectorized:  # per latent dimension (Eq. 4 split as Eq. 2 splits the state's)
+        expected = -np.abs(offset) * (tau == 0)[:, None]
+    else:
+        expected = (-np.linalg.norm(offset, axis=1) * (tau == 0))[:, None]
+    assert (tau == 0).sum() > 50 and data.rewards.shape[1] == expected.shape[1]
+    np.testing.assert_allclose(data.rewards.numpy(), expected, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("n_envs, vec_wrapper", [(1, False), (2, False), (2, True)])
@@ -243,8 +304,13 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_her(
     desired = recorder.lookup(data.observations["desired_goal"].numpy())
     expected = -pointmass_distance(achieved, desired)
     assert_true_state_rewards(data.rewards.numpy()[:, 0], expected)
-    relabelled = data.observations["desired_goal"] != data.next_observations["desired_goal"]
-    assert not relabelled.any()  # HER hands both the new goal
+    assert (data.observations["desired_goal"] == data.next_observations["desired_goal"]).all()
+    buffer = model.replay_buffer
+    episode_goals = {row.tobytes() for row in buffer.observations["desired_goal"][: buffer.pos]}
+    relabelled = [
+        goal.tobytes() not in episode_goals for goal in data.observations["desired_goal"].numpy()
+    ]
+    assert np.mean(relabelled) > 0.6  # HER's future goals (4 of 5 by default) were scored too
 
 
 def test_a_resumed_run_keeps_the_true_state_rewards_of_its_saved_buffer(
@@ -295,6 +361,29 @@ def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:
     np.testing.assert_allclose(
         data.rewards.numpy()[:, 0], -np.linalg.norm(a - d, axis=1), rtol=1e-5
     )
+
+
+@pytest.mark.parametrize("reward", ["state", "latent"])
+def test_sac_her_learns_on_the_wrapper(vae: ConvVAE, reward: str) -> None:
+    """SB3's SAC with its HerReplayBuffer trains on latents: gradient steps run, the
+    networks change and stay finite."""
+    env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=2, seed=0), vae, reward=reward)
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=200,
+        batch_size=64,
+        policy_kwargs=dict(net_arch=[16]),
+        seed=0,
+    )
+    before = [param.detach().clone() for param in model.policy.parameters()]
+    model.learn(400)
+    assert model._n_updates >= 90  # one per env step after learning_starts, 2 envs
+    after = list(model.policy.parameters())
+    assert all(th.isfinite(param).all() for param in after)
+    assert all(not th.equal(old, new) for old, new in zip(before, after, strict=True))
+    assert np.isfinite(model.logger.name_to_value["train/critic_loss"])
 
 
 @pytest.mark.parametrize("reward_type", ["sparse", "dense"])
@@ -365,6 +454,9 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
 
     planner = PlanningWrapper(
         model,
+        objective="value",  # Eq. 3's fixed segments: always max_subgoals sub-goals
+        n_segments=3,
+        segment_steps=5,
         project=project,
         init_mean=vae.prior_mean,
         init_std=vae.prior_std,
@@ -381,13 +473,13 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
     if cem_start == "seen":  # the first population: latents of the replay buffer
         buffer = model.replay_buffer.observations["achieved_goal"][: model.replay_buffer.pos]
         first = inputs[0].astype(np.float32)
-        assert len(first) == 32 * planner.max_subgoals
+        assert len(first) == 32 * len(plan.subgoals)
         assert (first[:, None] == buffer.reshape(1, -1, LATENT)).all(-1).any(1).all()
     projected = np.concatenate(outputs)
+    assert len(plan.subgoals) == 2  # n_segments - 1
     for subgoal in plan.subgoals:
         assert np.isclose(projected, subgoal, atol=1e-6).all(axis=1).any()
-    if len(plan.subgoals):
-        assert vae.decode_images(plan.subgoals).shape == (len(plan.subgoals), 48, 48, 3)
+    assert vae.decode_images(plan.subgoals).shape == (len(plan.subgoals), 48, 48, 3)
     mean, _ = evaluate_policy(planner, env, n_eval_episodes=1)
     assert np.isfinite(mean)
 

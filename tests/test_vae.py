@@ -141,17 +141,110 @@ def test_short_training_lowers_the_held_out_loss(dataset: VAEDataset, tmp_path: 
     assert loaded.config == model.config
 
 
-def test_early_stopping_and_mismatched_files(dataset: VAEDataset, tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "patience, losses, epochs_run",
+    [
+        (0, [5.0, 4.0, 3.0, 3.5, 2.0], 4),  # the first epoch without a better loss
+        (2, [5.0, 4.0, 4.5, 3.9, 4.1, 4.2, 1.0], 6),  # two such epochs in a row
+        (None, [5.0, 6.0, 7.0, 8.0], 4),  # every epoch
+    ],
+)
+def test_early_stopping_counts_epochs_without_a_better_held_out_loss(
+    dataset: VAEDataset,
+    monkeypatch: pytest.MonkeyPatch,
+    patience: int | None,
+    losses: list[float],
+    epochs_run: int,
+) -> None:
+    scripted = iter(losses)
+    monkeypatch.setattr(
+        "sb3_ptp.vae.train.held_out_loss", lambda *args, **kwargs: {"loss": next(scripted)}
+    )
     model = ConvVAE(VAEConfig(latent_dim=4))
-    history = train_vae(model, dataset, epochs=50, batch_size=64, patience=0, progress_bar=False)
-    assert history.stopped_early and len(history.held_out) < 50
+    history = train_vae(
+        model, dataset, epochs=len(losses), batch_size=128, patience=patience, progress_bar=False
+    )
+    assert len(history.held_out) == epochs_run
+    assert history.stopped_early == (epochs_run < len(losses))
+
+
+def test_mismatched_empty_or_truncated_files_are_refused(
+    dataset: VAEDataset, tmp_path: Path
+) -> None:
+    model = ConvVAE(VAEConfig(latent_dim=4))
     path = model.save(tmp_path / "vae")
+    weights = path.read_bytes()
     other = ConvVAE(VAEConfig(latent_dim=6))
     th.save(other.state_dict(), path)
     with pytest.raises(ValueError, match="do not match its config"):
         ConvVAE.load(path)
+    for broken in (b"", weights[: len(weights) // 2]):
+        path.write_bytes(broken)
+        with pytest.raises(ValueError, match="cannot read the VAE weights"):
+            ConvVAE.load(path)
+    path.write_bytes(weights)
+    assert ConvVAE.load(path).config == model.config
     (tmp_path / "vae.json").write_text("{not json")
     with pytest.raises(ValueError, match="cannot read the VAE config"):
         ConvVAE.load(path)
     with pytest.raises(ValueError, match="dataset images are"):
         train_vae(ConvVAE(image_size=32), dataset, epochs=1, progress_bar=False)
+
+
+def test_nan_latents_of_a_broken_model_are_refused() -> None:
+    model = ConvVAE(VAEConfig(latent_dim=4))
+    images = np.zeros((2, 48, 48, 3), np.uint8)
+    latents = model.embed(images)
+    with th.no_grad():
+        next(model.parameters()).fill_(float("nan"))
+    with pytest.raises(FloatingPointError, match="NaN or inf latents"):
+        model.embed(images)
+    with pytest.raises(FloatingPointError, match="NaN or inf latents"):
+        model.project(latents)
+
+
+def test_pictures_of_the_pipeline_are_written(dataset: VAEDataset, tmp_path: Path) -> None:
+    """Reconstructions next to inputs, latents coloured by position, and the strip of
+    decoded sub-goals beside the path: each a PNG whose content depends on its input."""
+    import matplotlib.image
+
+    from sb3_ptp.planning.plans import Plan
+    from sb3_ptp.vae.plotting import (
+        plot_latents_by_position,
+        plot_planned_subgoals,
+        plot_reconstructions,
+    )
+
+    model = ConvVAE(VAEConfig(latent_dim=4))
+    images = dataset.samples["image"][:6]
+    latents = model.embed(dataset.samples["image"][:100])
+    subgoals = latents[:3]
+    plans = [
+        Plan(
+            step=step,
+            start=latents[0],
+            goal=latents[9],
+            subgoals=subgoals[step:],
+            segment_values=np.zeros(4 - step),
+            objective=0.0,
+            seconds=0.1,
+        )
+        for step in (0, 1)
+    ]
+    path = dataset.samples["state"][:20]
+    files = {name: tmp_path / f"{name}.png" for name in ("reconstructions", "latents", "subgoals")}
+    written = {
+        "reconstructions": plot_reconstructions(model, images, files["reconstructions"]),
+        "latents": plot_latents_by_position(
+            latents, dataset.samples["state"][:100], files["latents"]
+        ),
+        "subgoals": plot_planned_subgoals(
+            model, path, plans, path[-1], [dataset.samples["state"][:3]], files["subgoals"]
+        ),
+    }
+    for name, filename in files.items():
+        picture = matplotlib.image.imread(filename)
+        assert picture.ndim == 3 and picture.std() > 0.01, name  # not a blank canvas
+    assert len(written["reconstructions"].axes) == 2 * len(images)
+    # the map, then one image per sub-goal of each plan (3 + 2)
+    assert len(written["subgoals"].axes) == 1 + 3 + 2

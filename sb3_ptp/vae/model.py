@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -92,6 +93,13 @@ def images_to_tensor(images: np.ndarray | th.Tensor, image_size: int) -> th.Tens
             f"expected images of {image_size}x{image_size}x3, got shape {tuple(images.shape)}"
         )
     return (images & 0xFE).float().div_(255.0)
+
+
+def finite_latents(latents: np.ndarray) -> np.ndarray:
+    """``latents``, unless some are NaN or inf (a broken model): then a clear error."""
+    if not np.isfinite(latents).all():
+        raise FloatingPointError("the VAE produced NaN or inf latents: is the model broken?")
+    return latents
 
 
 def linear_dynamics_loss(
@@ -188,10 +196,7 @@ class ConvVAE(nn.Module):
         observations and goals the policy sees."""
         self.eval()
         mean, _ = self.encode(images_to_tensor(images, self.config.image_size))
-        latents = mean.numpy()
-        if not np.isfinite(latents).all():
-            raise FloatingPointError("the VAE produced NaN or inf latents: is the model broken?")
-        return latents
+        return finite_latents(mean.numpy())
 
     @th.no_grad()
     def decode_images(self, latents: np.ndarray | th.Tensor) -> np.ndarray:
@@ -206,7 +211,7 @@ class ConvVAE(nn.Module):
         of the image the decoder draws, which lies where the encoder's data did."""
         self.eval()
         mean, _ = self.encode(self.decode(th.as_tensor(latents, dtype=th.float32)))
-        return mean.numpy()
+        return finite_latents(mean.numpy())
 
     @property
     def prior_mean(self) -> np.ndarray:
@@ -245,8 +250,11 @@ class ConvVAE(nn.Module):
         model = cls(config)
         try:
             state = th.load(path, weights_only=True)
+        except (OSError, RuntimeError, EOFError, ValueError, pickle.UnpicklingError) as error:
+            raise ValueError(f"cannot read the VAE weights {path}: {error}") from error
+        try:
             model.load_state_dict(state)
-        except (OSError, RuntimeError, EOFError, ValueError) as error:
+        except (RuntimeError, TypeError, AttributeError) as error:
             raise ValueError(
                 f"the VAE weights {path} do not match its config {config_path}: {error}"
             ) from error

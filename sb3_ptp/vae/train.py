@@ -94,8 +94,8 @@ def train_vae(
     :param batch_size: minibatch size (the authors': 128)
     :param learning_rate: Adam's learning rate (the authors': 1e-3)
     :param test_fraction: held-out share (the authors': 0.1)
-    :param patience: stop after this many epochs without a better held-out loss (None:
-        run every epoch)
+    :param patience: stop once this many epochs in a row brought no better held-out loss
+        (0: at the first such epoch; None: run every epoch)
     :param tensorboard_log: folder for TensorBoard scalars and reconstruction grids
     :param progress_bar: show a tqdm bar over epochs
     :param seed: seed of the split, the minibatch order and the sampled latents
@@ -138,7 +138,7 @@ def train_vae(
             )
         loss = history.held_out[-1]["loss"]
         best, since_best = (loss, 0) if loss < best else (best, since_best + 1)
-        if patience is not None and since_best >= patience:
+        if patience is not None and since_best > 0 and since_best >= patience:
             history.stopped_early = True
             break
     history.seconds = time.perf_counter() - started
