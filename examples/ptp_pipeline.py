@@ -29,7 +29,14 @@ from stable_baselines3.common.env_util import make_vec_env
 import gym_ptp  # noqa: F401  (registers the envs)
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
-from sb3_ptp.vae import ConvVAE, VAEConfig, VAEDataset, collect_dataset, train_vae
+from sb3_ptp.vae import (
+    ConvVAE,
+    VAEConfig,
+    VAEDataset,
+    collect_dataset,
+    latent_planner_kwargs,
+    train_vae,
+)
 from sb3_ptp.vae.plotting import (
     plot_latents_by_position,
     plot_planned_subgoals,
@@ -113,16 +120,12 @@ def main() -> None:
             model, test_env, args.episodes, tau_mode="fixed", tau=MAX_TAU, seed=seed
         )
     }
-    planners = {
+    planners = {  # the paper's ablation and PTP: the settings of the benchmarks
         "planning without projection": PlanningWrapper(
-            model, init_mean=vae.prior_mean, init_std=vae.prior_std, seed=args.seed
+            model, seed=args.seed, **latent_planner_kwargs(vae, projected=False)
         ),
         "PTP (planning with projection)": PlanningWrapper(
-            model,
-            project=vae.project,
-            init_mean=vae.prior_mean,
-            init_std=vae.prior_std,
-            seed=args.seed,
+            model, seed=args.seed, **latent_planner_kwargs(vae)
         ),
     }
     for name, planner in planners.items():

@@ -1,0 +1,36 @@
+"""The example scripts run end to end on tiny budgets and write what they announce."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib.image
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_ptp_pipeline_runs_end_to_end_and_writes_its_outputs(tmp_path: Path) -> None:
+    out = tmp_path / "pipeline"
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "examples" / "ptp_pipeline.py"),
+            *("--samples", "300", "--epochs", "1", "--steps", "300", "--episodes", "1"),
+            *("--out", str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    announced = [Path(line.strip()) for line in result.stdout.splitlines() if str(out) in line]
+    assert len(announced) == 7, result.stdout
+    for path in announced:
+        assert path.exists(), path
+        if path.suffix == ".png":
+            assert matplotlib.image.imread(path).std() > 0.01, path
+    for method in ("TDM alone", "planning without projection", "PTP (planning with projection)"):
+        assert f"  {method}" in result.stdout
