@@ -60,24 +60,31 @@ def step_costs(vae: ConvVAE, steps: int, rounds: int, seed: int) -> dict[str, An
         **{name: float(np.median(values)) for name, values in per_round.items()},
         "wrapper_over_floor": float(np.median(ratios)),
         "wrapper_over_floor_range": [float(ratios.min()), float(ratios.max())],
-        "rounds": per_round,
+        "per_round_s": per_round,
     }
+
+
+Call = tuple[Callable[..., Any], tuple[np.ndarray, ...]]
 
 
 class CallRecorder:
     """Wraps functions so that each outermost call's arguments (copies) are kept for a
     replay: a wrapped function that calls another (TDM's ``steps`` calls its ``values``)
-    is replayed once, with what it calls inside."""
+    is replayed once, with what it calls inside. ``copy_seconds`` is the time the copies
+    took (not part of the work recorded)."""
 
     def __init__(self) -> None:
-        self.calls: list[tuple[Callable, tuple]] = []
+        self.calls: list[Call] = []
+        self.copy_seconds = 0.0
         self._inside = False
 
-    def wrap(self, function: Callable) -> Callable:
+    def wrap(self, function: Callable[..., Any]) -> Callable[..., Any]:
         def recorded(*args: Any) -> Any:
             if self._inside:
                 return function(*args)
+            started = time.perf_counter()
             self.calls.append((function, tuple(np.array(arg, copy=True) for arg in args)))
+            self.copy_seconds += time.perf_counter() - started
             self._inside = True
             try:
                 return function(*args)
@@ -86,12 +93,21 @@ class CallRecorder:
 
         return recorded
 
+    def clear(self) -> None:
+        self.calls.clear()
+        self.copy_seconds = 0.0
+
     def replay_seconds(self) -> float:
-        """Seconds the recorded calls take when made again directly, one after another."""
-        started = time.perf_counter()
-        for function, args in self.calls:
-            function(*args)
-        return time.perf_counter() - started
+        """Seconds the recorded calls take when made again directly, one after another
+        (recording nothing meanwhile)."""
+        calls, self._inside = list(self.calls), True
+        try:
+            started = time.perf_counter()
+            for function, args in calls:
+                function(*args)
+            return time.perf_counter() - started
+        finally:
+            self._inside = False
 
 
 def planning_costs(vae: ConvVAE, plans: int, seed: int) -> dict[str, float]:
@@ -115,12 +131,13 @@ def planning_costs(vae: ConvVAE, plans: int, seed: int) -> dict[str, float]:
     adapter.steps = values.wrap(adapter.steps)  # type: ignore[method-assign]
     single = {key: value[0] for key, value in env.reset().items()}
     planner.plan_by_steps(single)  # warm-up
-    projections.calls.clear()
-    values.calls.clear()
+    projections.clear()
+    values.clear()
     started = time.perf_counter()
     for _ in range(plans):
         planner.plan_by_steps(single)
-    plan_s = (time.perf_counter() - started) / plans
+    copies = projections.copy_seconds + values.copy_seconds
+    plan_s = (time.perf_counter() - started - copies) / plans
     project_s = projections.replay_seconds() / plans
     value_s = values.replay_seconds() / plans
     return {
@@ -157,8 +174,8 @@ def main() -> None:
         "torch": th.__version__,
         "machine": platform.processor() or platform.machine(),
     }
-    print(json.dumps({key: value for key, value in result.items() if key != "step"}, indent=2))
-    print(json.dumps({k: v for k, v in result["step"].items() if k != "rounds"}, indent=2))
+    step = {key: value for key, value in result["step"].items() if key != "per_round_s"}
+    print(json.dumps({**result, "step": step}, indent=2))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
 

@@ -20,7 +20,7 @@ from stable_baselines3.her import HerReplayBuffer
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp import geometry
-from gym_ptp.envs.state_stamp import read_state
+from gym_ptp.envs.pointmass import PointmassUWallImageEnv
 from sb3_ptp.planning import HerValue
 from sb3_ptp.tdm import TDM
 from sb3_ptp.vae import ConvVAE, VAEConfig
@@ -52,7 +52,7 @@ class StateRecorder(BaseCallback):
         super().__init__()
         self.states: dict[bytes, np.ndarray] = {}
 
-    def _remember(self, latents: np.ndarray, states: list[np.ndarray]) -> None:
+    def remember(self, latents: np.ndarray, states: list[np.ndarray]) -> None:
         for latent, state in zip(np.asarray(latents, np.float32), states, strict=True):
             self.states.setdefault(latent.tobytes(), np.asarray(state))
 
@@ -63,27 +63,47 @@ class StateRecorder(BaseCallback):
             # is the terminal one (new_obs already belongs to the next episode)
             final = info.get("terminal_observation")
             seen = final if final is not None else {key: obs[key][index] for key in obs}
-            self._remember(seen["achieved_goal"][None], [info["state_achieved_goal"]])
-            self._remember(seen["desired_goal"][None], [info["state_desired_goal"]])
+            self.remember(seen["achieved_goal"][None], [info["state_achieved_goal"]])
+            self.remember(seen["desired_goal"][None], [info["state_desired_goal"]])
         return True
 
     def lookup(self, latents: np.ndarray) -> np.ndarray:
         return np.stack([self.states[row.tobytes()] for row in np.asarray(latents, np.float32)])
 
 
-def record_encoded_states(
-    vae: ConvVAE, recorder: StateRecorder, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Make ``recorder`` also learn the state stamped into every image the VAE encodes
-    (so it knows the goals of the wrapper's goal pool, which no rollout showed)."""
-    embed = vae.embed
+class GoalPoolRecorder:
+    """Remembers the goal images the image env draws for the wrapper's goal pool, with
+    the positions it drew them from (goals no rollout showed, so no info dict names
+    their states), by patching the env class in this process."""
 
-    def recording_embed(images: np.ndarray) -> np.ndarray:
-        latents = embed(images)
-        recorder._remember(latents, list(read_state(images, 2, (48, 48, 3))))
-        return latents
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.images: list[np.ndarray] = []
+        self.positions: list[np.ndarray] = []
+        draw_positions = PointmassUWallImageEnv.sample_goal_positions
+        draw_images = PointmassUWallImageEnv.sample_goals
 
-    monkeypatch.setattr(vae, "embed", recording_embed)
+        drawing: list[np.ndarray] = []  # the positions drawn inside one sample_goals
+
+        def sample_goal_positions(env: PointmassUWallImageEnv, n: int) -> np.ndarray:
+            positions = draw_positions(env, n)
+            drawing.append(np.array(positions))
+            return positions
+
+        def sample_goals(env: PointmassUWallImageEnv, n: int) -> np.ndarray:
+            drawing.clear()
+            images = draw_images(env, n)
+            (positions,) = drawing  # one draw of positions per call (not a reset's)
+            self.images.append(np.array(images))
+            self.positions.append(positions)
+            return images
+
+        monkeypatch.setattr(PointmassUWallImageEnv, "sample_goal_positions", sample_goal_positions)
+        monkeypatch.setattr(PointmassUWallImageEnv, "sample_goals", sample_goals)
+
+    def teach(self, recorder: StateRecorder, vae: ConvVAE) -> None:
+        """Tell ``recorder`` the position behind the latent of every pool goal."""
+        for images, positions in zip(self.images, self.positions, strict=True):
+            recorder.remember(vae.embed(images), list(positions))
 
 
 def relabelling_sac(env: Any, buffer_size: int) -> SAC:
@@ -221,7 +241,11 @@ def tdm_samples(env: Any, vectorized: bool, recorder: StateRecorder) -> tuple[An
 @pytest.mark.parametrize("n_envs, vec_wrapper", [(1, False), (2, False), (2, True)])
 @pytest.mark.parametrize("vectorized", [False, True])
 def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
-    vae: ConvVAE, n_envs: int, vec_wrapper: bool, vectorized: bool, monkeypatch: Any
+    vae: ConvVAE,
+    n_envs: int,
+    vec_wrapper: bool,
+    vectorized: bool,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     pool = 50  # goals of TDM's "env" relabelling, encoded once
     if vec_wrapper:
@@ -236,9 +260,9 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
             wrapper_class=LatentGoalWrapper,
             wrapper_kwargs=dict(vae=vae, states=states, goal_pool_size=pool),
         )
-    recorder = StateRecorder()
-    record_encoded_states(vae, recorder, monkeypatch)
+    recorder, pool = StateRecorder(), GoalPoolRecorder(monkeypatch)
     data, from_pool = tdm_samples(env, vectorized, recorder)
+    pool.teach(recorder, vae)
     tau = data.observations["tau"].numpy()[:, 0]
     achieved = recorder.lookup(data.next_observations["achieved_goal"].numpy())
     desired = recorder.lookup(data.observations["desired_goal"].numpy())
@@ -379,10 +403,11 @@ def test_sac_her_learns_on_the_wrapper(vae: ConvVAE, reward: str) -> None:
     )
     before = [param.detach().clone() for param in model.policy.parameters()]
     model.learn(400)
-    assert model._n_updates >= 90  # one per env step after learning_starts, 2 envs
+    assert model._n_updates == 100  # one per step of the 2 envs after learning_starts
     after = list(model.policy.parameters())
     assert all(th.isfinite(param).all() for param in after)
     assert all(not th.equal(old, new) for old, new in zip(before, after, strict=True))
+    assert "train/critic_loss" in model.logger.name_to_value
     assert np.isfinite(model.logger.name_to_value["train/critic_loss"])
 
 
@@ -469,6 +494,7 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
     obs = env.reset()
     planner.predict(obs)
     plan = planner.episode_plans[0][-1]
+    assert len(plan.subgoals) == 2  # n_segments - 1
     assert outputs  # candidates went through the projection
     if cem_start == "seen":  # the first population: latents of the replay buffer
         buffer = model.replay_buffer.observations["achieved_goal"][: model.replay_buffer.pos]
@@ -476,7 +502,6 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
         assert len(first) == 32 * len(plan.subgoals)
         assert (first[:, None] == buffer.reshape(1, -1, LATENT)).all(-1).any(1).all()
     projected = np.concatenate(outputs)
-    assert len(plan.subgoals) == 2  # n_segments - 1
     for subgoal in plan.subgoals:
         assert np.isclose(projected, subgoal, atol=1e-6).all(axis=1).any()
     assert vae.decode_images(plan.subgoals).shape == (len(plan.subgoals), 48, 48, 3)

@@ -166,6 +166,9 @@ def test_early_stopping_counts_epochs_without_a_better_held_out_loss(
     )
     assert len(history.held_out) == epochs_run
     assert history.stopped_early == (epochs_run < len(losses))
+    for bad in (-1, 1.5):
+        with pytest.raises(ValueError, match="patience must be"):
+            train_vae(model, dataset, epochs=1, patience=bad, progress_bar=False)
 
 
 def test_mismatched_empty_or_truncated_files_are_refused(
@@ -195,17 +198,21 @@ def test_nan_latents_of_a_broken_model_are_refused() -> None:
     model = ConvVAE(VAEConfig(latent_dim=4))
     images = np.zeros((2, 48, 48, 3), np.uint8)
     latents = model.embed(images)
-    with th.no_grad():
-        next(model.parameters()).fill_(float("nan"))
-    with pytest.raises(FloatingPointError, match="NaN or inf latents"):
-        model.embed(images)
+    with th.no_grad():  # a broken decoder: the encoder alone still gives finite latents
+        next(model.decoder.parameters()).fill_(float("nan"))
+    assert np.isfinite(model.embed(images)).all()
     with pytest.raises(FloatingPointError, match="NaN or inf latents"):
         model.project(latents)
+    with th.no_grad():
+        next(model.encoder.parameters()).fill_(float("nan"))
+    with pytest.raises(FloatingPointError, match="NaN or inf latents"):
+        model.embed(images)
 
 
 def test_pictures_of_the_pipeline_are_written(dataset: VAEDataset, tmp_path: Path) -> None:
     """Reconstructions next to inputs, latents coloured by position, and the strip of
-    decoded sub-goals beside the path: each a PNG whose content depends on its input."""
+    decoded sub-goals beside the path: each written as a non-blank PNG, with one panel
+    per input image and per sub-goal."""
     import matplotlib.image
 
     from sb3_ptp.planning.plans import Plan

@@ -95,7 +95,7 @@ def images_to_tensor(images: np.ndarray | th.Tensor, image_size: int) -> th.Tens
     return (images & 0xFE).float().div_(255.0)
 
 
-def finite_latents(latents: np.ndarray) -> np.ndarray:
+def _check_finite(latents: np.ndarray) -> np.ndarray:
     """``latents``, unless some are NaN or inf (a broken model): then a clear error."""
     if not np.isfinite(latents).all():
         raise FloatingPointError("the VAE produced NaN or inf latents: is the model broken?")
@@ -196,7 +196,7 @@ class ConvVAE(nn.Module):
         observations and goals the policy sees."""
         self.eval()
         mean, _ = self.encode(images_to_tensor(images, self.config.image_size))
-        return finite_latents(mean.numpy())
+        return _check_finite(mean.numpy())
 
     @th.no_grad()
     def decode_images(self, latents: np.ndarray | th.Tensor) -> np.ndarray:
@@ -211,7 +211,7 @@ class ConvVAE(nn.Module):
         of the image the decoder draws, which lies where the encoder's data did."""
         self.eval()
         mean, _ = self.encode(self.decode(th.as_tensor(latents, dtype=th.float32)))
-        return finite_latents(mean.numpy())
+        return _check_finite(mean.numpy())
 
     @property
     def prior_mean(self) -> np.ndarray:
@@ -249,12 +249,12 @@ class ConvVAE(nn.Module):
             raise ValueError(f"cannot read the VAE config {config_path}: {error}") from error
         model = cls(config)
         try:
-            state = th.load(path, weights_only=True)
+            state = th.load(path, map_location="cpu", weights_only=True)
         except (OSError, RuntimeError, EOFError, ValueError, pickle.UnpicklingError) as error:
             raise ValueError(f"cannot read the VAE weights {path}: {error}") from error
         try:
             model.load_state_dict(state)
-        except (RuntimeError, TypeError, AttributeError) as error:
+        except (RuntimeError, TypeError) as error:
             raise ValueError(
                 f"the VAE weights {path} do not match its config {config_path}: {error}"
             ) from error

@@ -13,6 +13,7 @@ import torch as th
 from torch.utils.tensorboard import SummaryWriter
 from tqdm.auto import tqdm
 
+from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.vae.data import VAEDataset
 from sb3_ptp.vae.model import ConvVAE, images_to_tensor
 
@@ -95,15 +96,18 @@ def train_vae(
     :param learning_rate: Adam's learning rate (the authors': 1e-3)
     :param test_fraction: held-out share (the authors': 0.1)
     :param patience: stop once this many epochs in a row brought no better held-out loss
-        (0: at the first such epoch; None: run every epoch)
+        (0 and 1 alike: at the first such epoch; None: run every epoch)
     :param tensorboard_log: folder for TensorBoard scalars and reconstruction grids
     :param progress_bar: show a tqdm bar over epochs
     :param seed: seed of the split, the minibatch order and the sampled latents
     :return: the per-epoch losses; the prior (mean and std of the held-out latent means)
         is written to ``model.config``
-    :raises ValueError: if the dataset's images or actions do not fit the model
+    :raises ValueError: if the dataset's images or actions do not fit the model, or
+        ``patience`` is negative
     """
     _check_compatible(model, dataset)
+    if patience is not None and not (is_whole_number(patience) and patience >= 0):
+        raise ValueError(f"patience must be an integer >= 0 or None, got {patience!r}")
     th.manual_seed(seed)
     rng = np.random.default_rng(seed)
     train_rows, test_rows = dataset.split(test_fraction, seed)
@@ -138,7 +142,7 @@ def train_vae(
             )
         loss = history.held_out[-1]["loss"]
         best, since_best = (loss, 0) if loss < best else (best, since_best + 1)
-        if patience is not None and since_best > 0 and since_best >= patience:
+        if patience is not None and since_best >= max(patience, 1):
             history.stopped_early = True
             break
     history.seconds = time.perf_counter() - started
