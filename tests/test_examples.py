@@ -7,10 +7,12 @@ import sys
 from pathlib import Path
 
 import matplotlib.image
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow  # about 30 s alone: every stage of the image pipeline
 def test_ptp_pipeline_runs_end_to_end_and_writes_its_outputs(tmp_path: Path) -> None:
     """Every stage on a tiny budget (1100 TDM steps: 100 gradient steps after the
     warm-up, far too few to learn); what it prints exists, and the pictures are drawn."""

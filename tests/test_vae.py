@@ -160,15 +160,16 @@ def test_early_stopping_counts_epochs_without_a_better_held_out_loss(
     monkeypatch.setattr(
         "sb3_ptp.vae.train.held_out_loss", lambda *args, **kwargs: {"loss": next(scripted)}
     )
+    small = VAEDataset(dataset.samples[:40])  # the losses are scripted: any data will do
     model = ConvVAE(VAEConfig(latent_dim=4))
     history = train_vae(
-        model, dataset, epochs=len(losses), batch_size=128, patience=patience, progress_bar=False
+        model, small, epochs=len(losses), batch_size=64, patience=patience, progress_bar=False
     )
     assert len(history.held_out) == epochs_run
     assert history.stopped_early == (epochs_run < len(losses))
     for bad in (-1, 1.5):
         with pytest.raises(ValueError, match="patience must be"):
-            train_vae(model, dataset, epochs=1, patience=bad, progress_bar=False)
+            train_vae(model, small, epochs=1, patience=bad, progress_bar=False)
 
 
 def test_mismatched_empty_or_truncated_files_are_refused(
