@@ -119,6 +119,17 @@ def relabelling_sac(env: Any, buffer_size: int) -> SAC:
     )
 
 
+def wrapped_envs(vae: ConvVAE, reward: str, n_envs: int = 1) -> Any:
+    """A seeded DummyVecEnv of image pointmasses, each in its own LatentGoalWrapper."""
+    return make_vec_env(
+        POINTMASS,
+        n_envs=n_envs,
+        seed=0,
+        wrapper_class=LatentGoalWrapper,
+        wrapper_kwargs=dict(vae=vae, reward=reward),
+    )
+
+
 def pointmass_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(a.astype(np.float64) - b.astype(np.float64), axis=-1)
 
@@ -285,13 +296,7 @@ def test_latent_rewards_are_latent_distances_for_goals_relabelled_by_tdm(
     if vec_wrapper:
         env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=2, seed=0), vae, reward="latent")
     else:
-        env = make_vec_env(
-            POINTMASS,
-            n_envs=1,
-            seed=0,
-            wrapper_class=LatentGoalWrapper,
-            wrapper_kwargs=dict(vae=vae, reward="latent"),
-        )
+        env = wrapped_envs(vae, "latent")
     data, from_pool = tdm_samples(env, vectorized, StateRecorder())
     assert from_pool.any()
     tau = data.observations["tau"].numpy()[:, 0]
@@ -370,14 +375,7 @@ def test_a_resumed_run_keeps_the_true_state_rewards_of_its_saved_buffer(
 
 
 def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:
-    env = make_vec_env(
-        POINTMASS,
-        n_envs=1,
-        seed=0,
-        wrapper_class=LatentGoalWrapper,
-        wrapper_kwargs=dict(vae=vae, reward="latent"),
-    )
-    model = relabelling_sac(env, buffer_size=1000)
+    model = relabelling_sac(wrapped_envs(vae, "latent"), buffer_size=1000)
     model.learn(220)
     data = model.replay_buffer.sample(200)
     a = data.next_observations["achieved_goal"].numpy()
