@@ -35,7 +35,7 @@ from sb3_ptp.vae.wrapper import (
 POINTMASS = "ptp/PointmassUWall-Image-v0"
 IMAGE_IDS = [POINTMASS, "ptp/SawyerPushAndReach-Image-v0"]
 LATENT = 6
-ALL_GOALS = dict(rollout=0.2, env=0.2, buffer=0.2, future=0.4)  # the env's: the goal pool
+ALL_GOALS = dict(rollout=0.2, env=0.2, buffer=0.2, future=0.4)  # "env": the wrapper's goal pool
 
 
 @pytest.fixture(scope="module")
@@ -119,14 +119,15 @@ def relabelling_sac(env: Any, buffer_size: int) -> SAC:
     )
 
 
-def wrapped_envs(vae: ConvVAE, reward: str, n_envs: int = 1) -> Any:
-    """A seeded DummyVecEnv of image pointmasses, each in its own LatentGoalWrapper."""
+def wrapped_envs(vae: ConvVAE, n_envs: int = 1, **wrapper_kwargs: Any) -> Any:
+    """A seeded DummyVecEnv of image pointmasses, each in its own LatentGoalWrapper
+    (``wrapper_kwargs``: its other arguments)."""
     return make_vec_env(
         POINTMASS,
         n_envs=n_envs,
         seed=0,
         wrapper_class=LatentGoalWrapper,
-        wrapper_kwargs=dict(vae=vae, reward=reward),
+        wrapper_kwargs=dict(vae=vae, **wrapper_kwargs),
     )
 
 
@@ -264,16 +265,10 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_tdm(
         env = VecLatentGoalWrapper(venv, vae, goal_pool_size=pool)
     else:
         states = LatentStates()  # shared by the envs of one process
-        env = make_vec_env(
-            POINTMASS,
-            n_envs=n_envs,
-            seed=0,
-            wrapper_class=LatentGoalWrapper,
-            wrapper_kwargs=dict(vae=vae, states=states, goal_pool_size=pool),
-        )
-    recorder, pool = StateRecorder(), GoalPoolRecorder(monkeypatch)
+        env = wrapped_envs(vae, n_envs, states=states, goal_pool_size=pool)
+    recorder, pool_goals = StateRecorder(), GoalPoolRecorder(monkeypatch)
     data, from_pool = tdm_samples(env, vectorized, recorder)
-    pool.teach(recorder, vae)
+    pool_goals.teach(recorder, vae)
     tau = data.observations["tau"].numpy()[:, 0]
     achieved = recorder.lookup(data.next_observations["achieved_goal"].numpy())
     desired = recorder.lookup(data.observations["desired_goal"].numpy())
@@ -296,7 +291,7 @@ def test_latent_rewards_are_latent_distances_for_goals_relabelled_by_tdm(
     if vec_wrapper:
         env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=2, seed=0), vae, reward="latent")
     else:
-        env = wrapped_envs(vae, "latent")
+        env = wrapped_envs(vae, reward="latent")
     data, from_pool = tdm_samples(env, vectorized, StateRecorder())
     assert from_pool.any()
     tau = data.observations["tau"].numpy()[:, 0]
@@ -318,13 +313,7 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_her(
     if vec_wrapper:
         env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=n_envs, seed=0), vae)
     else:
-        env = make_vec_env(
-            POINTMASS,
-            n_envs=n_envs,
-            seed=0,
-            wrapper_class=LatentGoalWrapper,
-            wrapper_kwargs=dict(vae=vae, states=LatentStates()),
-        )
+        env = wrapped_envs(vae, n_envs, states=LatentStates())
     recorder = StateRecorder()
     model = relabelling_sac(env, buffer_size=2000)
     model.learn(240, callback=recorder)
@@ -375,7 +364,7 @@ def test_a_resumed_run_keeps_the_true_state_rewards_of_its_saved_buffer(
 
 
 def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:
-    model = relabelling_sac(wrapped_envs(vae, "latent"), buffer_size=1000)
+    model = relabelling_sac(wrapped_envs(vae, reward="latent"), buffer_size=1000)
     model.learn(220)
     data = model.replay_buffer.sample(200)
     a = data.next_observations["achieved_goal"].numpy()
@@ -455,9 +444,7 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
 
     from sb3_ptp import PlanningWrapper
 
-    env = make_vec_env(
-        POINTMASS, n_envs=1, seed=0, wrapper_class=LatentGoalWrapper, wrapper_kwargs=dict(vae=vae)
-    )
+    env = wrapped_envs(vae)
     model = TDM(
         "MultiInputPolicy",
         env,
@@ -477,7 +464,7 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
 
     planner = PlanningWrapper(
         model,
-        objective="value",  # Eq. 3's fixed segments: always max_subgoals sub-goals
+        objective="value",  # Eq. 3's fixed segments: always n_segments - 1 sub-goals
         n_segments=3,
         segment_steps=5,
         project=project,

@@ -103,7 +103,7 @@ def train_vae(
     :return: the per-epoch losses; the prior (mean and std of the held-out latent means)
         is written to ``model.config``
     :raises ValueError: if the dataset's images or actions do not fit the model, or
-        ``patience`` is negative
+        ``patience`` is not a whole number >= 0
     """
     _check_compatible(model, dataset)
     if patience is not None and not (is_whole_number(patience) and patience >= 0):
