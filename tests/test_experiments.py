@@ -21,10 +21,13 @@ import numpy as np
 import pytest
 import ray
 import yaml
+from ray import tune
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_pkl
 
+import sb3_ptp.experiments.checkpoints
 import sb3_ptp.experiments.latent
+from gym_ptp import geometry
 from sb3_ptp import TDM
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.experiments import (
@@ -38,6 +41,7 @@ from sb3_ptp.experiments import (
 )
 from sb3_ptp.experiments.config import CONFIG_DIR
 from sb3_ptp.experiments.latent import EpisodeTrueStates, weights_sha256
+from sb3_ptp.experiments.metrics import pointmass_oracle_steps
 from sb3_ptp.vae import ConvVAE, VAEConfig
 from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
@@ -69,7 +73,13 @@ def assert_complete_grid(root: Path, name: str = "smoke") -> None:
         found = [(int(row["env_steps"]), row["evaluation"]) for row in rows(run_dir)]
         wanted = [(s, e) for s in SMOKE["eval_steps"] for e in settings["evaluations"]]
         assert found == wanted
-        assert all(0 <= float(row["success_final"]) <= 1 for row in rows(run_dir))
+        for row in rows(run_dir):  # each row sums up SMOKE["episodes"] whole episodes
+            n = int(row["n_episodes"])
+            final, reached = float(row["success_final"]) * n, float(row["success_any"]) * n
+            assert n == SMOKE["episodes"] and final.is_integer() and reached.is_integer()
+            assert final <= reached  # an episode that ends at its goal got there
+            assert (row["steps_to_success"] == "") == (reached == 0)
+            assert 0 <= float(row["final_distance"]) < np.inf
         for steps in SMOKE["eval_steps"]:
             assert any((run_dir / "checkpoints" / str(steps)).glob("model.*"))
         assert [p.name for p in run_dir.glob("replay_buffer_*")] == [
@@ -111,16 +121,41 @@ def test_smoke_grid_runs_locally_and_plots(tmp_path: Path) -> None:
         run_experiment("smoke", root=tmp_path, learners=["tdm"])
 
 
-def test_smoke_grid_on_a_local_ray(tmp_path: Path) -> None:
+def test_smoke_grid_on_a_local_ray(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    restored = []
+    restore = tune.Tuner.restore
+
+    def spied_restore(path: str, *args: Any, **kwargs: Any) -> Any:
+        restored.append(Path(path))
+        return restore(path, *args, **kwargs)
+
+    monkeypatch.setattr(tune.Tuner, "restore", spied_restore)
     ray.init(num_cpus=3, include_dashboard=False)
     try:
         results = run_experiment("smoke", root=tmp_path, backend="ray", workers=3)
+        assert_complete_grid(tmp_path)
+        csvs = {path: path.read_text() for path in (tmp_path / "smoke").rglob("evaluations.csv")}
+        # The same grid again: Tune restores its experiment, and nothing runs twice.
+        again = run_experiment("smoke", root=tmp_path, backend="ray", workers=3)
     finally:
         ray.shutdown()
     assert sorted(r.env_steps for r in results) == [300, 300, 300]
-    assert_complete_grid(tmp_path)
     reported = list((tmp_path / "smoke" / "ray").rglob("checkpoint_*/state.json"))
     assert len(reported) == len(SMOKE["learners"])  # Tune keeps the latest of each trial
+    assert [path.parent for path in restored] == [tmp_path.resolve() / "smoke" / "ray"]
+    assert [(r.name, r.env_steps) for r in again] == [(r.name, r.env_steps) for r in results]
+    assert {path: path.read_text() for path in csvs} == csvs
+
+
+def test_the_local_backend_never_imports_ray(tmp_path: Path) -> None:
+    script = (
+        "import sys\n"
+        "from sb3_ptp.experiments import run_experiment\n"
+        f"run_experiment('smoke', root={str(tmp_path)!r}, learners=['mpc'])\n"
+        "assert 'ray' not in sys.modules, 'the local backend imported ray'\n"
+    )
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=300)
+    assert (tmp_path / "smoke" / "mpc" / ENV_DIR / "seed0" / "state.json").exists()
 
 
 def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
@@ -161,6 +196,44 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     )
     buffer = load_from_pkl(spec.run_dir / f"replay_buffer_{budget}.pkl")
     assert buffer.pos == budget and not buffer.full  # each step's transition once: none lost
+
+
+class Killed(Exception):
+    """Stands for a kill inside a commit."""
+
+
+def test_a_run_killed_inside_a_commit_resumes_from_the_checkpoint_before(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Killed after the 300-step commit wrote its model, buffer and CSV rows but before
+    its state.json named it complete: the resume drops those rows and that buffer and
+    trains from the 150-step checkpoint again."""
+    spec = load_experiment("smoke").runs(tmp_path, learners=["tdm"])[0]
+    write_json = sb3_ptp.experiments.checkpoints.write_json
+
+    def killed_before_naming_300(path: Path, data: dict[str, Any]) -> None:
+        if path == spec.run_dir / "state.json" and data["env_steps"] == 300:
+            raise Killed
+        write_json(path, data)
+
+    monkeypatch.setattr(sb3_ptp.experiments.checkpoints, "write_json", killed_before_naming_300)
+    with pytest.raises(Killed):
+        run_one(spec)
+    monkeypatch.undo()
+    evaluations = SMOKE["learners"]["tdm"]["evaluations"]
+    left = [(int(row["env_steps"]), row["evaluation"]) for row in rows(spec.run_dir)]
+    assert left == [(steps, name) for steps in (150, 300) for name in evaluations]
+    buffers = sorted(path.name for path in spec.run_dir.glob("replay_buffer_*"))
+    assert buffers == ["replay_buffer_150.pkl", "replay_buffer_300.pkl"]
+    before = rows(spec.run_dir)[: len(evaluations)]
+
+    result = run_one(spec)
+    assert (result.resumed_from, result.env_steps) == (150, 300)
+    after = rows(spec.run_dir)
+    assert [(int(row["env_steps"]), row["evaluation"]) for row in after] == left  # each once
+    assert after[: len(evaluations)] == before
+    assert [path.name for path in spec.run_dir.glob("replay_buffer_*")] == ["replay_buffer_300.pkl"]
+    assert load_from_pkl(spec.run_dir / "replay_buffer_300.pkl").pos == 300
 
 
 def test_image_grid_trains_its_vae_once_resumes_and_refuses_another_vae(
@@ -270,24 +343,49 @@ def test_tables_from_fixture_csvs() -> None:
         experiment_tables("no_such_grid", FIXTURES, ("success_final",))
 
 
+class ScriptedEpisodes:
+    """Three pointmass episodes whose metrics are known in advance: the first follows the
+    shortest-path oracle to its goal and stays there, the second follows it to its goal,
+    then heads back to its start, the third stands still."""
+
+    def __init__(self) -> None:
+        self.episode, self.start, self.arrival, self.steps = -1, np.zeros(2), 0, 0
+
+    def predict(
+        self, obs: dict[str, np.ndarray], episode_start: np.ndarray, **kwargs: Any
+    ) -> tuple[np.ndarray, None]:
+        position, goal = obs["observation"][0], obs["desired_goal"][0]
+        if episode_start[0]:
+            self.episode, self.start, self.steps = self.episode + 1, position.copy(), 0
+            self.arrival = pointmass_oracle_steps(position, goal)
+        self.steps += 1
+        if self.episode == 2:
+            action = np.zeros(2, np.float32)
+        elif self.episode == 1 and self.steps > self.arrival:
+            action = geometry.oracle_action(position, self.start)
+        else:
+            action = geometry.oracle_action(position, goal)
+        return action[None], None
+
+
 def test_metrics_are_computed_once_from_the_episodes() -> None:
-    scores = {
-        "success_rate": 0.5,
-        "mean_steps_to_success": 30.0,
-        "first_success_steps": [20, None, 40, None],
-        "starts": [np.zeros(2)] * 4,
-        "goals": [np.ones(2)] * 4,
-        "final_distance": 1.25,
-    }
-    metrics = summarize(scores, "distance", oracle_steps=lambda start, goal: 10)
+    env = make_vec_env("ptp/PointmassUWall-v0", n_envs=1)
+    scores = evaluate_goal_policy(ScriptedEpisodes(), env, 3, seed=4, final_info_keys=("distance",))
+    arrivals = [pointmass_oracle_steps(s, g) for s, g in zip(scores["starts"], scores["goals"])]
+    assert min(arrivals) > 5  # every goal some way off its start: the script means something
+    assert scores["first_success_steps"] == [arrivals[0], arrivals[1], None]
+    metrics = summarize(scores, "distance", oracle_steps=pointmass_oracle_steps)
     assert metrics == {
-        "success_final": 0.5,
-        "success_any": 0.5,
-        "steps_to_success": 30.0,
-        "steps_over_oracle": 3.0,
-        "final_distance": 1.25,
+        "success_final": pytest.approx(1 / 3),  # the first episode only
+        "success_any": pytest.approx(2 / 3),  # the second got there too, then left
+        "steps_to_success": pytest.approx((arrivals[0] + arrivals[1]) / 2),
+        "steps_over_oracle": pytest.approx(1.0),  # both as fast as the oracle
+        "final_distance": pytest.approx(np.mean(scores["distances"])),
     }
-    assert summarize(scores, "distance")["steps_over_oracle"] is None
+    distances = scores["distances"]
+    start_to_goal = np.linalg.norm(scores["starts"][2] - scores["goals"][2])
+    assert distances[0] < 1.0 <= distances[1] and distances[2] == pytest.approx(start_to_goal)
+    assert summarize(scores, "distance")["steps_over_oracle"] is None  # no oracle given
 
 
 def tdm_with(**settings: Any) -> dict[str, Any]:
@@ -333,9 +431,14 @@ def test_bad_configs_fail_before_running(
 @pytest.mark.parametrize(
     "name", sorted(path.stem for path in (CONFIG_DIR / "experiments").glob("*.yml"))
 )
-def test_every_packaged_experiment_passes_its_checks(name: str) -> None:
+def test_every_packaged_experiment_passes_its_checks(name: str, tmp_path: Path) -> None:
+    """Its file, and each run's hyperparameters resolved from the method files (the
+    ``default`` and env entries, every key one the method's constructor takes)."""
     experiment = load_experiment(name)
-    assert experiment.name == name and experiment.learners
+    stand_in_vae = None if experiment.vae is None else {"reward": experiment.vae.reward}
+    specs = experiment.runs(tmp_path, vae=stand_in_vae)
+    n_runs = len(experiment.learners) * len(experiment.envs) * len(experiment.seeds)
+    assert experiment.name == name and len({spec.name for spec in specs}) == n_runs
 
 
 def test_bad_names_fail_before_running(tmp_path: Path) -> None:
@@ -345,6 +448,10 @@ def test_bad_names_fail_before_running(tmp_path: Path) -> None:
         run_experiment("smoke", root=tmp_path, learners=["tdm2"])
     with pytest.raises(ConfigError, match=r"unknown backend"):
         run_experiment("smoke", root=tmp_path, backend="slurm")
+    with pytest.raises(ConfigError, match=r"workers must be >= 1, got 0"):
+        run_experiment("smoke", root=tmp_path, workers=0)
+    with pytest.raises(ConfigError, match=r"--address joins a Ray cluster"):
+        run_experiment("smoke", root=tmp_path, address="127.0.0.1:6379")
     assert not list(tmp_path.iterdir())
 
 

@@ -120,6 +120,28 @@ def test_mpc_reaches_goals_in_the_open(open_model: DynamicsEnsemble) -> None:
     assert mpc.predict(single)[0].shape == (2,)
 
 
+class OpenPointDynamics(DynamicsEnsemble):
+    """``OpenPointEnv``'s true dynamics in the model's place."""
+
+    def __init__(self) -> None:
+        super().__init__(DynamicsConfig(2, 2, n_models=1, net_arch=[]))
+
+    def forward(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return states + 0.25 * actions.clamp(-1.0, 1.0)
+
+    sampled_forward = forward
+
+
+def test_mpc_with_the_true_dynamics_reaches_every_goal() -> None:
+    env = make_vec_env(OpenPointEnv, n_envs=2, seed=0)
+    mpc = RandomShootingMPC(OpenPointDynamics(), env.action_space, horizon=4, n_sequences=200)
+    result = evaluate_goal_policy(mpc, env, 10, seed=0)
+    # Every episode gets within 0.2 of its goal (up to 2.8 away, 0.25 a step); measured on
+    # seeds 0-3: all 10 reached, 20-50% still within 0.2 at the end, final distance 0.24-0.28
+    assert all(step is not None for step in result["first_success_steps"]), result
+    assert result["final_distance"] < 0.35, result
+
+
 def test_mpc_runs_through_the_shared_evaluation_on_the_pointmass() -> None:
     states, actions, next_states = collect_transitions(
         gym.make("ptp/PointmassUWall-v0"), 500, seed=0

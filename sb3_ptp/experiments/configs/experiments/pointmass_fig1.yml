@@ -2,7 +2,8 @@ description: >
   Paper Figure 1, pointmass from state: Planning TDM (with and without the validity
   check, the paper's "state penalty") and MF TDM short on the same TDM models, MF TDM
   with the long horizon (its own TDM), TD3 + HER alone and planned, and random-shooting
-  MPC; 3 seeds. About 90 minutes with --workers 2 on 2 cores (docs/experiments.md).
+  MPC; 3 seeds. 53 minutes with --workers 2 on 2 idle cores (measured 2026-12-20,
+  docs/results.md).
 envs: [ptp/PointmassUWall-v0]
 seeds: [0, 1, 2]
 budget: 40000

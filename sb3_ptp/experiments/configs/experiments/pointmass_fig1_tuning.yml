@@ -1,9 +1,9 @@
 description: >
   The tuning budget of paper Figure 1's pointmass grid: the same four settings per method
   (two values of two hyperparameters), one seed, the grid's 40k env steps, evaluated once
-  at the end on the test task. TDM and TD3 + HER: reward scale {1, 10} x learning rate
-  {1e-3, 3e-4}; MPC: planning horizon {15, 30} x the dynamics' learning rate
-  {1e-3, 3e-4}. pointmass_fig1 runs each method with the setting that did best here
+  at the end on the test task. TDM (short and long horizon) and TD3 + HER: reward scale
+  {1, 10} x learning rate {1e-3, 3e-4}; MPC: planning horizon {15, 30} x the dynamics'
+  learning rate {1e-3, 3e-4}. pointmass_fig1 runs each method with the setting that did best here
   (docs/results.md, "Tuning budget").
 envs: [ptp/PointmassUWall-v0]
 seeds: [0]
@@ -31,6 +31,22 @@ learners:
     method: tdm
     evaluations: *tdm_evaluations
     hyperparams: {buffer_size: 40000, reward_scale: 10.0, learning_rate: 3.0e-4}
+  tdm_long_scale1_lr1e-3:
+    method: tdm
+    evaluations: &tdm_long_evaluations [mf_tdm_long]
+    hyperparams: {buffer_size: 40000, max_tau: 99, reward_scale: 1.0, learning_rate: 1.0e-3}
+  tdm_long_scale10_lr1e-3:
+    method: tdm
+    evaluations: *tdm_long_evaluations
+    hyperparams: {buffer_size: 40000, max_tau: 99, reward_scale: 10.0, learning_rate: 1.0e-3}
+  tdm_long_scale1_lr3e-4:
+    method: tdm
+    evaluations: *tdm_long_evaluations
+    hyperparams: {buffer_size: 40000, max_tau: 99, reward_scale: 1.0, learning_rate: 3.0e-4}
+  tdm_long_scale10_lr3e-4:
+    method: tdm
+    evaluations: *tdm_long_evaluations
+    hyperparams: {buffer_size: 40000, max_tau: 99, reward_scale: 10.0, learning_rate: 3.0e-4}
   td3_her_scale1_lr1e-3:
     method: td3_her
     evaluations: &her_evaluations [td3_her, planning_td3_her_valid]
