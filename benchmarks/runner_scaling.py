@@ -7,10 +7,12 @@ per evaluation) is run from scratch, each time in a fresh root, through the comm
 a user types (``python -m sb3_ptp.experiments run``): with 1, 2 and 3 seeds on 2 local
 workers, 3 seeds on 1 local worker, and 3 seeds on a local Ray with 2 workers. The
 configurations take turns over ``--repeats`` rounds. For each it reports the grid's
-wall-clock, the runs' own seconds (``RunResult.wall_s``, printed by the command) and their
-sum over the wall-clock (how many runs were under way on average); Ray's overhead per run
-is its wall-clock minus the local one's at the same workers and seeds, over the runs.
-Prints a table and writes JSON.
+wall-clock, the runs' own seconds (``RunResult.wall_s``, printed by the command: each run's
+work inside its process, without the process's start and imports) and their sum over the
+wall-clock (how many runs' work was under way on average; median of the rounds' ratios).
+What Ray adds is its grid's wall-clock minus the local one's at the same workers and
+seeds, ``ray.init`` and its shutdown included; per run, that over the runs. Prints a table
+and writes JSON.
 
     .venv/bin/python benchmarks/runner_scaling.py --budget 3000 --episodes 5 --repeats 2 \\
         --out benchmarks/results/runner_scaling.json
@@ -129,7 +131,7 @@ def main() -> None:
     ]
     by_name = {row["configuration"]: row for row in rows}
     local, ray = by_name["local, 2 workers, 3 seeds"], by_name["ray, 2 workers, 3 seeds"]
-    ray_overhead = (ray["wall_s"] - local["wall_s"]) / ray["runs"]
+    ray_extra = ray["wall_s"] - local["wall_s"]
     print("| configuration | runs | wall-clock s (rounds) | runs' own s | runs at a time |")
     print("| --- | --- | --- | --- | --- |")
     for row in rows:
@@ -138,7 +140,10 @@ def main() -> None:
             f"| {row['configuration']} | {row['runs']} | {row['wall_s']:.1f} ({spread}) "
             f"| {row['runs_own_s']:.1f} | {row['runs_at_a_time']:.2f} |"
         )
-    print(f"Ray's overhead per run against local (2 workers, 3 seeds): {ray_overhead:+.1f} s")
+    print(
+        f"Ray against local (2 workers, 3 seeds): {ray_extra:+.1f} s of wall-clock, "
+        f"{ray_extra / ray['runs']:+.1f} s per run (ray.init and shutdown included)"
+    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(
@@ -147,7 +152,8 @@ def main() -> None:
                 "settings": vars(args),
                 "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
                 "configurations": rows,
-                "ray_overhead_per_run_s": round(ray_overhead, 2),
+                "ray_extra_wall_s": round(ray_extra, 2),
+                "ray_extra_wall_s_per_run": round(ray_extra / ray["runs"], 2),
             },
             indent=2,
         )

@@ -143,19 +143,27 @@ def test_smoke_grid_on_a_local_ray(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     reported = list((tmp_path / "smoke" / "ray").rglob("checkpoint_*/state.json"))
     assert len(reported) == len(SMOKE["learners"])  # Tune keeps the latest of each trial
     assert [path.parent for path in restored] == [tmp_path.resolve() / "smoke" / "ray"]
-    assert [(r.name, r.env_steps) for r in again] == [(r.name, r.env_steps) for r in results]
+    assert again == results  # restored, not relaunched: each run's own report, unchanged
     assert {path: path.read_text() for path in csvs} == csvs
 
 
 def test_the_local_backend_never_imports_ray(tmp_path: Path) -> None:
-    script = (
-        "import sys\n"
-        "from sb3_ptp.experiments import run_experiment\n"
-        f"run_experiment('smoke', root={str(tmp_path)!r}, learners=['mpc'])\n"
-        "assert 'ray' not in sys.modules, 'the local backend imported ray'\n"
+    """A stand-in ``ray`` package first on the path (the pool's spawned workers inherit
+    it) records any import, caught or not, in the runner or in its runs."""
+    shim, marker = tmp_path / "shim", tmp_path / "ray_imported"
+    (shim / "ray").mkdir(parents=True)
+    (shim / "ray" / "__init__.py").write_text(
+        f"open({str(marker)!r}, 'a').close()\nraise ImportError('ray is not for local runs')\n"
     )
-    subprocess.run([sys.executable, "-c", script], check=True, timeout=300)
-    assert (tmp_path / "smoke" / "mpc" / ENV_DIR / "seed0" / "state.json").exists()
+    script = (
+        "from sb3_ptp.experiments import run_experiment\n"
+        f"run_experiment('smoke', root={str(tmp_path / 'runs')!r}, workers=2)\n"
+    )
+    path = os.pathsep.join([str(shim), *filter(None, [os.environ.get("PYTHONPATH")])])
+    env = {**os.environ, "PYTHONPATH": path}
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=600, env=env)
+    assert not marker.exists(), "the local backend imported ray"
+    assert_complete_grid(tmp_path / "runs")
 
 
 def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
@@ -226,6 +234,12 @@ def test_a_run_killed_inside_a_commit_resumes_from_the_checkpoint_before(
     buffers = sorted(path.name for path in spec.run_dir.glob("replay_buffer_*"))
     assert buffers == ["replay_buffer_150.pkl", "replay_buffer_300.pkl"]
     before = rows(spec.run_dir)[: len(evaluations)]
+
+    # Starting the run again drops what the kill left after the last complete checkpoint.
+    state = sb3_ptp.experiments.checkpoints.RunDirectory(spec).start()
+    assert state is not None and state.env_steps == 150
+    assert rows(spec.run_dir) == before
+    assert [path.name for path in spec.run_dir.glob("replay_buffer_*")] == ["replay_buffer_150.pkl"]
 
     result = run_one(spec)
     assert (result.resumed_from, result.env_steps) == (150, 300)
