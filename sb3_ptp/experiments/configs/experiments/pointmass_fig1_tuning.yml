@@ -4,8 +4,8 @@ description: >
   at the end on the test task. TDM (short and long horizon) and TD3 + HER: reward scale
   {1, 10} x learning rate {1e-3, 3e-4}; MPC: planning horizon {15, 30} x the dynamics'
   learning rate {1e-3, 3e-4}. pointmass_fig1 runs each method with the setting that did
-  best here (docs/results.md, "Tuning budget"; the tdm_long settings were added after that
-  run and have not run yet).
+  best here (docs/results.md, "Tuning budget"; the tdm_long settings were added and run
+  later, with the same outcome).
 envs: [ptp/PointmassUWall-v0]
 seeds: [0]
 budget: 40000
