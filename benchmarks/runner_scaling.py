@@ -47,7 +47,7 @@ CONFIGURATIONS = (
 )
 
 #: A line the command prints per run: ``<name>: <steps> env steps (from <k>), <s> s``.
-RUN_LINE = re.compile(r"^(\S+): (\d+) env steps \(from (\d+)\), ([\d.]+) s$")
+RUN_LINE = re.compile(r"^(\S+): \d+ env steps \(from \d+\), ([\d.]+) s$")
 
 
 def grid_file(folder: Path, budget: int, episodes: int, seeds: list[int]) -> Path:
@@ -85,7 +85,9 @@ def run_grid(path: Path, root: Path, backend: str, workers: int) -> dict[str, An
     for line in done.stdout.splitlines():
         match = RUN_LINE.match(line.strip())
         if match:
-            runs[match[1]] = float(match[4])
+            runs[match[1]] = float(match[2])
+    if not runs:  # the command's output changed: no figure rather than a wrong one
+        raise RuntimeError(f"no run lines in the output of {' '.join(command)}:\n{done.stdout}")
     return {"wall_s": round(wall, 2), "run_s": runs}
 
 

@@ -65,14 +65,23 @@ def rows(run_dir: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(file))
 
 
+def evaluated(run_dir: Path) -> list[tuple[int, str]]:
+    """(env steps, evaluation) of each CSV row, in the CSV's order."""
+    return [(int(row["env_steps"]), row["evaluation"]) for row in rows(run_dir)]
+
+
+def buffer_names(run_dir: Path) -> list[str]:
+    """The replay buffer files in the run's directory, sorted."""
+    return sorted(path.name for path in run_dir.glob("replay_buffer_*"))
+
+
 def assert_complete_grid(root: Path, name: str = "smoke") -> None:
     """Every run of the smoke grid wrote each evaluation once at each evaluation point,
     a checkpoint at each point and only its latest replay buffer."""
     for learner, settings in SMOKE["learners"].items():
         run_dir = root / name / learner / ENV_DIR / "seed0"
-        found = [(int(row["env_steps"]), row["evaluation"]) for row in rows(run_dir)]
         wanted = [(s, e) for s in SMOKE["eval_steps"] for e in settings["evaluations"]]
-        assert found == wanted
+        assert evaluated(run_dir) == wanted
         for row in rows(run_dir):  # each row sums up SMOKE["episodes"] whole episodes
             n = int(row["n_episodes"])
             final, reached = float(row["success_final"]) * n, float(row["success_any"]) * n
@@ -82,7 +91,7 @@ def assert_complete_grid(root: Path, name: str = "smoke") -> None:
             assert 0 <= float(row["final_distance"]) < np.inf
         for steps in SMOKE["eval_steps"]:
             assert any((run_dir / "checkpoints" / str(steps)).glob("model.*"))
-        assert [p.name for p in run_dir.glob("replay_buffer_*")] == [
+        assert buffer_names(run_dir) == [
             f"replay_buffer_300.{'npz' if learner == 'mpc' else 'pkl'}"
         ]
         assert list((run_dir / "tensorboard").rglob("events.out.tfevents.*"))
@@ -229,24 +238,22 @@ def test_a_run_killed_inside_a_commit_resumes_from_the_checkpoint_before(
         run_one(spec)
     monkeypatch.undo()
     evaluations = SMOKE["learners"]["tdm"]["evaluations"]
-    left = [(int(row["env_steps"]), row["evaluation"]) for row in rows(spec.run_dir)]
+    left = evaluated(spec.run_dir)
     assert left == [(steps, name) for steps in (150, 300) for name in evaluations]
-    buffers = sorted(path.name for path in spec.run_dir.glob("replay_buffer_*"))
-    assert buffers == ["replay_buffer_150.pkl", "replay_buffer_300.pkl"]
+    assert buffer_names(spec.run_dir) == ["replay_buffer_150.pkl", "replay_buffer_300.pkl"]
     before = rows(spec.run_dir)[: len(evaluations)]
 
     # Starting the run again drops what the kill left after the last complete checkpoint.
     state = sb3_ptp.experiments.checkpoints.RunDirectory(spec).start()
     assert state is not None and state.env_steps == 150
     assert rows(spec.run_dir) == before
-    assert [path.name for path in spec.run_dir.glob("replay_buffer_*")] == ["replay_buffer_150.pkl"]
+    assert buffer_names(spec.run_dir) == ["replay_buffer_150.pkl"]
 
     result = run_one(spec)
     assert (result.resumed_from, result.env_steps) == (150, 300)
-    after = rows(spec.run_dir)
-    assert [(int(row["env_steps"]), row["evaluation"]) for row in after] == left  # each once
-    assert after[: len(evaluations)] == before
-    assert [path.name for path in spec.run_dir.glob("replay_buffer_*")] == ["replay_buffer_300.pkl"]
+    assert evaluated(spec.run_dir) == left  # each once
+    assert rows(spec.run_dir)[: len(evaluations)] == before
+    assert buffer_names(spec.run_dir) == ["replay_buffer_300.pkl"]
     assert load_from_pkl(spec.run_dir / "replay_buffer_300.pkl").pos == 300
 
 
@@ -279,8 +286,8 @@ def test_image_grid_trains_its_vae_once_resumes_and_refuses_another_vae(
     csvs = {}
     for learner, settings in SMOKE_IMAGE["learners"].items():
         run_dir = tmp_path / "smoke_image" / learner / IMAGE_DIR / "seed0"
-        found = [(int(row["env_steps"]), row["evaluation"]) for row in rows(run_dir)]
-        assert found == [(s, e) for s in SMOKE_IMAGE["eval_steps"] for e in settings["evaluations"]]
+        wanted = [(s, e) for s in SMOKE_IMAGE["eval_steps"] for e in settings["evaluations"]]
+        assert evaluated(run_dir) == wanted
         assert all(float(row["final_distance"]) > 0 for row in rows(run_dir))  # true states
         assert [p.name for p in run_dir.glob("latent_states_*")] == ["latent_states_300.npz"]
         fingerprint = json.loads((run_dir / "fingerprint.json").read_text())

@@ -18,7 +18,9 @@ from sb3_ptp.mpc import DynamicsConfig, DynamicsEnsemble, RandomShootingMPC, col
 
 
 class OpenPointEnv(gym.Env):
-    """A point in an open plane, moved 0.25 per unit of action; goals within reach."""
+    """A point in an open plane, moved ``STEP`` per unit of action; goals within reach."""
+
+    STEP = 0.25
 
     def __init__(self) -> None:
         box = spaces.Box(-10.0, 10.0, (2,), np.float32)
@@ -39,7 +41,7 @@ class OpenPointEnv(gym.Env):
         return self._obs(), {"is_success": False}
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
-        self.point = self.point + 0.25 * np.clip(action, -1, 1)
+        self.point = self.point + self.STEP * np.clip(action, -1, 1)
         self.t += 1
         distance = float(np.linalg.norm(self.point - self.goal))
         info = {"is_success": distance < 0.2, "distance": distance}
@@ -127,7 +129,7 @@ class OpenPointDynamics(DynamicsEnsemble):
         super().__init__(DynamicsConfig(2, 2, n_models=1, net_arch=[]))
 
     def forward(self, states: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        return states + 0.25 * actions.clamp(-1.0, 1.0)
+        return states + OpenPointEnv.STEP * actions.clamp(-1.0, 1.0)
 
     sampled_forward = forward
 
