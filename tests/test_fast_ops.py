@@ -36,6 +36,38 @@ def test_every_private_function_is_found_on_this_torch() -> None:
         assert getattr(fast_ops, name) is not None, name
 
 
+def wrong(*args: Any, **kwargs: Any) -> Any:
+    """A private function whose behaviour changed: it returns garbage."""
+    for arg in args:
+        if isinstance(arg, list):
+            for tensor in arg:
+                if isinstance(tensor, th.Tensor):
+                    tensor.add_(1.0)
+    return th.full((4,), 7.0)
+
+
+def changed(*args: Any, **kwargs: Any) -> Any:
+    """A private function whose signature changed: it raises."""
+    raise TypeError("unexpected keyword argument")
+
+
+@pytest.mark.parametrize("private", [wrong, changed])
+@pytest.mark.parametrize(
+    "agrees", [fast_ops._threshold_agrees, fast_ops._lerp_agrees, fast_ops._fused_adam_agrees]
+)
+def test_a_changed_private_function_is_replaced_by_its_fallback(private: Any, agrees: Any) -> None:
+    """The import-time check turns down a private function that gives another result or
+    raises (the handle becomes None, so the public fallback runs), and keeps the real one."""
+    assert fast_ops._checked(private, agrees) is None
+    assert fast_ops._checked(None, agrees) is None
+    real = {
+        fast_ops._threshold_agrees: th.ops.aten.threshold_backward.grad_input,
+        fast_ops._lerp_agrees: th._foreach_lerp_,
+        fast_ops._fused_adam_agrees: th._fused_adam_,
+    }[agrees]
+    assert fast_ops._checked(real, agrees) is real
+
+
 def make_adam() -> tuple[list[th.nn.Parameter], th.optim.Adam]:
     th.manual_seed(0)
     params = [th.nn.Parameter(th.randn(2, 40, 30)), th.nn.Parameter(th.randn(30))]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium as gym
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -90,6 +92,29 @@ def test_bad_input_is_refused_at_construction() -> None:
     for threads in (0, 1.5, float("nan"), "2"):
         with pytest.raises(ValueError, match="n_threads"):
             make_model(n_threads=threads)
+
+
+@pytest.mark.parametrize(
+    "key, space, message",
+    [
+        (
+            "observation",
+            spaces.Box(-1.0, 1.0, (3, 2), np.float32),
+            r"observation\['observation'\] must be a 1-D Box",
+        ),
+        ("desired_goal", spaces.Discrete(3), r"observation\['desired_goal'\] must be a 1-D Box"),
+        ("achieved_goal", spaces.Box(-1.0, 1.0, (2,), np.float32), "the same shape"),
+        ("achieved_goal", None, r"lacks the keys \['achieved_goal'\]"),
+    ],
+)
+def test_goal_env_spaces_tdm_cannot_use_are_refused(
+    key: str, space: spaces.Space | None, message: str
+) -> None:
+    env = TinyGoalEnv()
+    entries = {**env.observation_space.spaces, key: space}
+    env.observation_space = spaces.Dict({k: v for k, v in entries.items() if v is not None})
+    with pytest.raises(ValueError, match=message):
+        TDM("MultiInputPolicy", env)
 
 
 def test_tdm_reward_matches_equation_2() -> None:
@@ -390,11 +415,14 @@ def test_learn_restores_torch_settings(flushing: bool, n_threads: int | None) ->
     threads = th.get_num_threads()
     th.set_flush_denormal(flushing)
     model = make_model(n_threads=n_threads)
-    seen: list[int] = []
-    model.train = lambda *args, **kwargs: seen.append(th.get_num_threads())  # type: ignore[method-assign]
+    seen: list[tuple[int, bool]] = []
+    model.train = lambda *args, **kwargs: seen.append(  # type: ignore[method-assign]
+        (th.get_num_threads(), _flushes_denormals())
+    )
     try:
         model.learn(120)
-        assert seen and set(seen) == {threads if n_threads is None else n_threads}
+        # during learn: the threads asked for, denormals flushed (flush_denormal=True)
+        assert seen and set(seen) == {(threads if n_threads is None else n_threads, True)}
         assert _flushes_denormals() == flushing
         assert th.get_num_threads() == threads
     finally:
@@ -506,6 +534,41 @@ def test_explicit_gradients_equal_autograd() -> None:
         th.testing.assert_close(param.grad, grad, rtol=0, atol=0)
 
 
+@pytest.mark.parametrize("optimizer_class", [th.optim.Adam, th.optim.SGD])
+def test_train_takes_the_same_steps_by_explicit_gradients_and_by_autograd(
+    optimizer_class: type[th.optim.Optimizer],
+) -> None:
+    """TDM.train itself, from the same state on the same minibatches: the explicit path
+    and the autograd path end at the same actor, critics and targets."""
+    kwargs = dict(
+        policy_kwargs=dict(SMALL, optimizer_class=optimizer_class),
+        learning_starts=100,
+        # no env goals: their chunk, drawn once and consumed in order, is shared state
+        relabel_ratios={"rollout": 0.3, "buffer": 0.3, "future": 0.4},
+    )
+    explicit = make_model(**kwargs)
+    explicit.learn(300)
+    autograd = make_model(**kwargs)
+    autograd.set_logger(configure(None, []))
+    autograd.policy.load_state_dict(explicit.policy.state_dict())
+    for name in ("actor", "critic"):  # a copy: loading would share the moment tensors
+        state = copy.deepcopy(getattr(explicit, name).optimizer.state_dict())
+        getattr(autograd, name).optimizer.load_state_dict(state)
+    autograd.replay_buffer = explicit.replay_buffer
+    autograd._n_updates = explicit._n_updates
+    autograd.policy.explicit_gradients = False
+    assert explicit.policy.explicit_gradients
+    before = {name: param.clone() for name, param in explicit.policy.named_parameters()}
+    for model in (explicit, autograd):
+        np.random.seed(3)
+        th.manual_seed(3)
+        model.train(gradient_steps=4, batch_size=32)
+    trained = dict(explicit.policy.named_parameters())
+    for name, param in autograd.policy.named_parameters():
+        th.testing.assert_close(param, trained[name], rtol=1e-5, atol=1e-6)
+        assert not th.equal(param, before[name])  # every tensor moved: not a no-op compared
+
+
 @pytest.mark.filterwarnings("ignore:rich is experimental")
 def test_several_envs_progress_bar_and_tensorboard(tmp_path: Any) -> None:
     env = make_vec_env(ENV_ID, n_envs=3, seed=0)
@@ -546,14 +609,21 @@ def test_predict_and_value_reject_bad_horizons() -> None:
     )
     env = model.get_env()
     obs = env.reset()
-    for bad in (-1, 6, float("nan")):
-        with pytest.raises(ValueError, match="tau must lie"):
+    for bad in (-1, 6, float("nan"), 2.5):
+        with pytest.raises(ValueError, match="tau must be whole numbers in"):
             model.predict(obs, tau=bad)
-        with pytest.raises(ValueError, match="tau must lie"):
+        with pytest.raises(ValueError, match="tau must be whole numbers in"):
+            model.predict({**obs, "tau": np.full((1, 1), bad, np.float32)})
+        with pytest.raises(ValueError, match="tau must be whole numbers in"):
             model.value(th.as_tensor(obs["observation"]), th.as_tensor(obs["desired_goal"]), bad)
     with pytest.raises(ValueError, match="not both"):
         model.predict({**obs, "tau": np.ones((1, 1), np.float32)}, tau=1)
+    batch = {key: np.repeat(value, 5, axis=0) for key, value in obs.items()}
+    with pytest.raises(ValueError, match="tau has 3 values for 5 observations"):
+        model.predict(batch, tau=np.array([1, 2, 3]))
     model.predict(obs, tau=5)  # the bounds themselves are fine
+    model.predict(batch, tau=np.arange(5))
+    model.predict(obs, tau=np.float32(3.0))  # a whole number in a float is fine
 
 
 class StepCountEnv(gym.Env):
@@ -632,6 +702,58 @@ def test_buffer_wrap_around_drops_overwritten_episodes() -> None:
     goal = data.observations["desired_goal"].numpy()
     np.testing.assert_array_equal(goal[:, 0], 2)  # future goals of the same episode
     assert (goal[:, 1] > step).all() and set(np.unique(step)) == set(range(10))
+
+
+def test_complete_episode_check_agrees_with_a_full_scan() -> None:
+    """``has_complete_episode`` (a remembered witness, rescanned once overwritten) says
+    what scanning every episode length says, at every step of a buffer that wraps many
+    times with episodes of varied length on two envs, before the first episode ends too."""
+    env = DummyVecEnv([lambda length=length: StepCountEnv(length, True) for length in (6, 9)])
+    model = TDM(
+        "MultiInputPolicy",
+        env,
+        max_tau=MAX_TAU,
+        policy_kwargs=dict(SMALL),
+        buffer_size=24,  # 12 rows per env: an episode of 9 and one of 6 fit, barely
+        learning_starts=10**6,
+        seed=0,
+    )
+    buffer = model.replay_buffer
+    answers = []
+
+    class Check(BaseCallback):
+        def _on_step(self) -> bool:
+            answers.append(buffer.has_complete_episode())
+            assert answers[-1] == bool((buffer.ep_length > 0).any())
+            return True
+
+    model.learn(200, callback=Check())
+    assert answers[:5] == [False] * 5 and all(answers[9:])
+    assert buffer.full and buffer.has_complete_episode()
+
+
+def test_layer_params_stay_the_modules_own_parameters(tmp_path: Any) -> None:
+    """The training loops read the (weight, bias) tuples; they must be the very
+    parameters that load_state_dict, .to() and the optimizers see."""
+    policy = make_model().policy
+    other = make_model(seed=1).policy
+    policy.load_state_dict(other.state_dict())
+    policy.to(th.device("cpu"))
+    for network in (policy.actor, policy.critic.q_nets, policy.actor_target):
+        params = [param for pair in network.layer_params for param in pair]
+        assert {id(p) for p in params} == {id(p) for p in network.parameters()}
+        assert len(params) == len(list(network.parameters()))
+    weight = policy.critic.q_nets.layer_params[0][0]
+    th.testing.assert_close(weight, other.critic.q_nets.layer_params[0][0])
+    assert any(weight is p for p in policy.critic.optimizer.param_groups[0]["params"])
+
+
+def test_sampled_goals_do_not_share_memory(filled: TDM) -> None:
+    data = filled.replay_buffer.sample(64)
+    goal, next_goal = data.observations["desired_goal"], data.next_observations["desired_goal"]
+    th.testing.assert_close(goal, next_goal)
+    goal.add_(1.0)
+    assert not th.equal(goal, next_goal)
 
 
 def test_reward_scale_multiplies_the_relabelled_reward() -> None:

@@ -56,7 +56,7 @@ def same_actions(a: TDM, b: TDM, obs: dict[str, np.ndarray]) -> bool:
 
 # ----------------------------------------------------------------- vectorized envs
 @pytest.mark.parametrize("vec_env_cls", [DummyVecEnv, SubprocVecEnv])
-def test_learns_on_dummy_and_subprocess_vec_envs(vec_env_cls: type) -> None:
+def test_trains_on_dummy_and_subprocess_vec_envs(vec_env_cls: type) -> None:
     # "module:id" makes the worker processes import gym_ptp, which registers the ids
     env = make_vec_env(f"gym_ptp:{ENV_ID}", n_envs=2, seed=0, vec_env_cls=vec_env_cls)
     model = make_model(env, learning_starts=0)  # updates wait for complete episodes
@@ -225,6 +225,8 @@ def test_td3_policy_kwargs(tmp_path: Path, name: str) -> None:
         (dict(n_critics=0), "n_critics"),
         (dict(n_critics=float("nan")), "n_critics"),
         (dict(share_features_extractor=True), "own features extractor"),
+        (dict(optimizer_class="adam"), "torch.optim.Optimizer class"),
+        (dict(optimizer_class=nn.Linear), "torch.optim.Optimizer class"),
     ],
 )
 def test_policy_kwargs_tdm_cannot_honour_are_refused(kwargs: dict, message: str) -> None:

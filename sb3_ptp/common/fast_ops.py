@@ -1,7 +1,8 @@
 """The private torch functions of TDM's fast path, each behind a public fallback.
 
-TDM's updates call three underscore-prefixed torch functions because, for its small
-networks, the public routes cost more in Python than the arithmetic:
+TDM's updates call four private torch functions (three underscore-prefixed ones and an
+``aten`` operator) because, for its small networks, the public routes cost more in
+Python than the arithmetic:
 
 - ``torch._fused_adam_`` / ``torch._foreach_add_``: :func:`adam_step`, the fused Adam
   kernel without ``Optimizer.step``'s bookkeeping (fallback: ``optimizer.step()``);
@@ -9,6 +10,10 @@ networks, the public routes cost more in Python than the arithmetic:
   one call (fallback: ``Tensor.lerp_`` per tensor);
 - ``torch.ops.aten.threshold_backward``: :func:`relu_backward_`, the ReLU derivative in
   place (fallback: ``Tensor.masked_fill_``).
+
+The direct Adam step also reads ``torch.optim.optimizer``'s private lists of global
+optimizer hooks, to fall back to ``step()`` whenever a hook is registered (without the
+lists, no direct step at all).
 
 Each one is looked up once at import and checked against its fallback on a small
 input; where it is missing, fails or differs, the module-level handle is ``None`` and the

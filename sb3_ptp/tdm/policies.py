@@ -29,6 +29,19 @@ TAU_KEY = "tau"
 INPUT_KEYS = ("observation", "desired_goal", TAU_KEY)
 
 
+def check_tau(tau: np.ndarray | th.Tensor, max_tau: int) -> None:
+    """Refuse remaining horizons that are not whole numbers in [0, max_tau] (NaN too):
+    the networks were trained on the integers ``tau / max_tau`` only."""
+    tau = th.as_tensor(tau)
+    if not (
+        th.isfinite(tau).all()
+        and (tau >= 0).all()
+        and (tau <= max_tau).all()
+        and (tau == tau.round()).all()
+    ):
+        raise ValueError(f"tau must be whole numbers in [0, max_tau={max_tau}], got {tau!r}.")
+
+
 def as_tau_column(tau: th.Tensor | float | int, batch_size: int, device: th.device) -> th.Tensor:
     """Turn a scalar, (batch,) or (batch, 1) tau into a float (batch, 1) tensor."""
     tau = th.as_tensor(tau, dtype=th.float32, device=device).reshape(-1, 1)
@@ -47,6 +60,18 @@ class Workspace:
         if tensor is None or tensor.shape != shape:
             tensor = self._tensors[name] = like.new_empty(shape)
         return tensor
+
+
+def layer_params(
+    weights: list[nn.Parameter] | nn.ParameterList, biases: list[nn.Parameter] | nn.ParameterList
+) -> tuple[tuple[nn.Parameter, nn.Parameter], ...]:
+    """The layers' (weight, bias) parameters as a plain tuple, for the training loops.
+
+    Reading a parameter through ``nn.ParameterList`` or ``Module.__getattr__`` costs 1-5 us,
+    and an update reads about 50. The tuple holds the module's own Parameter objects,
+    which it keeps through ``load_state_dict``, ``.to()`` and ``.cuda()`` (a test checks).
+    """
+    return tuple(zip(weights, biases, strict=True))
 
 
 def init_grads(module: nn.Module) -> None:
@@ -88,6 +113,7 @@ class BatchedMLP(nn.Module):
             weight = th.empty(n_nets, fan_in, fan_out).uniform_(-bound, bound)
             self.weights.append(nn.Parameter(weight))
             self.biases.append(nn.Parameter(th.empty(n_nets, 1, fan_out).uniform_(-bound, bound)))
+        self.layer_params = layer_params(self.weights, self.biases)
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         """All nets on the same ``x`` (batch, in_dim); returns (n_nets, batch, out_dim)."""
@@ -103,8 +129,8 @@ class BatchedMLP(nn.Module):
         """Input and every layer's output (after the activation) of all nets; with a
         ``workspace``, ReLU into reused tensors (the explicit-gradient path)."""
         outputs = [x.expand(self.n_nets, *x.shape)]
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+        last = len(self.layer_params) - 1
+        for i, (weight, bias) in enumerate(self.layer_params):
             if workspace is None:  # autograd-friendly
                 out = th.baddbmm(bias, outputs[-1], weight)
                 out = self.activation(out) if i < last else out
@@ -121,8 +147,8 @@ class BatchedMLP(nn.Module):
     ) -> list[th.Tensor]:
         """Input and every layer's output (after the activation) of net ``index``."""
         outputs = [x]
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+        last = len(self.layer_params) - 1
+        for i, (weight, bias) in enumerate(self.layer_params):
             if workspace is None:  # autograd-friendly
                 out = th.addmm(bias[index], outputs[-1], weight[index])
                 out = self.activation(out) if i < last else out
@@ -136,10 +162,10 @@ class BatchedMLP(nn.Module):
 
     def backward(self, outputs: list[th.Tensor], grad: th.Tensor, workspace: Workspace) -> None:
         """Write d loss / d parameters into ``.grad``, given ``grad`` = d loss / d output."""
-        for i in reversed(range(len(self.weights))):
-            weight = self.weights[i]
+        for i in reversed(range(len(self.layer_params))):
+            weight, bias = self.layer_params[i]
             th.bmm(outputs[i].transpose(1, 2), grad, out=weight.grad)
-            th.sum(grad, dim=1, keepdim=True, out=self.biases[i].grad)
+            th.sum(grad, dim=1, keepdim=True, out=bias.grad)
             if i > 0:
                 below = workspace.get(f"grad{i}", grad, *outputs[i].shape)
                 th.bmm(grad, weight.transpose(1, 2), out=below)
@@ -149,9 +175,9 @@ class BatchedMLP(nn.Module):
         self, outputs: list[th.Tensor], grad: th.Tensor, index: int, workspace: Workspace
     ) -> th.Tensor:
         """d loss / d input of net ``index`` (parameters untouched), given d loss / d output."""
-        for i in reversed(range(len(self.weights))):
+        for i in reversed(range(len(self.layer_params))):
             below = workspace.get(f"input_grad{i}", grad, *outputs[i].shape)
-            th.mm(grad, self.weights[i][index].t(), out=below)
+            th.mm(grad, self.layer_params[i][0][index].t(), out=below)
             grad = relu_backward_(below, outputs[i]) if i > 0 else below
         return grad
 
@@ -225,6 +251,9 @@ class TDMActor(nn.Module):
         self.layers = nn.ModuleList(
             nn.Linear(fan_in, fan_out) for fan_in, fan_out in zip(dims[:-1], dims[1:], strict=True)
         )
+        self.layer_params = layer_params(
+            [layer.weight for layer in self.layers], [layer.bias for layer in self.layers]
+        )
 
     def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
         """The action of each Dict input (observation, desired_goal, tau)."""
@@ -240,14 +269,14 @@ class TDMActor(nn.Module):
         """Input and every layer's output (the activation, then tanh for the action);
         with a ``workspace``, ReLU into reused tensors (the explicit-gradient path)."""
         outputs = [x]
-        last = len(self.layers) - 1
-        for i, layer in enumerate(self.layers):
+        last = len(self.layer_params) - 1
+        for i, (weight, bias) in enumerate(self.layer_params):
             if workspace is None:  # autograd-friendly
-                out = th.addmm(layer.bias, outputs[-1], layer.weight.t())
+                out = th.addmm(bias, outputs[-1], weight.t())
                 out = self.activation(out) if i < last else th.tanh(out)
             else:
-                out = workspace.get(f"{name}{i}", x, x.shape[0], layer.out_features)
-                th.addmm(layer.bias, outputs[-1], layer.weight.t(), out=out)
+                out = workspace.get(f"{name}{i}", x, x.shape[0], weight.shape[0])
+                th.addmm(bias, outputs[-1], weight.t(), out=out)
                 if i < last:
                     out.clamp_(min=0.0)
                 else:
@@ -259,13 +288,13 @@ class TDMActor(nn.Module):
         """Write d loss / d parameters into ``.grad``, given d loss / d action."""
         action = outputs[-1]
         grad = grad * (1.0 - action * action)
-        for i in reversed(range(len(self.layers))):
-            layer = self.layers[i]
-            th.mm(grad.t(), outputs[i], out=layer.weight.grad)
-            th.sum(grad, dim=0, out=layer.bias.grad)
+        for i in reversed(range(len(self.layer_params))):
+            weight, bias = self.layer_params[i]
+            th.mm(grad.t(), outputs[i], out=weight.grad)
+            th.sum(grad, dim=0, out=bias.grad)
             if i > 0:
                 below = workspace.get(f"actor_grad{i}", grad, *outputs[i].shape)
-                th.mm(grad, layer.weight, out=below)
+                th.mm(grad, weight, out=below)
                 grad = relu_backward_(below, outputs[i])
 
 
@@ -363,7 +392,12 @@ class TDMPolicy(BasePolicy):
         reward_dim: int | None = None,
     ) -> None:
         actor_arch, critic_arch = _check_policy_kwargs(
-            net_arch, activation_fn, features_extractor_class, n_critics, share_features_extractor
+            net_arch,
+            activation_fn,
+            features_extractor_class,
+            n_critics,
+            share_features_extractor,
+            optimizer_class,
         )
         if TAU_KEY not in observation_space.spaces:
             tau_space = spaces.Box(0.0, float(max_tau), (1,), dtype=np.float32)
@@ -567,12 +601,7 @@ class TDMPolicy(BasePolicy):
         obs = obs.to(self.device, th.float32)
         goal = goal.to(self.device, th.float32)
         tau_column = as_tau_column(tau, obs.shape[0], self.device)
-        if not (
-            th.isfinite(tau_column).all()
-            and (tau_column >= 0).all()
-            and (tau_column <= self.max_tau).all()
-        ):
-            raise ValueError(f"tau must lie in [0, max_tau={self.max_tau}], got {tau!r}.")
+        check_tau(tau_column, self.max_tau)
         inputs = {"observation": obs, "desired_goal": goal, TAU_KEY: tau_column}
         q_values = self.critic(inputs, self.actor(inputs)).amin(0)
         if reduction == "sum":
@@ -599,6 +628,7 @@ def _check_policy_kwargs(
     features_extractor_class: type[BaseFeaturesExtractor] | None,
     n_critics: int,
     share_features_extractor: bool,
+    optimizer_class: type[th.optim.Optimizer],
 ) -> tuple[list[int], list[int]]:
     """The actor's and the critics' hidden layers; clear errors for bad policy_kwargs."""
     if net_arch is None:
@@ -625,6 +655,11 @@ def _check_policy_kwargs(
         raise TypeError(
             "features_extractor_class must be a BaseFeaturesExtractor subclass, got "
             f"{features_extractor_class!r}"
+        )
+    if not (isinstance(optimizer_class, type) and issubclass(optimizer_class, th.optim.Optimizer)):
+        raise TypeError(
+            f"optimizer_class must be a torch.optim.Optimizer class (e.g. th.optim.SGD), got "
+            f"{optimizer_class!r}"
         )
     if not (is_whole_number(n_critics) and n_critics >= 1):
         raise ValueError(f"n_critics must be an integer >= 1, got {n_critics}")

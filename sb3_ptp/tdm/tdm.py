@@ -20,7 +20,7 @@ from sb3_ptp.common.fast_ops import adam_step, polyak_update_, step_is_wrapped
 from sb3_ptp.common.goal_env import check_goal_env, vector_reward_dim
 from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.tdm.buffers import TDMReplayBuffer, check_relabel_ratios
-from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy
+from sb3_ptp.tdm.policies import TAU_KEY, MultiInputPolicy, TDMPolicy, check_tau
 
 SelfTDM = TypeVar("SelfTDM", bound="TDM")
 
@@ -298,19 +298,17 @@ class TDM(TD3):
             raise ValueError("Give tau either as tau=... or as the 'tau' entry, not both.")
         horizon = observation.get(TAU_KEY) if tau is None else tau
         if horizon is not None:
-            horizon = np.asarray(horizon, dtype=np.float64)
-            if not (
-                np.isfinite(horizon).all()
-                and (horizon >= 0).all()
-                and (horizon <= self.max_tau).all()
-            ):
-                raise ValueError(f"tau must lie in [0, max_tau={self.max_tau}], got {horizon!r}.")
+            check_tau(np.asarray(horizon, dtype=np.float64), self.max_tau)
         if TAU_KEY not in observation:
             if tau is None:
                 tau = self.max_tau if self.default_tau is None else self.default_tau
             obs_shape = self.observation_space["observation"].shape  # type: ignore[index]
             batched = np.shape(observation["observation"]) != obs_shape
             n = len(observation["observation"]) if batched else 1
+            if np.size(tau) not in (1, n):
+                raise ValueError(
+                    f"tau has {np.size(tau)} values for {n} observations: give one, or one each."
+                )
             tau_column = np.broadcast_to(np.asarray(tau, dtype=np.float32).reshape(-1, 1), (n, 1))
             observation = {**observation, TAU_KEY: tau_column if batched else tau_column[0]}
         return self.policy.predict(observation, state, episode_start, deterministic)
@@ -335,7 +333,7 @@ class TDM(TD3):
         Relabelling draws from complete episodes only: until the first one ends (several
         envs and a short warm-up), the updates wait instead of failing.
         """
-        if not (self.replay_buffer.ep_length > 0).any():
+        if not self.replay_buffer.has_complete_episode():
             return
         self.policy.set_training_mode(True)
         # SB3's schedule sets the learning rates, except where a torch LR scheduler does
@@ -365,9 +363,9 @@ class TDM(TD3):
                 polyak_update_(self._actor_target_params, self._actor_params, self.tau)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        if actor_losses:
-            self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if actor_losses:  # plain Python means: np.mean costs 8 us a call on these lists
+            self.logger.record("train/actor_loss", sum(actor_losses) / len(actor_losses))
+        self.logger.record("train/critic_loss", sum(critic_losses) / len(critic_losses))
 
     def learn(
         self: SelfTDM,
