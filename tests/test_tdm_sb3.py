@@ -358,7 +358,15 @@ def test_tdm_trains_and_plans_on_a_goal_env_with_velocities_and_unbounded_goals(
     np.testing.assert_allclose(planner.goal_high, seen.max(axis=0))
     eval_env.seed(7)
     planned, _ = evaluate_policy(planner, eval_env, n_eval_episodes=4)
-    assert np.isfinite(planned)
+    # planned, the same policy ends much nearer its goals (measured: -3.7 against -23.0
+    # alone and -38.1 untrained, summed distances over 40 steps)
+    assert planned > after + 5.0, (after, planned)
+    plans = [plan for episode in planner.episode_plans for plan in episode]
+    assert plans and all(
+        (plan.subgoals >= planner.goal_low - 1e-6).all()
+        and (plan.subgoals <= planner.goal_high + 1e-6).all()
+        for plan in plans
+    )
     graph = PlanningWrapper(model, planner="graph", subgoal_to_observation=at_rest, seed=0)
     assert graph.graph is not None
 

@@ -66,16 +66,18 @@ class TDM(TD3):
     :param n_threads: torch intra-op threads used during ``learn`` (restored afterwards;
         None, the default, leaves torch's setting, as SB3's algorithms do). Where several
         trainings share the cores, 1 is faster: extra threads then wait for a busy core.
-    :param flush_denormal: flush denormal floats to zero during ``learn`` (switched off
-        again afterwards). Adam's moment estimates of parameters whose gradient is zero
-        (dead ReLUs) decay into the denormal range, where CPU arithmetic is many times
-        slower; flushing values below 1e-38 to zero does not change what is learnt.
+    :param flush_denormal: flush denormal floats to zero during ``learn`` (the setting
+        found before ``learn`` is restored afterwards). Adam's moment estimates of
+        parameters whose gradient is zero (dead ReLUs) decay into the denormal range,
+        where CPU arithmetic is many times slower; flushing values below 1e-38 to zero
+        does not change what is learnt.
     :param learning_rate: learning rate, or SB3's schedule (a function of the progress
         remaining), set before every update; an optimizer that a torch LR scheduler
         drives (``torch.optim.lr_scheduler`` on ``model.actor.optimizer`` or
         ``model.critic.optimizer``) keeps the scheduler's rate instead
     :param buffer_size: replay buffer size in transitions (SB3 splits it over the envs)
-    :param learning_starts: random-action steps before learning (at least one episode)
+    :param learning_starts: random-action steps before learning (updates also wait for
+        the first complete episode, so any value works with any number of envs)
     :param batch_size: minibatch size
     :param tau: Polyak coefficient of the target networks (TD3's ``tau``, not the horizon)
     :param gamma: discount (1 for TDM)
