@@ -69,7 +69,8 @@ def layer_params(
 
     Reading a parameter through ``nn.ParameterList`` or ``Module.__getattr__`` costs 1-5 us,
     and an update reads about 50. The tuple holds the module's own Parameter objects,
-    which it keeps through ``load_state_dict``, ``.to()`` and ``.cuda()`` (a test checks).
+    which it keeps through ``load_state_dict`` and, with torch's default conversion
+    settings, through ``.to()`` and ``.cuda()`` (a test checks).
     """
     return tuple(zip(weights, biases, strict=True))
 
