@@ -732,6 +732,13 @@ def test_complete_episode_check_agrees_with_a_full_scan() -> None:
     assert buffer.full and buffer.has_complete_episode()
 
 
+def test_sampling_before_any_complete_episode_is_a_clear_error() -> None:
+    buffer = count_model(length=10, terminate=False, steps=5).replay_buffer
+    assert not buffer.has_complete_episode()
+    with pytest.raises(RuntimeError, match="before the end of the first episode"):
+        buffer.sample(8)
+
+
 def test_layer_params_stay_the_modules_own_parameters(tmp_path: Any) -> None:
     """The training loops read the (weight, bias) tuples; they must be the very
     parameters that load_state_dict, .to() and the optimizers see."""

@@ -196,7 +196,7 @@ class TDMReplayBuffer(HerReplayBuffer):
         flat = np.random.randint(0, max(upper, 1), size=n)
         invalid = self.ep_length.reshape(-1)[flat] == 0
         while invalid.any():
-            if invalid.all() and not (self.ep_length > 0).any():
+            if invalid.all() and not self.has_complete_episode():
                 raise RuntimeError(
                     "Unable to sample before the end of the first episode: choose learning_starts "
                     "greater than the episode length."
