@@ -221,6 +221,33 @@ def resume(
     return loaded, float(last["train_wall_s"])
 
 
+def check_unrecorded_checkpoints(
+    save_dir: str | None, learner: str, seed: int, previous: dict[str, Any] | None
+) -> None:
+    """Refuse to train ``learner`` with ``seed`` into ``save_dir`` when the folder holds
+    checkpoints of that run which ``previous`` (its record in ``--out``) does not name:
+    training again would overwrite them, and every result measured on them would then
+    describe a model that no longer exists.
+
+    :raises ValueError: naming the first such checkpoint and what to do instead
+    """
+    if not save_dir:
+        return
+    checkpoints = previous["checkpoints"] if previous else []
+    named = {Path(c["model"]).resolve() for c in checkpoints if "model" in c}
+    unrecorded = sorted(
+        path
+        for path in Path(save_dir).glob(f"{learner}_seed{seed}_*.zip")
+        if path.resolve() not in named
+    )
+    if unrecorded:
+        raise ValueError(
+            f"{unrecorded[0]} exists, but --out has no record of it: training {learner} "
+            f"seed {seed} again would overwrite it. Pass the JSON that made it as --out "
+            "(with --resume) to go on, --reevaluate it, or choose another --save-dir"
+        )
+
+
 def due_evaluations(spec: Learner, args: argparse.Namespace, final: bool) -> list[tuple[str, int]]:
     """The evaluations a checkpoint gets, with their episodes: ``--evaluations`` at every
     checkpoint, ``--final-evaluations`` at the last one only."""
@@ -358,11 +385,18 @@ def main(
     kept = [r for r in earlier if r and (r["learner"], r["seed"]) not in chosen]
     results: dict[str, Any] = {"settings": dict(vars(args)), "runs": kept}
     out.parent.mkdir(parents=True, exist_ok=True)
+    previous_runs = {
+        (learner, seed): next(
+            (r for r in earlier if r and r["learner"] == learner and r["seed"] == seed), None
+        )
+        for seed in args.seeds
+        for learner in args.learners
+    }
+    for (learner, seed), previous in previous_runs.items():  # before any run starts
+        check_unrecorded_checkpoints(args.save_dir, learner, seed, previous)
     for seed in args.seeds:
         for learner in args.learners:
-            previous = next(
-                (r for r in earlier if r and r["learner"] == learner and r["seed"] == seed), None
-            )
+            previous = previous_runs[learner, seed]
             results["runs"].append(previous)
             for record in run(suite, learner, seed, args, previous):
                 results["runs"][-1] = record
