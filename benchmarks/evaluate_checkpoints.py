@@ -32,6 +32,7 @@ from pointmass_learning import (
     evaluate,
     load_saved_buffer,
     make_envs,
+    mismatched_settings,
     saved_runs,
 )
 from sawyer_learning import SAWYER
@@ -70,9 +71,15 @@ def later_buffer(record: dict[str, Any], learner: str, seed: int, env_steps: int
     return None
 
 
-def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> None:
+def main(
+    suites: dict[str, Suite] = SUITES,
+    argv: list[str] | None = None,
+    settings: dict[str, Any] | None = None,
+    checked: tuple[str, ...] = (),
+) -> None:
     """Parse ``argv`` (default: the command line) and evaluate the checkpoints of a run
-    of one of ``suites``."""
+    of one of ``suites``; ``settings`` go into the JSON, and runs that recorded other
+    values of the ``checked`` ones are refused."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="learning-benchmark JSON files")
     parser.add_argument("--suite", default=next(iter(suites)), choices=list(suites))
@@ -107,15 +114,18 @@ def main(suites: dict[str, Suite] = SUITES, argv: list[str] | None = None) -> No
         parser.error(f"the evaluations of {args.learner!r} are {allowed}")
     th.set_num_threads(args.threads)
     try:
-        records, settings = saved_runs(args.runs, args.learner, args.seeds)
+        records, recorded = saved_runs(args.runs, args.learner, args.seeds)
     except ValueError as error:
         parser.error(str(error))
-    results: dict[str, Any] = {"settings": {**settings, **vars(args)}, "runs": []}
+    settings = {**recorded, **vars(args), **(settings or {})}
+    if why := mismatched_settings(recorded, settings, checked, " ".join(args.runs)):
+        parser.error(why)
+    results: dict[str, Any] = {"settings": settings, "runs": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     for record in records:
         seed = record["seed"]
-        env, eval_env = make_envs(suite, seed, settings["env_kwargs"])
+        env, eval_env = make_envs(suite, seed, recorded["env_kwargs"])
         model = suite.learners[args.learner].build(env, seed)
         results["runs"].append({"learner": args.learner, "seed": seed, "checkpoints": []})
         for point in record["checkpoints"]:

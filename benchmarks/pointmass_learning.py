@@ -248,6 +248,18 @@ def check_unrecorded_checkpoints(
         )
 
 
+def mismatched_settings(
+    recorded: dict[str, Any], settings: dict[str, Any], checked: tuple[str, ...], source: str
+) -> str | None:
+    """Why runs recorded with ``recorded`` (the settings of ``source``) must not be
+    resumed or evaluated under ``settings``: the first of ``checked`` that both record
+    with different values (e.g. another VAE); None when they agree."""
+    for key in checked:
+        if key in recorded and key in settings and recorded[key] != settings[key]:
+            return f"{source} was made with {key}={recorded[key]!r}, not {settings[key]!r}"
+    return None
+
+
 def due_evaluations(spec: Learner, args: argparse.Namespace, final: bool) -> list[tuple[str, int]]:
     """The evaluations a checkpoint gets, with their episodes: ``--evaluations`` at every
     checkpoint, ``--final-evaluations`` at the last one only."""
@@ -339,8 +351,12 @@ def main(
     default_out: str = "pointmass_learning.json",
     argv: list[str] | None = None,
     description: str | None = None,
+    settings: dict[str, Any] | None = None,
+    checked: tuple[str, ...] = (),
 ) -> None:
-    """Parse ``argv`` (default: the command line) and run the benchmark on ``suite``."""
+    """Parse ``argv`` (default: the command line) and run the benchmark on ``suite``;
+    ``settings`` go into the JSON's settings too, and ``--resume`` refuses a JSON that
+    recorded other values of the ``checked`` ones."""
     parser = argparse.ArgumentParser(description=description or __doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, nargs="+", default=[20_000, 40_000])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -379,11 +395,17 @@ def main(
     args.env_kwargs = {"reward_type": args.reward_type}
     th.set_num_threads(args.threads)
     out = Path(args.out)
-    earlier = json.loads(out.read_text())["runs"] if args.resume and out.exists() else []
+    settings = {**vars(args), **(settings or {})}
+    earlier_file = json.loads(out.read_text()) if args.resume and out.exists() else None
+    earlier = earlier_file["runs"] if earlier_file else []
+    if earlier_file and (
+        why := mismatched_settings(earlier_file["settings"], settings, checked, str(out))
+    ):
+        parser.error(why)
     chosen = {(learner, seed) for seed in args.seeds for learner in args.learners}
     # the earlier runs this invocation does not redo are kept as they are
     kept = [r for r in earlier if r and (r["learner"], r["seed"]) not in chosen]
-    results: dict[str, Any] = {"settings": dict(vars(args)), "runs": kept}
+    results: dict[str, Any] = {"settings": settings, "runs": kept}
     out.parent.mkdir(parents=True, exist_ok=True)
     previous_runs = {
         (learner, seed): next(

@@ -19,6 +19,8 @@ Success is the env's true-state threshold. The rest (checkpoints, ``--save-dir``
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +62,23 @@ def trained_vae(path: Path, samples: int, epochs: int, dynamics_weight: float) -
     train_vae(vae, dataset, epochs=epochs, tensorboard_log=path.parent / "tensorboard")
     vae.save(path)
     return vae
+
+
+#: what a latent run's JSON must agree on to be resumed or evaluated again
+CHECKED = ("vae_sha256", "latent_reward")
+
+
+def vae_settings(path: Path, reward: str) -> dict[str, Any]:
+    """What a run's JSON records of its latents: the VAE (path, config, a hash of its
+    weights) and the reward, so that a checkpoint is never scored on another VAE's
+    latents by mistake."""
+    weights = path.with_suffix(".pt")
+    return {
+        "vae": str(path),
+        "vae_sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
+        "vae_config": json.loads(path.with_suffix(".json").read_text()),
+        "latent_reward": reward,
+    }
 
 
 def latent_suite(vae: ConvVAE, reward: str) -> Suite:
@@ -176,12 +195,23 @@ def run() -> None:
         help="evaluate saved checkpoints again instead (evaluate_checkpoints.py's options)",
     )
     known, rest = parser.parse_known_args()
-    vae = trained_vae(Path(known.vae), known.samples, known.vae_epochs, known.dynamics_weight)
+    path = Path(known.vae)
+    if known.reevaluate and not path.with_suffix(".pt").exists():
+        parser.error(f"--reevaluate needs the VAE the runs were trained on: no {path}.pt")
+    vae = trained_vae(path, known.samples, known.vae_epochs, known.dynamics_weight)
     suite = latent_suite(vae, known.latent_reward)
+    settings = vae_settings(path, known.latent_reward)
     if known.reevaluate:
-        evaluate_checkpoints({"latent": suite}, argv=rest)
+        evaluate_checkpoints({"latent": suite}, argv=rest, settings=settings, checked=CHECKED)
     else:
-        main(suite, "ptp_learning.json", argv=rest, description=__doc__.splitlines()[0])
+        main(
+            suite,
+            "ptp_learning.json",
+            argv=rest,
+            description=__doc__.splitlines()[0],
+            settings=settings,
+            checked=CHECKED,
+        )
 
 
 if __name__ == "__main__":

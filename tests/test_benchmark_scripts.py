@@ -1,4 +1,5 @@
-"""The learning benchmarks' guard against overwriting checkpoints they have no record of."""
+"""The learning benchmarks' guards: against overwriting checkpoints they have no record
+of, and against resuming or evaluating runs under other settings (another VAE)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-from pointmass_learning import check_unrecorded_checkpoints  # noqa: E402
+from pointmass_learning import check_unrecorded_checkpoints, mismatched_settings  # noqa: E402
 
 
 def test_refuses_to_overwrite_a_checkpoint_the_json_does_not_name(tmp_path: Path) -> None:
@@ -35,3 +36,13 @@ def test_lets_a_recorded_run_resume_and_other_runs_start(
     check_unrecorded_checkpoints(tmp_path.name, "tdm_short", 1, None)  # another seed
     check_unrecorded_checkpoints(tmp_path.name, "tdm_long", 2, None)  # another learner
     check_unrecorded_checkpoints(None, "tdm_short", 2, None)  # nothing saved
+
+
+def test_settings_that_must_agree_are_compared_where_both_record_them() -> None:
+    recorded = {"vae_sha256": "abc", "latent_reward": "state", "episodes": 100}
+    checked = ("vae_sha256", "latent_reward")
+    assert mismatched_settings(recorded, {**recorded, "episodes": 50}, checked, "x.json") is None
+    why = mismatched_settings(recorded, {**recorded, "vae_sha256": "def"}, checked, "x.json")
+    assert why == "x.json was made with vae_sha256='abc', not 'def'"
+    # a JSON written before the VAE was recorded cannot be checked, and is not refused
+    assert mismatched_settings({"episodes": 100}, recorded, checked, "x.json") is None

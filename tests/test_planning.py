@@ -260,6 +260,9 @@ def test_model_without_goal_space_raises(test_env) -> None:
         (dict(value_fn=3), "value_fn"),
         (dict(cem_start="buffer"), "cem_start must be one of"),
         (dict(cem_start="seen"), "cem_start='seen' draws CEM's first sub-goals from seen"),
+        (dict(init_std=np.ones(16)), "init_std has 16 values for goals of 2 dimensions"),
+        (dict(init_mean=np.zeros(3)), "init_mean has 3 values for goals of 2 dimensions"),
+        (dict(init_mean=np.zeros((2, 2))), "init_mean has 4 values"),
     ],
 )
 def test_bad_parameters(test_env, kwargs: dict, match: str) -> None:

@@ -93,6 +93,14 @@ def test_bad_images_are_refused() -> None:
         model.embed(np.zeros((48, 48, 3), np.uint8))
 
 
+def test_latents_of_another_size_are_refused() -> None:
+    model = ConvVAE(latent_dim=16)
+    for bad in (np.zeros((2, 8)), np.zeros(16)):
+        for method in (model.project, model.decode_images):
+            with pytest.raises(ValueError, match=r"latents of shape \(n, 16\)"):
+                method(bad)
+
+
 def test_stamp_only_differences_give_identical_latents() -> None:
     model = ConvVAE()
     image = np.random.default_rng(1).integers(0, 256, (48, 48, 3), dtype=np.uint8)

@@ -440,6 +440,13 @@ class PlanningWrapper:
             elite_fraction=elite_fraction,
             smoothing=smoothing,
         )
+        for name, value in (("init_std", init_std), ("init_mean", init_mean)):
+            size = np.size(value)
+            if np.ndim(value) > 1 or size not in (1, self.goal_dim):
+                raise ValueError(
+                    f"{name} has {size} values for goals of {self.goal_dim} dimensions "
+                    "(a VAE prior whose latent size does not match the policy's goals?)"
+                )
         self._init_std = init_std
         self._init_mean = init_mean
         self._rng = np.random.default_rng(seed)

@@ -198,11 +198,21 @@ class ConvVAE(nn.Module):
         mean, _ = self.encode(images_to_tensor(images, self.config.image_size))
         return _check_finite(mean.numpy())
 
+    def _latents_to_tensor(self, latents: np.ndarray | th.Tensor) -> th.Tensor:
+        """``latents`` as a float32 tensor, refused unless it is ``(n, latent_dim)``."""
+        tensor = th.as_tensor(latents, dtype=th.float32)
+        if tensor.ndim != 2 or tensor.shape[1] != self.config.latent_dim:
+            raise ValueError(
+                f"this VAE takes latents of shape (n, {self.config.latent_dim}), got "
+                f"{tuple(tensor.shape)}: does its latent size match the policy's goals?"
+            )
+        return tensor
+
     @th.no_grad()
     def decode_images(self, latents: np.ndarray | th.Tensor) -> np.ndarray:
         """uint8 images ``(n, H, W, 3)`` of latents (for pictures of planned sub-goals)."""
         self.eval()
-        images = self.decode(th.as_tensor(latents, dtype=th.float32))
+        images = self.decode(self._latents_to_tensor(latents))
         return (images.permute(0, 2, 3, 1) * 255.0).round().to(th.uint8).numpy()
 
     @th.no_grad()
@@ -210,7 +220,7 @@ class ConvVAE(nn.Module):
         """Paper Section 4: ``encode_mean(decode(z))`` for a batch of latents: the latent
         of the image the decoder draws, which lies where the encoder's data did."""
         self.eval()
-        mean, _ = self.encode(self.decode(th.as_tensor(latents, dtype=th.float32)))
+        mean, _ = self.encode(self.decode(self._latents_to_tensor(latents)))
         return _check_finite(mean.numpy())
 
     @property
