@@ -207,6 +207,23 @@ def test_one_encoding_per_image(vae: ConvVAE, monkeypatch: pytest.MonkeyPatch) -
     venv.reset()
     venv.step(np.zeros((3, 2), np.float32))
     assert calls == [6, 3]  # all envs' images in one batch
+    # at an episode's end: new observations, new goals and terminal observations, one batch
+    raw = make_vec_env(POINTMASS, n_envs=3, seed=0)
+    raw.reset()
+    raw.step(np.zeros((3, 2), np.float32))
+    dones = np.zeros(3, dtype=bool)
+    while not dones.any():
+        calls.clear()
+        action = np.random.default_rng(len(calls)).uniform(-1, 1, (3, 2)).astype(np.float32)
+        _, _, dones, infos = venv.step(action)
+        _, _, raw_dones, raw_infos = raw.step(action)
+    assert (dones == raw_dones).all()
+    assert calls == [3 + 2 * int(dones.sum())]
+    for index in np.flatnonzero(dones):
+        terminal = infos[index]["terminal_observation"]
+        expected = embed(raw_infos[index]["terminal_observation"]["observation"][None])[0]
+        np.testing.assert_allclose(terminal["observation"], expected, atol=1e-5)  # batch size
+        np.testing.assert_array_equal(terminal["achieved_goal"], terminal["observation"])
 
 
 def test_stamped_state_does_not_reach_the_latents(vae: ConvVAE) -> None:
@@ -395,6 +412,30 @@ def test_sac_her_learns_on_the_wrapper(vae: ConvVAE, reward: str) -> None:
     assert all(th.isfinite(param).all() for param in after)
     assert all(not th.equal(old, new) for old, new in zip(before, after, strict=True))
     assert "train/critic_loss" in model.logger.name_to_value
+    assert np.isfinite(model.logger.name_to_value["train/critic_loss"])
+
+
+@pytest.mark.parametrize("reward", ["state", "latent"])
+def test_tdm_learns_on_the_vec_wrapper(vae: ConvVAE, reward: str) -> None:
+    """TDM (vectorized rewards of either kind) trains on the VecEnv wrapper the
+    benchmarks use: gradient steps run once the first episodes end, the networks change
+    and stay finite."""
+    env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=2, seed=0), vae, reward=reward)
+    model = TDM(
+        "MultiInputPolicy",
+        env,
+        max_tau=5,
+        learning_starts=200,  # the first episodes (100 steps each) end at 200 env steps
+        batch_size=32,
+        policy_kwargs=dict(net_arch=[16]),
+        seed=0,
+    )
+    before = [param.detach().clone() for param in model.policy.parameters()]
+    model.learn(300)
+    assert model._n_updates == 100  # one per env step (of either env) after learning_starts
+    after = list(model.policy.parameters())
+    assert all(th.isfinite(param).all() for param in after)
+    assert all(not th.equal(old, new) for old, new in zip(before, after, strict=True))
     assert np.isfinite(model.logger.name_to_value["train/critic_loss"])
 
 

@@ -45,6 +45,22 @@ def test_dataset_holds_transitions_with_true_states(dataset: VAEDataset) -> None
     assert samples["state"].std(axis=0).min() > 1.0
 
 
+def test_dataset_of_the_sawyer_image_env() -> None:
+    """The Sawyer push-and-reach image id gives triples too: 4-D states (hand and puck),
+    2-D actions, images that change with the state."""
+    env = gym.make("ptp/SawyerPushAndReach-Image-v0")
+    data = collect_dataset(env, 12, seed=0, progress_bar=False)
+    env.close()
+    samples = data.samples
+    assert data.image_shape == (48, 48, 3) and data.action_dim == 2
+    assert samples["state"].shape == (12, 4) and samples["next_state"].shape == (12, 4)
+    assert samples["image"].dtype == np.uint8 and samples["next_image"].dtype == np.uint8
+    moved = np.linalg.norm(samples["next_state"] - samples["state"], axis=1) > 0.01
+    unstamped = (samples["image"] & 0xFE, samples["next_image"] & 0xFE)  # the pixels drawn
+    changed = (unstamped[0] != unstamped[1]).any(axis=(1, 2, 3))
+    assert moved.any() and changed[moved].all()
+
+
 def test_dataset_save_load_and_bad_files(dataset: VAEDataset, tmp_path: Path) -> None:
     path = dataset.save(tmp_path / "data")
     loaded = VAEDataset.load(path)

@@ -289,36 +289,46 @@ class VecLatentGoalWrapper(VecEnvWrapper):
         self._goal_latents = np.zeros((venv.num_envs, vae.config.latent_dim), np.float32)
 
     def _latent_observations(
-        self, obs: dict[str, np.ndarray], new_goals: np.ndarray
-    ) -> dict[str, np.ndarray]:
-        images = np.concatenate([obs["observation"], obs["desired_goal"][new_goals]])
+        self, obs: dict[str, np.ndarray], new_goals: np.ndarray, terminal_images: list[np.ndarray]
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The latent observations of ``obs`` (goal images encoded only for the envs of
+        ``new_goals``), and the latents of ``terminal_images``: one encoder batch."""
+        n, n_goals = self.num_envs, int(new_goals.sum())
+        parts = [obs["observation"], obs["desired_goal"][new_goals]]
+        images = np.concatenate(parts + [image[None] for image in terminal_images])
         latents = self.goals.encode(images)
-        n = self.num_envs
-        self._goal_latents[new_goals] = latents[n:]
-        return {
+        self._goal_latents[new_goals] = latents[n : n + n_goals]
+        observations = {
             "observation": latents[:n],
             "achieved_goal": latents[:n].copy(),
             "desired_goal": self._goal_latents.copy(),
         }
+        return observations, latents[n + n_goals :]
 
     def reset(self) -> dict[str, np.ndarray]:
         obs = self.venv.reset()
-        return self._latent_observations(obs, np.ones(self.num_envs, dtype=bool))  # type: ignore[arg-type]
+        return self._latent_observations(obs, np.ones(self.num_envs, dtype=bool), [])[0]  # type: ignore[arg-type]
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
         finished_goals = self._goal_latents.copy()  # the goals of the episodes that ended
+        ended = [
+            index
+            for index, done in enumerate(dones)
+            if done and infos[index].get("terminal_observation") is not None
+        ]
         # an env that finished was reset: its observation holds the next episode's goal
-        latent = self._latent_observations(obs, np.asarray(dones, dtype=bool))  # type: ignore[arg-type]
-        for index, done in enumerate(dones):
-            terminal = infos[index].get("terminal_observation")
-            if done and terminal is not None:
-                terminal_latent = self.goals.encode(terminal["observation"][None])[0]
-                infos[index]["terminal_observation"] = {
-                    "observation": terminal_latent,
-                    "achieved_goal": terminal_latent.copy(),
-                    "desired_goal": finished_goals[index].copy(),
-                }
+        latent, terminal_latents = self._latent_observations(
+            obs,  # type: ignore[arg-type]
+            np.asarray(dones, dtype=bool),
+            [infos[index]["terminal_observation"]["observation"] for index in ended],
+        )
+        for index, terminal_latent in zip(ended, terminal_latents):
+            infos[index]["terminal_observation"] = {
+                "observation": terminal_latent,
+                "achieved_goal": terminal_latent.copy(),
+                "desired_goal": finished_goals[index].copy(),
+            }
         if self.goals.reward == "latent":
             rewards = self.goals.compute_reward(
                 latent["achieved_goal"], latent["desired_goal"], infos
