@@ -348,6 +348,29 @@ def test_true_state_rewards_exact_for_goals_relabelled_by_her(
     assert np.mean(relabelled) > 0.6  # HER's future goals (4 of 5 by default) were scored too
 
 
+def test_sparse_true_state_rewards_for_goals_relabelled_by_her(vae: ConvVAE) -> None:
+    """The benchmarks' sparse reward (0 within SUCCESS_DISTANCE of the goal, else -1) on
+    HER's relabelled goals: equal to the env's reward of the true states, both values
+    present, and any difference only where two states the renderer drew alike straddle
+    the threshold (within a pixel, 0.17, of it)."""
+    from gym_ptp.envs.pointmass import SUCCESS_DISTANCE
+
+    venv = make_vec_env(POINTMASS, n_envs=2, seed=0, env_kwargs=dict(reward_type="sparse"))
+    recorder = StateRecorder()
+    model = relabelling_sac(VecLatentGoalWrapper(venv, vae), buffer_size=2000)
+    model.learn(240, callback=recorder)
+    data = model.replay_buffer.sample(400)
+    achieved = recorder.lookup(data.next_observations["achieved_goal"].numpy())
+    desired = recorder.lookup(data.observations["desired_goal"].numpy())
+    distance = pointmass_distance(achieved, desired)
+    expected = -(distance >= SUCCESS_DISTANCE).astype(np.float64)
+    rewards = data.rewards.numpy()[:, 0]
+    assert set(np.unique(rewards)) == {-1.0, 0.0}
+    differ = rewards != expected
+    assert differ.mean() <= 0.02
+    assert (np.abs(distance[differ] - SUCCESS_DISTANCE) < 0.17).all()
+
+
 def test_a_resumed_run_keeps_the_true_state_rewards_of_its_saved_buffer(
     vae: ConvVAE, tmp_path: Any
 ) -> None:

@@ -46,9 +46,10 @@ class LatentStates:
     replay buffer stores and returns unchanged.
 
     Exact wherever one state made the image. States that the renderer draws identically
-    (on the pointmass: closer than about a third of a pixel, 0.06 at most in a 2000-step
-    measurement) give identical images, hence one latent; it keeps the state first seen
-    with it, so its reward never changes during training.
+    (on the pointmass: 11.6% of a 2000-step random walk, at most 0.052 apart, about a
+    third of a pixel; ``benchmarks/image_aliasing.py``) give identical images, hence one
+    latent; it keeps the state first seen with it, so its reward never changes during
+    training.
     """
 
     def __init__(self) -> None:
