@@ -1,9 +1,12 @@
 """Costs of the image pipeline, each next to its floor measured in the same process.
 
 - The latent goal wrapper's step against the bare image env's step plus one encoder
-  forward of the new image (what the wrapper cannot avoid). The three variants take
-  turns for ``--rounds`` rounds of ``--steps`` steps, so that load from other processes
-  hits them alike; the ratio reported is the median of the rounds' ratios.
+  forward of the new image (what the wrapper cannot avoid), with one env
+  (``LatentGoalWrapper``) and with ``--n-envs`` envs of a VecEnv
+  (``VecLatentGoalWrapper``, the benchmarks' wrapper: one batched forward of all new
+  images). The three variants take turns for ``--rounds`` rounds of ``--steps`` steps,
+  so that load from other processes hits them alike; the ratio reported is the median of
+  the rounds' ratios.
 - PTP's replanning (CEM with projection) against its floor: the bare passes it cannot
   avoid, i.e. the same decode-and-encode and value calls on the same candidates, recorded
   during the plans and replayed outside the planner.
@@ -26,42 +29,91 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
-from sb3_ptp.vae.wrapper import LatentGoalWrapper
+from sb3_ptp.vae.wrapper import LatentGoalWrapper, VecLatentGoalWrapper
 
 ENV_ID = "ptp/PointmassUWall-Image-v0"
 
 
-def step_costs(vae: ConvVAE, steps: int, rounds: int, seed: int) -> dict[str, Any]:
-    """Seconds per step of the bare env, the bare env + one encoder forward, and the
-    wrapper (medians over rounds), and the median of the rounds' wrapper/floor ratios."""
-    bare = gym.make(ENV_ID)
-    wrapped = LatentGoalWrapper(gym.make(ENV_ID), vae)
-    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, 2)).astype(np.float32)
-    names = ("bare_s", "bare_plus_encode_s", "wrapper_s")
-    per_round: dict[str, list[float]] = {name: [] for name in names}
+def alternating_rounds(
+    variants: dict[str, Callable[[], None]], rounds: int, steps: int
+) -> dict[str, Any]:
+    """Seconds per step of each variant (each call runs ``steps`` steps), the variants
+    taking turns for ``rounds`` rounds so that load from other processes hits them alike;
+    medians over rounds, and the median of the rounds' wrapper/floor ratios (the last
+    variant over the one before it)."""
+    per_round: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(rounds):
-        for name in names:
-            env = wrapped if name == "wrapper_s" else bare
-            env.reset(seed=seed)
+        for name, run_steps in variants.items():
             started = time.perf_counter()
-            for action in actions:
-                obs, _, _, truncated, _ = env.step(action)
-                if name == "bare_plus_encode_s":
-                    vae.embed(obs["observation"][None])
-                if truncated:
-                    env.reset()
+            run_steps()
             per_round[name].append((time.perf_counter() - started) / steps)
-    ratios = np.array(per_round["wrapper_s"]) / np.array(per_round["bare_plus_encode_s"])
+    *_, floor, wrapper = variants
+    ratios = np.array(per_round[wrapper]) / np.array(per_round[floor])
     return {
         **{name: float(np.median(values)) for name, values in per_round.items()},
         "wrapper_over_floor": float(np.median(ratios)),
         "wrapper_over_floor_range": [float(ratios.min()), float(ratios.max())],
         "per_round_s": per_round,
     }
+
+
+def step_costs(vae: ConvVAE, steps: int, rounds: int, seed: int) -> dict[str, Any]:
+    """One env: the bare env's step, the bare step + one encoder forward of the new image
+    (the floor), and ``LatentGoalWrapper``'s step."""
+    bare = gym.make(ENV_ID)
+    wrapped = LatentGoalWrapper(gym.make(ENV_ID), vae)
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, 2)).astype(np.float32)
+
+    def run(env: gym.Env, encode: bool) -> Callable[[], None]:
+        def run_steps() -> None:
+            env.reset(seed=seed)
+            for action in actions:
+                obs, _, _, truncated, _ = env.step(action)
+                if encode:
+                    vae.embed(obs["observation"][None])
+                if truncated:
+                    env.reset()
+
+        return run_steps
+
+    variants = {
+        "bare_s": run(bare, encode=False),
+        "bare_plus_encode_s": run(bare, encode=True),
+        "wrapper_s": run(wrapped, encode=False),
+    }
+    return alternating_rounds(variants, rounds, steps)
+
+
+def vec_step_costs(vae: ConvVAE, n_envs: int, steps: int, rounds: int, seed: int) -> dict[str, Any]:
+    """``n_envs`` envs of a DummyVecEnv, per VecEnv step: the bare step, the bare step +
+    one batched encoder forward of the ``n_envs`` new images (the floor), and
+    ``VecLatentGoalWrapper``'s step (the benchmarks' wrapper)."""
+    bare = make_vec_env(ENV_ID, n_envs=n_envs, seed=seed)
+    wrapped = VecLatentGoalWrapper(make_vec_env(ENV_ID, n_envs=n_envs, seed=seed), vae)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-1, 1, (steps, n_envs, 2)).astype(np.float32)
+
+    def run(env: VecEnv, encode: bool) -> Callable[[], None]:
+        def run_steps() -> None:
+            env.reset()
+            for action in actions:  # a VecEnv resets an env whose episode ended itself
+                obs, _, _, _ = env.step(action)
+                if encode:
+                    vae.embed(obs["observation"])  # type: ignore[index]
+
+        return run_steps
+
+    variants = {
+        "bare_s": run(bare, encode=False),
+        "bare_plus_encode_s": run(bare, encode=True),
+        "wrapper_s": run(wrapped, encode=False),
+    }
+    return {"n_envs": n_envs, **alternating_rounds(variants, rounds, steps)}
 
 
 Call = tuple[Callable[..., Any], tuple[np.ndarray, ...]]
@@ -154,6 +206,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200, help="timed env steps per round")
     parser.add_argument("--rounds", type=int, default=5, help="rounds of the step variants")
     parser.add_argument("--plans", type=int, default=5, help="timed replannings")
+    parser.add_argument("--n-envs", type=int, default=4, help="envs of the VecEnv variant")
     parser.add_argument("--samples", type=int, default=2000, help="VAE training data")
     parser.add_argument("--epochs", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
@@ -170,12 +223,16 @@ def main() -> None:
         "vae_training_s": history.seconds,
         "vae_images_per_s": history.images_per_second,
         "step": step_costs(vae, args.steps, args.rounds, args.seed),
+        "vec_step": vec_step_costs(vae, args.n_envs, args.steps, args.rounds, args.seed),
         "planning": planning_costs(vae, args.plans, args.seed),
         "torch": th.__version__,
         "machine": platform.processor() or platform.machine(),
     }
-    step = {key: value for key, value in result["step"].items() if key != "per_round_s"}
-    print(json.dumps({**result, "step": step}, indent=2))
+    short = {
+        name: {key: value for key, value in result[name].items() if key != "per_round_s"}
+        for name in ("step", "vec_step")
+    }
+    print(json.dumps({**result, **short}, indent=2))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
 
