@@ -5,11 +5,14 @@
 2. Train the convolutional VAE with the linear latent dynamics term (Eq. 5).
 3. Train a TDM on latents (``LatentGoalWrapper``: observation and goals are encoder
    means; rewards are true-state distances, Eq. 2, or latent distances, Eq. 4).
-4. Evaluate on the image test task: the TDM alone, planning in latent space without
-   projection, and PTP (every CEM candidate projected through decode-then-encode,
-   CEM started from the VAE's latent prior).
-5. Pictures: reconstructions, latents coloured by true position, and a planned test
-   episode with its decoded sub-goals.
+4. Evaluate on the image test task, with the benchmarks' settings (the planners'
+   tolerances calibrated to the latent TDM's error floor): the TDM alone, PTP as the
+   paper runs it (every CEM candidate projected through decode-then-encode, CEM started
+   from the VAE's latent prior), PTP with CEM started from the shortest path over the
+   replay buffer's latents (the variant that solves the task in the benchmarks), and
+   that CEM without projection (the paper's ablation).
+5. Pictures: reconstructions, latents coloured by true position, and a test episode of
+   the graph-started PTP with its decoded sub-goals.
 
     python examples/ptp_pipeline.py [--samples 10000] [--epochs 15] [--steps 30000]
 """
@@ -29,6 +32,8 @@ from stable_baselines3.common.env_util import make_vec_env
 import gym_ptp  # noqa: F401  (registers the envs)
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.planning import calibrated_tolerances
+from sb3_ptp.planning.graph import replay_buffer_states
 from sb3_ptp.vae import (
     ConvVAE,
     VAEConfig,
@@ -120,12 +125,18 @@ def main() -> None:
             model, test_env, args.episodes, tau_mode="fixed", tau=MAX_TAU, seed=seed
         )
     }
-    planners = {  # the paper's ablation and PTP: the settings of the benchmarks
-        "planning without projection": PlanningWrapper(
-            model, seed=args.seed, **latent_planner_kwargs(vae, projected=False)
+    # the benchmarks' settings: tolerances scaled to the latent TDM's own error floor
+    tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
+    calibrated = dict(horizon_tolerance=tolerance, reach_tolerance=reach, seed=args.seed)
+    planners = {
+        "PTP from the latent prior (the paper's)": PlanningWrapper(
+            model, **calibrated, **latent_planner_kwargs(vae)
         ),
-        "PTP (planning with projection)": PlanningWrapper(
-            model, seed=args.seed, **latent_planner_kwargs(vae)
+        "PTP from the graph's path": PlanningWrapper(
+            model, **calibrated, **latent_planner_kwargs(vae, cem_start="graph")
+        ),
+        "the same CEM without projection": PlanningWrapper(
+            model, **calibrated, **latent_planner_kwargs(vae, projected=False, cem_start="graph")
         ),
     }
     for name, planner in planners.items():
@@ -139,7 +150,7 @@ def main() -> None:
     latents = vae.embed(np.ascontiguousarray(dataset.samples["image"][sample]))
     states = np.asarray(dataset.samples["state"][sample])
     plot_latents_by_position(latents, states, out / "latents_by_position.png")
-    ptp = planners["PTP (planning with projection)"]
+    ptp = planners["PTP from the graph's path"]
     episode_env = latent_env(TEST_ID, vae, args.reward, 2000 + args.seed)
     obs = episode_env.reset()
     ptp.reset()

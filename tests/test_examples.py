@@ -46,5 +46,10 @@ def test_ptp_pipeline_runs_end_to_end_and_writes_its_outputs(tmp_path: Path) -> 
         assert path.exists(), path
         if path.suffix == ".png":
             assert matplotlib.image.imread(path).std() > 0.01, path
-    for method in ("TDM alone", "planning without projection", "PTP (planning with projection)"):
+    for method in (
+        "TDM alone",
+        "PTP from the latent prior",
+        "PTP from the graph's path",
+        "the same CEM without projection",
+    ):
         assert f"  {method}" in result.stdout
