@@ -416,13 +416,11 @@ def main(
     }
     for (learner, seed), previous in previous_runs.items():  # before any run starts
         check_unrecorded_checkpoints(args.save_dir, learner, seed, previous)
-    for seed in args.seeds:
-        for learner in args.learners:
-            previous = previous_runs[learner, seed]
-            results["runs"].append(previous)
-            for record in run(suite, learner, seed, args, previous):
-                results["runs"][-1] = record
-                out.write_text(json.dumps(results, indent=2))
+    for (learner, seed), previous in previous_runs.items():
+        results["runs"].append(previous)
+        for record in run(suite, learner, seed, args, previous):
+            results["runs"][-1] = record
+            out.write_text(json.dumps(results, indent=2))
 
 
 if __name__ == "__main__":
