@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 import gym_ptp  # noqa: F401  (registers the ids)
+from gym_ptp.envs.state_stamp import clear_stamp
 
 
 def aliasing(env_id: str, steps: int, seed: int) -> dict[str, float | int | str]:
@@ -32,7 +33,7 @@ def aliasing(env_id: str, steps: int, seed: int) -> dict[str, float | int | str]
     first_state: dict[bytes, np.ndarray] = {}
     aliased, largest = 0, 0.0
     for _ in range(steps):
-        image = (obs["observation"] & 0xFE).tobytes()  # the stamp cleared, as the encoder does
+        image = clear_stamp(obs["observation"]).tobytes()  # as the encoder sees it
         state = np.asarray(info["state_observation"], np.float64)
         earlier = first_state.setdefault(image, state)
         offset = float(np.linalg.norm(earlier - state))

@@ -11,7 +11,7 @@ import torch as th
 from torch import nn
 
 import gym_ptp  # noqa: F401  (registers the ids)
-from gym_ptp.envs.state_stamp import stamp_state
+from gym_ptp.envs.state_stamp import clear_stamp, stamp_state
 from sb3_ptp.vae import (
     ConvVAE,
     VAEConfig,
@@ -56,7 +56,7 @@ def test_dataset_of_the_sawyer_image_env() -> None:
     assert samples["state"].shape == (12, 4) and samples["next_state"].shape == (12, 4)
     assert samples["image"].dtype == np.uint8 and samples["next_image"].dtype == np.uint8
     moved = np.linalg.norm(samples["next_state"] - samples["state"], axis=1) > 0.01
-    unstamped = (samples["image"] & 0xFE, samples["next_image"] & 0xFE)  # the pixels drawn
+    unstamped = (clear_stamp(samples["image"]), clear_stamp(samples["next_image"]))
     changed = (unstamped[0] != unstamped[1]).any(axis=(1, 2, 3))
     assert moved.any() and changed[moved].all()
 

@@ -11,9 +11,18 @@ buffer that stores the uint8 image carries the state along with it exactly.
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import numpy as np
 
 BITS_PER_VALUE = 32
+ArrayT = TypeVar("ArrayT")
+
+
+def clear_stamp(images: ArrayT) -> ArrayT:
+    """``images`` (uint8 numpy arrays or torch tensors) with the stamp's bit cleared in
+    every byte: what the pixels draw, the same for every state they carry."""
+    return images & 0xFE
 
 
 def stamp_state(image: np.ndarray, state: np.ndarray) -> np.ndarray:
@@ -22,7 +31,7 @@ def stamp_state(image: np.ndarray, state: np.ndarray) -> np.ndarray:
     flat = image.reshape(-1)
     if bits.size > flat.size:
         raise ValueError(f"image of {flat.size} bytes cannot carry {bits.size} state bits")
-    flat[: bits.size] = (flat[: bits.size] & 0xFE) | bits
+    flat[: bits.size] = clear_stamp(flat[: bits.size]) | bits
     return image
 
 

@@ -22,6 +22,8 @@ import torch as th
 import torch.nn.functional as F
 from torch import nn
 
+from gym_ptp.envs.state_stamp import clear_stamp
+
 #: the smallest variance of the encoder's Gaussian
 MIN_VARIANCE = 1e-4
 #: the layers' (channels, kernel, stride), input side first
@@ -92,7 +94,7 @@ def images_to_tensor(images: np.ndarray | th.Tensor, image_size: int) -> th.Tens
         raise ValueError(
             f"expected images of {image_size}x{image_size}x3, got shape {tuple(images.shape)}"
         )
-    return (images & 0xFE).float().div_(255.0)
+    return clear_stamp(images).float().div_(255.0)
 
 
 def _check_finite(latents: np.ndarray) -> np.ndarray:
