@@ -132,6 +132,8 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
             model, env, n, seed, planner="graph", project=vae.project
         ),
         "ptp_calibrated": ptp_calibrated("gaussian"),
+        # the paper's ablation with the calibrated tolerances of the PTP cells it is set against
+        "no_projection_calibrated": ptp_calibrated("gaussian", projected=False),
         # PTP with CEM's first sub-goals drawn from the replay buffer's latents
         "ptp_seen": lambda model, env, n, seed: planned(
             model, env, n, seed, **latent_planner_kwargs(vae, cem_start="seen")
@@ -151,6 +153,7 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
                 *planners,
                 "graph_calibrated",
                 "ptp_calibrated",
+                "no_projection_calibrated",
                 "ptp_seen",
                 "ptp_seen_calibrated",
                 "ptp_graph_calibrated",
