@@ -403,9 +403,20 @@ def test_a_resumed_run_keeps_the_true_state_rewards_of_its_saved_buffer(
     assert not (tmp_path / "unused.npz").exists()  # latent rewards need no states
 
 
-def test_latent_rewards_are_latent_distances_under_her(vae: ConvVAE) -> None:
-    model = relabelling_sac(wrapped_envs(vae, reward="latent"), buffer_size=1000)
+@pytest.mark.parametrize("n_envs, vec_wrapper", [(1, False), (2, False), (2, True)])
+def test_latent_rewards_are_latent_distances_under_her(
+    vae: ConvVAE, n_envs: int, vec_wrapper: bool
+) -> None:
+    """Eq. 4 on HER's relabelled goals, with one env and several; the replay buffer holds
+    float32 latents, never images."""
+    if vec_wrapper:
+        env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=n_envs, seed=0), vae, "latent")
+    else:
+        env = wrapped_envs(vae, n_envs, reward="latent")
+    model = relabelling_sac(env, buffer_size=1000)
     model.learn(220)
+    for key, stored in model.replay_buffer.observations.items():
+        assert stored.dtype == np.float32 and stored.shape[-1] == LATENT, key
     data = model.replay_buffer.sample(200)
     a = data.next_observations["achieved_goal"].numpy()
     d = data.observations["desired_goal"].numpy()
@@ -556,6 +567,48 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
     assert vae.decode_images(plan.subgoals).shape == (len(plan.subgoals), 48, 48, 3)
     mean, _ = evaluate_policy(planner, env, n_eval_episodes=1)
     assert np.isfinite(mean)
+
+
+def test_cem_starts_from_the_given_prior_and_refuses_a_vae_of_another_size(
+    vae: ConvVAE,
+) -> None:
+    """CEM's first Gaussian population is drawn from ``init_mean`` / ``init_std`` (here
+    the VAE's prior, shifted so that it cannot pass for CEM's default N(0, 1)); a prior of
+    another latent size is refused when the planner is built."""
+    from sb3_ptp import PlanningWrapper
+
+    env = wrapped_envs(vae)
+    model = TDM("MultiInputPolicy", env, max_tau=5, policy_kwargs=dict(net_arch=[8]), seed=0)
+    first: list[np.ndarray] = []
+
+    def project(latents: np.ndarray) -> np.ndarray:
+        if not first:
+            first.append(latents.copy())
+        return latents
+
+    mean = np.asarray(vae.prior_mean) + 5.0
+    std = np.asarray(vae.prior_std) * 0.1
+    planner = PlanningWrapper(
+        model,
+        objective="value",
+        n_segments=2,
+        segment_steps=5,
+        project=project,
+        init_mean=mean,
+        init_std=std,
+        population_size=400,
+        n_iterations=1,
+        seed=0,
+    )
+    planner.predict(env.reset())
+    draws = first[0]
+    assert draws.shape == (400, LATENT)
+    np.testing.assert_allclose(draws.mean(axis=0), mean, atol=0.5 * std.max())
+    np.testing.assert_allclose(draws.std(axis=0), std, rtol=0.25)
+
+    other = ConvVAE(VAEConfig(latent_dim=LATENT + 2))
+    with pytest.raises(ValueError, match="latent size does not match"):
+        PlanningWrapper(model, project=other.project, init_mean=other.prior_mean)
 
 
 def test_latent_planner_kwargs_build_ptp_and_its_ablation(vae: ConvVAE) -> None:

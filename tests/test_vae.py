@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from torch import nn
 
 import gym_ptp  # noqa: F401  (registers the ids)
@@ -156,7 +157,12 @@ def test_short_training_lowers_the_held_out_loss(dataset: VAEDataset, tmp_path: 
     last = history.held_out[-1]["loss"]
     assert last < 0.65 * untrained, (untrained, last)
     assert len(history.train) == 6 and history.images_per_second > 0
-    assert any(tmp_path.iterdir())  # TensorBoard events
+    events = EventAccumulator(str(tmp_path)).Reload()
+    scalars = events.Tags()["scalars"]
+    assert {"vae/held_out_loss", "vae/train_loss", "vae/held_out_dynamics"} <= set(scalars)
+    assert [event.step for event in events.Scalars("vae/held_out_loss")] == list(range(6))
+    assert events.Scalars("vae/held_out_loss")[-1].value == pytest.approx(last, rel=1e-5)
+    assert "vae/reconstructions" in events.Tags()["images"]
     assert model.config.prior_std is not None and len(model.config.prior_std) == 8
     path = model.save(tmp_path / "vae")
     loaded = ConvVAE.load(path)
@@ -212,6 +218,10 @@ def test_mismatched_empty_or_truncated_files_are_refused(
             ConvVAE.load(path)
     path.write_bytes(weights)
     assert ConvVAE.load(path).config == model.config
+    th.save(model, path)  # a whole pickled module: weights_only loading refuses it
+    with pytest.raises(ValueError, match="cannot read the VAE weights"):
+        ConvVAE.load(path)
+    path.write_bytes(weights)
     (tmp_path / "vae.json").write_text("{not json")
     with pytest.raises(ValueError, match="cannot read the VAE config"):
         ConvVAE.load(path)
