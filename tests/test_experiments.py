@@ -39,9 +39,11 @@ from sb3_ptp.experiments import (
     run_one,
     summarize,
 )
+from sb3_ptp.experiments.checks import probe
 from sb3_ptp.experiments.config import CONFIG_DIR
 from sb3_ptp.experiments.latent import EpisodeTrueStates, weights_sha256
-from sb3_ptp.experiments.metrics import pointmass_oracle_steps
+from sb3_ptp.experiments.metrics import ORACLE_MAX_STEPS, pointmass_oracle_steps
+from sb3_ptp.experiments.plots import read_curves, seed_band
 from sb3_ptp.vae import ConvVAE, VAEConfig
 from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
@@ -103,6 +105,14 @@ def test_smoke_grid_runs_locally_and_plots(tmp_path: Path) -> None:
         (f"{learner}/ptp/PointmassUWall-v0/seed0", 0, 300) for learner in sorted(SMOKE["learners"])
     ]
     assert_complete_grid(tmp_path)
+    # The disk check's estimates against the files the runs wrote (the smoke buffers hold
+    # all of their 300 transitions of 1000, the models are zipped or torch files).
+    for spec in load_experiment("smoke").runs(tmp_path):
+        buffer, model = probe(spec)
+        (buffer_file,) = spec.run_dir.glob("replay_buffer_*")
+        (model_file,) = (spec.run_dir / "checkpoints" / "300").glob("model.*")
+        assert 0.5 < buffer_file.stat().st_size / buffer < 1.5, (spec.name, buffer)
+        assert 0.5 < model_file.stat().st_size / model < 1.5, (spec.name, model)
     # A finished run resumes at its end: it trains and evaluates nothing more.
     spec = load_experiment("smoke").runs(tmp_path, learners=["tdm"])[0]
     before = rows(spec.run_dir)
@@ -311,9 +321,15 @@ def test_image_grid_trains_its_vae_once_resumes_and_refuses_another_vae(
         path = image_grid(f"changed{index}", vae=vae_section)
         with pytest.raises(ConfigError, match=message):
             run_experiment(path, root=tmp_path)
+    # With the experiment's VAE folder gone, neither a saved VAE nor the training spec's
+    # (not trained again: ``train_vae`` fails here) is put there before the grid's checks.
     shutil.rmtree(vae_dir)
-    with pytest.raises(ConfigError, match=r"holds a run of another config \(differs in \['vae'\]"):
-        run_experiment(path, root=tmp_path)
+    for grid in (path, image_grid("unchanged")):
+        with pytest.raises(
+            ConfigError, match=r"holds a run of another config \(differs in \['vae'\]"
+        ):
+            run_experiment(grid, root=tmp_path)
+        assert not vae_dir.exists()
     assert {run_dir: rows(run_dir) for run_dir in csvs} == csvs
 
 
@@ -343,6 +359,33 @@ def test_plots_from_fixture_csvs(tmp_path: Path) -> None:
     assert all(p.stat().st_size > 10_000 for p in written)  # not blank
     with pytest.raises(FileNotFoundError, match="no evaluations.csv"):
         plot_experiment("no_such_grid", FIXTURES, out=tmp_path)
+    # The lines and bands drawn: mean and min-max over the two seeds of the CSVs.
+    curves = read_curves(FIXTURES, "fixture_grid", "success_final")
+    assert sorted(curves) == [
+        (ENV_DIR, "mf_tdm_short"),
+        (ENV_DIR, "planning_tdm_valid"),
+        (ENV_DIR, "td3_her"),
+    ]
+    band = seed_band(curves[ENV_DIR, "planning_tdm_valid"])
+    np.testing.assert_array_equal(band["steps"], [1000, 2000, 3000])
+    np.testing.assert_allclose(band["mean"], [0.25, 0.55, 0.85])
+    np.testing.assert_allclose(band["low"], [0.2, 0.5, 0.8])
+    np.testing.assert_allclose(band["high"], [0.3, 0.6, 0.9])
+
+
+def test_plots_of_results_kept_without_their_checkpoints(tmp_path: Path) -> None:
+    """A finished run kept as its CSV, state and fingerprint (as in benchmarks/results/)
+    gets its panels and no GIF: its last model is not there to plan with."""
+    shutil.copytree(FIXTURES / "fixture_grid", tmp_path / "fixture_grid")
+    spec = load_experiment("smoke").runs(tmp_path, learners=["tdm"])[0]
+    run_dir = tmp_path / "fixture_grid" / "tdm" / ENV_DIR / "seed0"
+    (run_dir / "fingerprint.json").write_text(json.dumps(spec.fingerprint()))
+    (run_dir / "state.json").write_text(json.dumps({"env_steps": 3000, "train_wall_s": 30.0}))
+    written = plot_experiment("fixture_grid", tmp_path)
+    assert sorted(p.name for p in written) == [
+        f"{ENV_DIR}_final_distance.png",
+        f"{ENV_DIR}_success_final.png",
+    ]
 
 
 def test_tables_from_fixture_csvs() -> None:
@@ -409,6 +452,17 @@ def test_metrics_are_computed_once_from_the_episodes() -> None:
     assert summarize(scores, "distance")["steps_over_oracle"] is None  # no oracle given
 
 
+def test_the_oracle_counts_at_least_one_step_and_gives_up_on_a_goal_it_cannot_reach(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    start, goal = np.array([-3.0, -3.0]), np.array([3.0, 3.0])
+    assert pointmass_oracle_steps(goal, goal) == 1  # already there: no ratio over zero
+    assert 20 < pointmass_oracle_steps(start, goal) < ORACLE_MAX_STEPS
+    monkeypatch.setattr(geometry, "oracle_action", lambda state, goal: np.zeros(2))
+    with pytest.raises(ValueError, match=r"did not reach the goal .* in 1000 steps"):
+        pointmass_oracle_steps(start, goal)
+
+
 def tdm_with(**settings: Any) -> dict[str, Any]:
     return {"tdm": {**SMOKE["learners"]["tdm"], **settings}}
 
@@ -438,6 +492,27 @@ def tdm_with(**settings: Any) -> dict[str, Any]:
         (
             {**SMOKE_IMAGE, "learners": {"mpc": SMOKE["learners"]["mpc"]}},
             r"mpc fits the dynamics of states",
+        ),
+        # Values, which the learners and the planner check when they are built.
+        (
+            {"planner": {**SMOKE["planner"], "n_segments": 0}},
+            r"'planning_tdm_valid' cannot be built .*: n_segments \(K\) must be an integer",
+        ),
+        (
+            {"planner": {**SMOKE["planner"], "objective": "valu"}},
+            r"cannot be built .*: objective must be one of",
+        ),
+        (
+            {"learners": tdm_with(hyperparams={"policy_kwargs": {"net_archh": [8]}})},
+            r"method 'tdm' rejects its hyperparameters: .*net_archh",
+        ),
+        (
+            {"learners": {"mpc": {**SMOKE["learners"]["mpc"], "hyperparams": {"horizon": 0}}}},
+            r"method 'mpc' rejects its hyperparameters: .*horizon",
+        ),
+        (
+            {**SMOKE_IMAGE, "planner": {**SMOKE_IMAGE["planner"], "segment_steps": -1}},
+            r"'ptp' cannot be built .*: segment_steps \(T\) must be an integer >= 1",
         ),
     ],
 )

@@ -14,6 +14,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.experiments.mpc_learner import MPCLearner
 from sb3_ptp.mpc import DynamicsConfig, DynamicsEnsemble, RandomShootingMPC, collect_transitions
 
 
@@ -170,3 +171,29 @@ def test_save_load_and_bad_input(open_model: DynamicsEnsemble, tmp_path: Path) -
         RandomShootingMPC(open_model, spaces.Box(-1, 1, (2,)), horizon=0)
     with pytest.raises(ValueError, match="propagation"):
         RandomShootingMPC(open_model, spaces.Box(-1, 1, (2,)), propagation="average")
+
+
+def test_the_runners_mpc_learner_resumes_from_its_checkpoint(tmp_path: Path) -> None:
+    """``MPCLearner`` saved and loaded with its transitions acts the same and goes on
+    collecting; with 2 envs it keeps and counts every transition it collects."""
+    settings: dict[str, Any] = dict(n_models=2, net_arch=[16], epochs=2, n_sequences=16, horizon=3)
+    learner = MPCLearner(make_vec_env("ptp/PointmassUWall-v0", n_envs=1, seed=0), **settings)
+    learner.learn(50)
+    learner.save(tmp_path / "model.pt")
+    learner.save_replay_buffer(tmp_path / "buffer.npz")
+    loaded = MPCLearner.load(tmp_path / "model.pt", make_vec_env("ptp/PointmassUWall-v0", seed=1))
+    loaded.load_replay_buffer(tmp_path / "buffer.npz")
+    obs = make_vec_env("ptp/PointmassUWall-v0", seed=2).reset()
+    assert np.array_equal(loaded.predict(obs)[0], learner.predict(obs)[0])
+    before = {key: value.copy() for key, value in loaded.transitions.items()}
+    loaded.learn(30)
+    assert loaded.num_timesteps == 80
+    for key, rows in loaded.transitions.items():
+        assert rows.shape[0] == 80 and np.array_equal(rows[:50], before[key])
+
+    two = MPCLearner(make_vec_env("ptp/PointmassUWall-v0", n_envs=2, seed=0), **settings)
+    two.learn(9)  # 5 steps of both envs
+    assert two.num_timesteps == 10 and two.transitions["states"].shape == (10, 2)
+    # Row 2k + i is env i's k-th step: its next state is where env i's next step starts.
+    states, next_states = two.transitions["states"], two.transitions["next_states"]
+    assert np.allclose(next_states[:-2], states[2:])

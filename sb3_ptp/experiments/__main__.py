@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
     run = commands.add_parser("run", help="run (or resume) an experiment's grid")
     run.add_argument("name", help="a packaged experiment (e.g. pointmass_fig1) or a .yml path")
     run.add_argument("--backend", default="local", choices=BACKENDS)
-    run.add_argument("--workers", type=int, default=1, help="runs at a time")
+    run.add_argument("--workers", type=int, help="runs at a time (default: one per CPU core)")
     run.add_argument("--address", help="--backend ray: address of a running Ray cluster")
     run.add_argument("--root", default=DEFAULT_ROOT, help="folder of the run directories")
     run.add_argument("--learners", nargs="+", help="only these learners of the grid")

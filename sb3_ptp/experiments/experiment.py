@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 
 from sb3_ptp.experiments.checks import check_grid
 from sb3_ptp.experiments.config import ConfigError, load_experiment
-from sb3_ptp.experiments.latent import experiment_vae
+from sb3_ptp.experiments.latent import experiment_vae, pending_vae
 from sb3_ptp.experiments.runner import RunResult
 
 BACKENDS = ("local", "ray")
@@ -22,7 +23,7 @@ def run_experiment(
     name: str | Path,
     root: str | Path = DEFAULT_ROOT,
     backend: str = "local",
-    workers: int = 1,
+    workers: int | None = None,
     address: str | None = None,
     learners: list[str] | None = None,
     envs: list[str] | None = None,
@@ -35,13 +36,16 @@ def run_experiment(
     :param name: a packaged experiment (``configs/experiments/<name>.yml``) or a YAML path
     :param root: the folder of the run directories
     :param backend: ``"local"`` (a process pool) or ``"ray"`` (Ray Tune, the ``ray`` extra)
-    :param workers: runs at a time (local processes, or the CPUs of a local Ray)
+    :param workers: runs at a time (local processes, or the CPUs of a local Ray;
+        default: one per CPU core, ``os.cpu_count()``)
     :param address: ``"ray"``: the address of a running Ray cluster to join
     :raises ConfigError: for bad input, before any run starts
     :raises RunsFailed: after the grid, if some runs failed
     """
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose from {list(BACKENDS)}")
+    if workers is None:
+        workers = os.cpu_count() or 1
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
     if address and backend != "ray":
@@ -50,6 +54,10 @@ def run_experiment(
         raise ConfigError("--backend ray needs Ray: pip install -e '.[ray]'")
     experiment = load_experiment(name)
     experiment.check_selection(learners, envs, seeds)
+    pending = pending_vae(experiment, root)
+    if pending is not None:  # the grid's checks before the VAE is copied or trained
+        vae_model, record = pending
+        check_grid(experiment.runs(root, learners, envs, seeds, record), vae_model)
     vae = experiment_vae(experiment, root)  # trained here, once, before any run
     specs = experiment.runs(root, learners, envs, seeds, vae)
     check_grid(specs)

@@ -17,12 +17,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from sb3_ptp.experiments.checkpoints import write_json
-from sb3_ptp.experiments.config import ConfigError, Experiment, RunSpec
+from sb3_ptp.experiments.config import ConfigError, Experiment, RunSpec, VAESpec
 from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
 from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
@@ -48,19 +49,24 @@ def _load(path: Path, what: str) -> ConvVAE:
         raise ConfigError(f"{what}: {error}") from error
 
 
+def _config(env: gym.Env, train: dict[str, Any]) -> VAEConfig:
+    """The config of the VAE that ``train`` trains on ``env``'s images and actions."""
+    return VAEConfig(
+        image_size=env.observation_space["observation"].shape[0],  # type: ignore[index]
+        latent_dim=train["latent_dim"],
+        beta=train["beta"],
+        action_dim=int(np.prod(env.action_space.shape)),  # type: ignore[arg-type]
+        dynamics_weight=train["dynamics_weight"],
+    )
+
+
 def _train(experiment: Experiment, train: dict[str, Any], folder: Path) -> ConvVAE:
     """A VAE trained on ``train["samples"]`` fresh image triples of the experiment's env."""
     env = gym.make(experiment.envs[0])
     dataset = collect_dataset(env, train["samples"], seed=VAE_SEED)
+    th.manual_seed(VAE_SEED)  # the initial weights too: the same spec trains the same VAE
+    vae = ConvVAE(_config(env, train))
     env.close()
-    config = VAEConfig(
-        image_size=dataset.image_shape[0],
-        latent_dim=train["latent_dim"],
-        beta=train["beta"],
-        action_dim=dataset.action_dim,
-        dynamics_weight=train["dynamics_weight"],
-    )
-    vae = ConvVAE(config)
     train_vae(
         vae, dataset, epochs=train["epochs"], tensorboard_log=folder / "tensorboard", seed=VAE_SEED
     )
@@ -75,6 +81,32 @@ def _check_fits(vae: ConvVAE, env_id: str) -> None:
     size = vae.config.image_size
     if shape != (size, size, 3):
         raise ConfigError(f"{env_id} shows {shape} images, the VAE takes ({size}, {size}, 3)")
+
+
+def _record(spec: VAESpec, vae: ConvVAE) -> dict[str, Any]:
+    """The VAE as the runs record it (``RunSpec.vae``)."""
+    config = json.loads(json.dumps(asdict(vae.config)))  # tuples as lists, as in JSON
+    return {"reward": spec.reward, "config": config, "weights_sha256": weights_sha256(vae)}
+
+
+def pending_vae(experiment: Experiment, root: str | Path) -> tuple[ConvVAE, dict] | None:
+    """The experiment's VAE before :func:`experiment_vae` puts it in ``<root>``, with its
+    record (``RunSpec.vae``), for checking the grid before anything is copied or trained:
+    the saved VAE of ``vae: path``, or an untrained VAE of the config that ``vae: train``
+    will train (the training takes minutes to an hour). None without a ``vae:`` section,
+    or once the VAE is there."""
+    spec = experiment.vae
+    folder = Path(root).resolve() / experiment.name / "vae"
+    if spec is None or (folder / SOURCE_FILE).exists():
+        return None
+    if spec.path is not None:
+        vae = _load(Path(spec.path), f"{experiment.name}, vae: path")
+        _check_fits(vae, experiment.envs[0])
+    else:
+        env = gym.make(experiment.envs[0])
+        vae = ConvVAE(_config(env, spec.train or {}))
+        env.close()
+    return vae, _record(spec, vae)
 
 
 def experiment_vae(experiment: Experiment, root: str | Path) -> dict[str, Any] | None:
@@ -114,8 +146,7 @@ def experiment_vae(experiment: Experiment, root: str | Path) -> dict[str, Any] |
     else:
         vae = _load(saved, str(folder))
     _check_fits(vae, experiment.envs[0])
-    config = json.loads(json.dumps(asdict(vae.config)))  # tuples as lists, as in JSON
-    return {"reward": spec.reward, "config": config, "weights_sha256": weights_sha256(vae)}
+    return _record(spec, vae)
 
 
 def run_vae(spec: RunSpec) -> ConvVAE | None:

@@ -21,16 +21,28 @@ METRICS = (
 )
 
 
+#: Steps after which the oracle gives up on a goal (the map's longest path takes < 100).
+ORACLE_MAX_STEPS = 1000
+
+
 def pointmass_oracle_steps(start: np.ndarray, goal: np.ndarray) -> int:
     """Steps the shortest-path oracle (``gym_ptp.geometry.oracle_action``) needs from
-    ``start`` until the env reports success for ``goal``."""
+    ``start`` until the env reports success for ``goal`` (at least 1: a policy's first
+    success is at its step 1 or later).
+
+    :raises ValueError: if it does not get there in :data:`ORACLE_MAX_STEPS` steps
+    """
     env = PointmassUWallEnv()
     obs, info = env.reset(options={"state": start, "goal": goal})
     steps = 0
     while not info["is_success"]:
+        if steps == ORACLE_MAX_STEPS:
+            raise ValueError(
+                f"the oracle did not reach the goal {goal} from {start} in {steps} steps"
+            )
         obs, _, _, _, info = env.step(geometry.oracle_action(obs["observation"], goal))
         steps += 1
-    return steps
+    return max(steps, 1)
 
 
 def steps_over_oracle(

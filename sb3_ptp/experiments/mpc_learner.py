@@ -83,7 +83,8 @@ class MPCLearner:
 
     def learn(self, total_timesteps: int, reset_num_timesteps: bool = False) -> MPCLearner:
         """Collect ``total_timesteps`` more random-action transitions (one per env step,
-        as the other learners count them), then refit a fresh ensemble on all of them."""
+        as the other learners count them; with several envs, rounded up to a whole number
+        of steps of all of them, as SB3 does), then refit a fresh ensemble on all of them."""
         if reset_num_timesteps:
             raise ValueError("MPCLearner only continues (reset_num_timesteps=False)")
         rng = np.random.default_rng([self.seed, self.num_timesteps])
@@ -104,10 +105,8 @@ class MPCLearner:
             self._obs = next_obs
         for key, rows in new.items():
             stacked = np.concatenate(rows).reshape(-1, self.transitions[key].shape[1])
-            self.transitions[key] = np.concatenate(
-                [self.transitions[key], stacked[:total_timesteps]]
-            )
-        self.num_timesteps += total_timesteps
+            self.transitions[key] = np.concatenate([self.transitions[key], stacked])
+        self.num_timesteps += len(stacked)
         self.dynamics = DynamicsEnsemble(self.config)
         th.manual_seed(self.seed)
         self.dynamics.fit(

@@ -58,6 +58,19 @@ def read_curves(root: str | Path, name: str, metric: str) -> Curves:
     return curves
 
 
+def seed_band(seeds: dict[int, dict[int, float]]) -> dict[str, np.ndarray]:
+    """A curve's env steps and, at each, the mean, min and max over the seeds that have a
+    value there."""
+    steps = sorted({step for values in seeds.values() for step in values})
+    values = [[run[s] for run in seeds.values() if s in run] for s in steps]
+    return {
+        "steps": np.array(steps),
+        "mean": np.array([np.mean(v) for v in values]),
+        "low": np.array([min(v) for v in values]),
+        "high": np.array([max(v) for v in values]),
+    }
+
+
 def plot_metric(
     curves: Curves, env: str, metric: str, path: Path, ylabel: str | None = None
 ) -> Path:
@@ -67,17 +80,11 @@ def plot_metric(
     for (curve_env, label), seeds in sorted(curves.items()):
         if curve_env != env:
             continue
-        steps = sorted({step for values in seeds.values() for step in values})
-        values = [[run[s] for run in seeds.values() if s in run] for s in steps]
-        mean = [np.mean(v) for v in values]
-        (line,) = ax.plot(steps, mean, marker="o", label=f"{label} ({len(seeds)} seeds)")
-        ax.fill_between(
-            steps,
-            [min(v) for v in values],
-            [max(v) for v in values],
-            color=line.get_color(),
-            alpha=0.2,
+        band = seed_band(seeds)
+        (line,) = ax.plot(
+            band["steps"], band["mean"], marker="o", label=f"{label} ({len(seeds)} seeds)"
         )
+        ax.fill_between(band["steps"], band["low"], band["high"], color=line.get_color(), alpha=0.2)
     ax.set_xlabel("env steps")
     ax.set_ylabel(ylabel or PLOTTED[metric])
     if metric.startswith("success"):
@@ -91,7 +98,10 @@ def plot_metric(
 
 def planned_episode_gif(run: Path, path: Path) -> Path | None:
     """A GIF of one test episode of the run's first planned evaluation on its last
-    checkpoint (None when the run has none)."""
+    checkpoint (None when the run has no planned evaluation, or its last checkpoint was
+    not kept, as in results kept without their models)."""
+    if not (run / "fingerprint.json").exists():
+        return None
     fingerprint = json.loads((run / "fingerprint.json").read_text())
     root = str(run.parents[3])  # <root>/<experiment>/<learner>/<env>/seed<k>
     spec = RunSpec.from_dict({**fingerprint, "eval_steps": [], "root": root})
@@ -101,13 +111,13 @@ def planned_episode_gif(run: Path, path: Path) -> Path | None:
         return None
     steps = json.loads(state_path.read_text())["env_steps"]
     method, suite = METHODS[spec.method], ENVS[spec.env_id]
+    model_path = run / "checkpoints" / str(steps) / method.model_file
+    buffer_path = run / f"replay_buffer_{steps}{method.buffer_suffix}"
+    if not (model_path.exists() and buffer_path.exists()):
+        return None
     vae = run_vae(spec)
-    model = method.load(
-        str(run / "checkpoints" / str(steps) / method.model_file),
-        make_env(spec, spec.env_id, vae, seed=spec.seed),
-        None,
-    )
-    model.load_replay_buffer(run / f"replay_buffer_{steps}{method.buffer_suffix}")
+    model = method.load(str(model_path), make_env(spec, spec.env_id, vae, seed=spec.seed), None)
+    model.load_replay_buffer(buffer_path)
     seed = TEST_SEED_OFFSET + spec.seed
     policy, _ = EVALUATIONS[planned[0]].policy(model, suite, spec.planner, seed, vae)
     env = gym.make(suite.test_id, render_mode="rgb_array")
