@@ -39,11 +39,12 @@ from sb3_ptp.experiments import (
     run_one,
     summarize,
 )
-from sb3_ptp.experiments.checks import probe
+from sb3_ptp.experiments.checks import check_grid, probe
 from sb3_ptp.experiments.config import CONFIG_DIR
 from sb3_ptp.experiments.latent import EpisodeTrueStates, weights_sha256
 from sb3_ptp.experiments.metrics import ORACLE_MAX_STEPS, pointmass_oracle_steps
 from sb3_ptp.experiments.plots import read_curves, seed_band
+from sb3_ptp.experiments.registry import EVALUATIONS
 from sb3_ptp.vae import ConvVAE, VAEConfig
 from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
@@ -223,6 +224,45 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     )
     buffer = load_from_pkl(spec.run_dir / f"replay_buffer_{budget}.pkl")
     assert buffer.pos == budget and not buffer.full  # each step's transition once: none lost
+
+
+def test_a_killed_ray_grid_resumes_through_tune_restore(tmp_path: Path) -> None:
+    """The CLI on its own local Ray (``--backend ray`` without ``--address``), killed with
+    its process group once a run has checkpointed; the same command again restores the
+    Tune experiment, and each run goes on from its last checkpoint."""
+    budget = 900
+    tdm = {**SMOKE["learners"]["tdm"], "evaluations": ["mf_tdm_short"]}
+    tdm["hyperparams"] = {**tdm["hyperparams"], "buffer_size": 1000}
+    eval_steps = list(range(150, budget + 1, 150))
+    path = experiment_file(
+        tmp_path, "killed_ray", budget=budget, eval_steps=eval_steps, learners={"tdm": tdm}
+    )
+    spec = load_experiment(path).runs(tmp_path)[0]
+    state = spec.run_dir / "state.json"
+    command = [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path)]
+    command += ["--root", str(tmp_path), "--backend", "ray", "--workers", "1"]
+    runner = subprocess.Popen(
+        command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.monotonic() + 300
+    while not state.exists() and runner.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(runner.pid, signal.SIGKILL)
+    runner.wait()
+    killed_at = json.loads(state.read_text())["env_steps"]
+    assert 150 <= killed_at < budget
+    before = [row for row in rows(spec.run_dir) if int(row["env_steps"]) <= killed_at]
+
+    again = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert f"{spec.name}: {budget} env steps (from {killed_at})" in again.stdout
+    # Restored: a new Tuner would have added a trial of another id (its folder's suffix).
+    assert len(list((tmp_path / "killed_ray" / "ray").glob("tune_*/tdm_*"))) == 1
+    after = rows(spec.run_dir)
+    assert [int(row["env_steps"]) for row in after] == eval_steps
+    assert after[: len(before)] == before  # the finished evaluations were not rerun
+    buffer = load_from_pkl(spec.run_dir / f"replay_buffer_{budget}.pkl")
+    assert buffer.pos == budget and not buffer.full  # each step's transition once
 
 
 class Killed(Exception):
@@ -535,6 +575,27 @@ def test_every_packaged_experiment_passes_its_checks(name: str, tmp_path: Path) 
     specs = experiment.runs(tmp_path, vae=stand_in_vae)
     n_runs = len(experiment.learners) * len(experiment.envs) * len(experiment.seeds)
     assert experiment.name == name and len({spec.name for spec in specs}) == n_runs
+
+
+def test_every_state_evaluation_builds_its_policy_in_the_grids_checks(tmp_path: Path) -> None:
+    """Each evaluation of state envs, on each method it runs on, passes the checks: its
+    policy (planner included) is built on a probe of the learner, nothing is written."""
+    tiny = SMOKE["learners"]["tdm"]["hyperparams"]
+    learners = {}
+    for method in ("tdm", "td3_her", "sac_her", "mpc"):
+        names = [
+            name
+            for name, evaluation in EVALUATIONS.items()
+            if method in evaluation.methods and evaluation.latent_planner is None
+        ]
+        hyperparams = SMOKE["learners"]["mpc"]["hyperparams"] if method == "mpc" else tiny
+        learners[method] = {"method": method, "evaluations": names, "hyperparams": hyperparams}
+    path = experiment_file(tmp_path, "every_evaluation", learners=learners)
+    specs = load_experiment(path).runs(tmp_path / "runs")
+    state_evaluations = {name for name, e in EVALUATIONS.items() if e.latent_planner is None}
+    assert {name for spec in specs for name in spec.evaluations} == state_evaluations
+    check_grid(specs)
+    assert not (tmp_path / "runs").exists()
 
 
 def test_bad_names_fail_before_running(tmp_path: Path) -> None:

@@ -50,7 +50,7 @@ def _probe_model(spec: RunSpec, env: Any, **hyperparams: Any) -> Any:
         key inside ``policy_kwargs``)
     """
     try:
-        return METHODS[spec.method].build(env, spec.seed, None, **hyperparams)
+        return METHODS[spec.method].new(env, spec.seed, None, **hyperparams)
     except (ValueError, TypeError) as error:
         raise ConfigError(
             f"{spec.name}: method {spec.method!r} rejects its hyperparameters: {error}"

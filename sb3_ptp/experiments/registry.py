@@ -5,6 +5,7 @@ against these tables."""
 
 from __future__ import annotations
 
+import copy
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -47,6 +48,11 @@ class Method:
     fixed: frozenset[str] = frozenset()
     model_file: str = "model.zip"
     buffer_suffix: str = ".pkl"
+
+    def new(self, env: VecEnv, seed: int, tensorboard_log: str | None, **hyperparams: Any) -> Any:
+        """A fresh learner, built from a deep copy of ``hyperparams`` (SB3 writes into a
+        given ``policy_kwargs``, which runs and YAML aliases may share)."""
+        return self.build(env, seed, tensorboard_log, **copy.deepcopy(hyperparams))
 
     def accepted(self) -> set[str]:
         """The hyperparameter names the method takes."""
@@ -203,6 +209,7 @@ EVALUATIONS: dict[str, Evaluation] = {
     "planning_td3_her": Evaluation(frozenset({"td3_her"}), planned=True),
     "planning_td3_her_valid": Evaluation(frozenset({"td3_her"}), planned=True, valid_only=True),
     "sac_her": Evaluation(frozenset({"sac_her"})),
+    "planning_sac_her": Evaluation(frozenset({"sac_her"}), planned=True),
     "planning_sac_her_valid": Evaluation(frozenset({"sac_her"}), planned=True, valid_only=True),
     # The pure model-based baseline.
     "mpc": Evaluation(frozenset({"mpc"})),

@@ -97,7 +97,7 @@ def run_one(spec: RunSpec, on_checkpoint: CheckpointHook | None = None) -> RunRe
         eval_env = EpisodeTrueStates(eval_env)
     log = str(run.tensorboard_dir)
     if state is None:
-        model, train_wall_s = method.build(env, spec.seed, log, **spec.hyperparams), 0.0
+        model, train_wall_s = method.new(env, spec.seed, log, **spec.hyperparams), 0.0
     else:
         model = method.load(str(run.model_path(state.env_steps)), env, log)
         model.load_replay_buffer(run.buffer_path(state.env_steps))
