@@ -186,6 +186,21 @@ def test_the_local_backend_never_imports_ray(tmp_path: Path) -> None:
     assert_complete_grid(tmp_path / "runs")
 
 
+def kill_after_first_checkpoint(command: list[str], state: Path) -> int:
+    """Start the CLI ``command``, SIGKILL its process group (its pool's workers or its
+    local Ray too) once the run's ``state`` file names a checkpoint, and return the
+    checkpoint's env steps."""
+    runner = subprocess.Popen(
+        command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.monotonic() + 300
+    while not state.exists() and runner.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(runner.pid, signal.SIGKILL)
+    runner.wait()
+    return json.loads(state.read_text())["env_steps"]
+
+
 def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     budget = 1500
     tdm = {**SMOKE["learners"]["tdm"], "evaluations": ["mf_tdm_short"]}
@@ -199,18 +214,8 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     )
     spec = load_experiment(path).runs(tmp_path)[0]
     state = spec.run_dir / "state.json"
-    runner = subprocess.Popen(
-        [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path), "--root", str(tmp_path)],
-        start_new_session=True,  # its pool's worker too is killed with its process group
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 120
-    while not state.exists() and runner.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    os.killpg(runner.pid, signal.SIGKILL)
-    runner.wait()
-    killed_at = json.loads(state.read_text())["env_steps"]
+    command = [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path)]
+    killed_at = kill_after_first_checkpoint([*command, "--root", str(tmp_path)], state)
     assert 150 <= killed_at < budget
     before = [row for row in rows(spec.run_dir) if int(row["env_steps"]) <= killed_at]
 
@@ -241,15 +246,7 @@ def test_a_killed_ray_grid_resumes_through_tune_restore(tmp_path: Path) -> None:
     state = spec.run_dir / "state.json"
     command = [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path)]
     command += ["--root", str(tmp_path), "--backend", "ray", "--workers", "1"]
-    runner = subprocess.Popen(
-        command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    deadline = time.monotonic() + 300
-    while not state.exists() and runner.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
-    os.killpg(runner.pid, signal.SIGKILL)
-    runner.wait()
-    killed_at = json.loads(state.read_text())["env_steps"]
+    killed_at = kill_after_first_checkpoint(command, state)
     assert 150 <= killed_at < budget
     before = [row for row in rows(spec.run_dir) if int(row["env_steps"]) <= killed_at]
 
