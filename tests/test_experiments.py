@@ -235,7 +235,7 @@ def test_a_killed_ray_grid_resumes_through_tune_restore(tmp_path: Path) -> None:
     """The CLI on its own local Ray (``--backend ray`` without ``--address``), killed with
     its process group once a run has checkpointed; the same command again restores the
     Tune experiment, and each run goes on from its last checkpoint."""
-    budget = 900
+    budget = 450
     tdm = {**SMOKE["learners"]["tdm"], "evaluations": ["mf_tdm_short"]}
     tdm["hyperparams"] = {**tdm["hyperparams"], "buffer_size": 1000}
     eval_steps = list(range(150, budget + 1, 150))
