@@ -106,6 +106,15 @@ def test_smoke_grid_runs_locally_and_plots(tmp_path: Path) -> None:
         (f"{learner}/ptp/PointmassUWall-v0/seed0", 0, 300) for learner in sorted(SMOKE["learners"])
     ]
     assert_complete_grid(tmp_path)
+    (logged,) = [json.loads(line) for line in (tmp_path / "smoke" / "grid_log.jsonl").open()]
+    assert {k: logged[k] for k in ("backend", "workers", "runs", "trained", "failed")} == {
+        "backend": "local",
+        "workers": 3,
+        "runs": 3,
+        "trained": 3,
+        "failed": 0,
+    }
+    assert 0 < logged["wall_s"] < 600
     # The disk check's estimates against the files the runs wrote (the smoke buffers hold
     # all of their 300 transitions of 1000, the models are zipped or torch files).
     for spec in load_experiment("smoke").runs(tmp_path):

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
+import time
+from datetime import UTC, datetime
 from pathlib import Path
 
 from sb3_ptp.experiments.checks import check_grid
@@ -13,6 +16,9 @@ from sb3_ptp.experiments.runner import RunResult
 
 BACKENDS = ("local", "ray")
 DEFAULT_ROOT = "runs"
+#: ``<root>/<experiment>/grid_log.jsonl``: a line per ``run`` of the grid (its start, wall
+#: clock, backend, workers and run counts), so a grid's wall-clock is on record.
+GRID_LOG = "grid_log.jsonl"
 
 
 class RunsFailed(RuntimeError):
@@ -61,6 +67,7 @@ def run_experiment(
     vae = experiment_vae(experiment, root)  # trained here, once, before any run
     specs = experiment.runs(root, learners, envs, seeds, vae)
     check_grid(specs)
+    started, started_at = time.perf_counter(), datetime.now(UTC).isoformat()
     if backend == "ray":
         from sb3_ptp.experiments.ray_tune import run_ray
 
@@ -69,6 +76,19 @@ def run_experiment(
         from sb3_ptp.experiments.local import run_local
 
         results, errors = run_local(specs, workers)
+    record = {
+        "started": started_at,
+        "wall_s": round(time.perf_counter() - started, 2),
+        "backend": backend,
+        "workers": workers,
+        "runs": len(specs),
+        "trained": sum(result.env_steps > result.resumed_from for result in results),
+        "failed": len(errors),
+    }
+    folder = Path(root) / experiment.name
+    folder.mkdir(parents=True, exist_ok=True)
+    with (folder / GRID_LOG).open("a") as log:
+        log.write(json.dumps(record) + "\n")
     if errors:
         raise RunsFailed(
             f"{len(errors)} of {len(specs)} runs failed:\n"
