@@ -141,6 +141,7 @@ def check_grid(specs: list[RunSpec], vae: ConvVAE | None = None) -> None:
     if not specs:
         return
     root = _existing_parent(Path(specs[0].root))
+    vae = vae if vae is not None else run_vae(specs[0])  # the experiment's one VAE, loaded once
     needed, free = needed_nbytes(specs, vae), shutil.disk_usage(root).free
     if needed > free:
         raise ConfigError(

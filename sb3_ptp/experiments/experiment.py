@@ -66,7 +66,11 @@ def run_experiment(
         check_grid(experiment.runs(root, learners, envs, seeds, record), vae_model)
     vae = experiment_vae(experiment, root)  # trained here, once, before any run
     specs = experiment.runs(root, learners, envs, seeds, vae)
-    check_grid(specs)
+    # Checked once: after a check on the pending VAE, the saved one changes nothing that
+    # the check covers (a copy has its weights; a VAE to train found no run directory
+    # with a fingerprint, as none can carry the untrained VAE's hash).
+    if pending is None:
+        check_grid(specs)
     started, started_at = time.perf_counter(), datetime.now(UTC).isoformat()
     if backend == "ray":
         from sb3_ptp.experiments.ray_tune import run_ray
