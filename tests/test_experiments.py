@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 from collections import namedtuple
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -195,15 +196,19 @@ def test_the_local_backend_never_imports_ray(tmp_path: Path) -> None:
     assert_complete_grid(tmp_path / "runs")
 
 
-def kill_after_first_checkpoint(command: list[str], state: Path) -> int:
+def kill_after_first_checkpoint(
+    command: list[str], state: Path, ready: Callable[[], bool] = lambda: True
+) -> int:
     """Start the CLI ``command``, SIGKILL its process group (its pool's workers or its
-    local Ray too) once the run's ``state`` file names a checkpoint, and return the
-    checkpoint's env steps."""
+    local Ray too) once the run's ``state`` file names a checkpoint and ``ready()``
+    holds, and return the checkpoint's env steps."""
     runner = subprocess.Popen(
         command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     deadline = time.monotonic() + 300
-    while not state.exists() and runner.poll() is None and time.monotonic() < deadline:
+    while (
+        not (state.exists() and ready()) and runner.poll() is None and time.monotonic() < deadline
+    ):
         time.sleep(0.02)
     os.killpg(runner.pid, signal.SIGKILL)
     runner.wait()
@@ -255,7 +260,14 @@ def test_a_killed_ray_grid_resumes_through_tune_restore(tmp_path: Path) -> None:
     state = spec.run_dir / "state.json"
     command = [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path)]
     command += ["--root", str(tmp_path), "--backend", "ray", "--workers", "1"]
-    killed_at = kill_after_first_checkpoint(command, state)
+    # Killed once Tune has saved its experiment state too: before that, there is no Tune
+    # experiment to restore, and a rerun rightly starts a new one.
+    tune_dirs = tmp_path / "killed_ray" / "ray"
+
+    def saved() -> bool:
+        return any(tune.Tuner.can_restore(str(path)) for path in tune_dirs.glob("tune_*"))
+
+    killed_at = kill_after_first_checkpoint(command, state, saved)
     assert 150 <= killed_at < budget
     before = [row for row in rows(spec.run_dir) if int(row["env_steps"]) <= killed_at]
 
