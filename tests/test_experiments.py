@@ -4,6 +4,7 @@ from CSVs, the metrics, and bad input refused before any run."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -199,9 +200,10 @@ def test_the_local_backend_never_imports_ray(tmp_path: Path) -> None:
 def kill_after_first_checkpoint(
     command: list[str], state: Path, ready: Callable[[], bool] = lambda: True
 ) -> int:
-    """Start the CLI ``command``, SIGKILL its process group (its pool's workers or its
-    local Ray too) once the run's ``state`` file names a checkpoint and ``ready()``
-    holds, and return the checkpoint's env steps."""
+    """Start the CLI ``command``, SIGKILL every process of its session (its pool's workers,
+    or its local Ray, whose trial workers lead process groups of their own) once the run's
+    ``state`` file names a checkpoint and ``ready()`` holds, and return the checkpoint's
+    env steps once none of them is left to write another."""
     runner = subprocess.Popen(
         command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -210,9 +212,29 @@ def kill_after_first_checkpoint(
         not (state.exists() and ready()) and runner.poll() is None and time.monotonic() < deadline
     ):
         time.sleep(0.02)
-    os.killpg(runner.pid, signal.SIGKILL)
+    while live := session_processes(runner.pid):
+        for pid in live:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        time.sleep(0.02)
     runner.wait()
     return json.loads(state.read_text())["env_steps"]
+
+
+def session_processes(session: int) -> list[int]:
+    """The live (not zombie) processes of the session ``session``, read from ``/proc``."""
+    live = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            in_session = os.getsid(int(entry.name)) == session
+            zombie = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+        except (ProcessLookupError, FileNotFoundError, PermissionError):
+            continue
+        if in_session and not zombie:
+            live.append(int(entry.name))
+    return live
 
 
 def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
