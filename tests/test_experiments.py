@@ -529,6 +529,11 @@ def test_metrics_are_computed_once_from_the_episodes() -> None:
     distances = scores["distances"]
     start_to_goal = np.linalg.norm(scores["starts"][2] - scores["goals"][2])
     assert distances[0] < 1.0 <= distances[1] and distances[2] == pytest.approx(start_to_goal)
+    # Where each episode ended: as far from its goal as the env measured, the third where
+    # it started (it never moved).
+    ends, goals = np.array(scores["ends"]), np.array(scores["goals"])
+    np.testing.assert_allclose(np.linalg.norm(ends - goals, axis=1), distances, rtol=1e-5)
+    np.testing.assert_array_equal(ends[2], scores["starts"][2])
     assert summarize(scores, "distance")["steps_over_oracle"] is None  # no oracle given
 
 

@@ -62,7 +62,7 @@ def evaluate_goal_policy(
         ``mean_steps_to_success`` (first step with ``is_success``, over the episodes that
         had one) and the per-episode lists (``first_success_steps`` with None for
         episodes never successful, ``starts`` and ``goals`` as achieved / desired goal at
-        the episode's first step)
+        the episode's first step, ``ends`` as achieved goal at its last step)
     """
     if tau_mode not in TAU_MODES:
         raise ValueError(f"Unknown horizon mode {tau_mode!r}; use one of {TAU_MODES}.")
@@ -86,6 +86,7 @@ def evaluate_goal_policy(
     first_success_steps: list[int | None] = []
     starts: list[np.ndarray] = []
     goals: list[np.ndarray] = []
+    ends: list[np.ndarray] = []
     if seed is not None:
         env.seed(seed)
     obs = env.reset()
@@ -116,6 +117,7 @@ def evaluate_goal_policy(
                 first_success_steps.append(first_success[i])
                 starts.append(episode_start_obs[i][0])
                 goals.append(episode_start_obs[i][1])
+                ends.append(np.array(infos[i]["terminal_observation"]["achieved_goal"]))
                 counts[i] += 1
             steps[i] = 0
             first_success[i] = None
@@ -129,6 +131,7 @@ def evaluate_goal_policy(
         "first_success_steps": first_success_steps,
         "starts": starts,
         "goals": goals,
+        "ends": ends,
     }
     for key, values in final_infos.items():
         result[f"final_{key}"] = float(np.mean(values))

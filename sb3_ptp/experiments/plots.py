@@ -5,7 +5,6 @@ it; and a GIF of one planned test episode per env from a saved checkpoint."""
 from __future__ import annotations
 
 import csv
-import json
 from collections import defaultdict
 from pathlib import Path
 
@@ -14,10 +13,8 @@ import imageio.v3 as iio
 import matplotlib.pyplot as plt
 import numpy as np
 
-from sb3_ptp.experiments.config import RunSpec
-from sb3_ptp.experiments.latent import make_env, run_vae
-from sb3_ptp.experiments.registry import ENVS, EVALUATIONS, METHODS
-from sb3_ptp.experiments.runner import TEST_SEED_OFFSET
+from sb3_ptp.experiments.registry import ENVS, EVALUATIONS
+from sb3_ptp.experiments.runner import TEST_SEED_OFFSET, load_checkpoint, saved_spec
 from sb3_ptp.planning.plotting import save_figure
 from sb3_ptp.vae.wrapper import LatentGoalWrapper
 
@@ -100,24 +97,12 @@ def planned_episode_gif(run: Path, path: Path) -> Path | None:
     """A GIF of one test episode of the run's first planned evaluation on its last
     checkpoint (None when the run has no planned evaluation, or its last checkpoint was
     not kept, as in results kept without their models)."""
-    if not (run / "fingerprint.json").exists():
+    spec = saved_spec(run)
+    planned = [name for name in spec.evaluations if EVALUATIONS[name].planned] if spec else []
+    checkpoint = load_checkpoint(run) if planned else None
+    if checkpoint is None:
         return None
-    fingerprint = json.loads((run / "fingerprint.json").read_text())
-    root = str(run.parents[3])  # <root>/<experiment>/<learner>/<env>/seed<k>
-    spec = RunSpec.from_dict({**fingerprint, "eval_steps": [], "root": root})
-    planned = [name for name in spec.evaluations if EVALUATIONS[name].planned]
-    state_path = run / "state.json"
-    if not planned or not state_path.exists():
-        return None
-    steps = json.loads(state_path.read_text())["env_steps"]
-    method, suite = METHODS[spec.method], ENVS[spec.env_id]
-    model_path = run / "checkpoints" / str(steps) / method.model_file
-    buffer_path = run / f"replay_buffer_{steps}{method.buffer_suffix}"
-    if not (model_path.exists() and buffer_path.exists()):
-        return None
-    vae = run_vae(spec)
-    model = method.load(str(model_path), make_env(spec, spec.env_id, vae, seed=spec.seed), None)
-    model.load_replay_buffer(buffer_path)
+    model, vae, suite = checkpoint.model, checkpoint.vae, ENVS[spec.env_id]
     seed = TEST_SEED_OFFSET + spec.seed
     policy, _ = EVALUATIONS[planned[0]].policy(model, suite, spec.planner, seed, vae)
     env = gym.make(suite.test_id, render_mode="rgb_array")

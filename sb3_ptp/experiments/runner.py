@@ -4,6 +4,7 @@ checkpoint when the run was interrupted."""
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -43,6 +44,50 @@ class RunResult:
     resumed_from: int
     env_steps: int
     wall_s: float
+
+
+@dataclass
+class Checkpoint:
+    """A run's saved model, loaded with its replay buffer, as its evaluations saw it.
+
+    :param spec: the run's config, read from its fingerprint
+    :param model: the learner at the checkpoint
+    :param vae: the experiment's VAE (image envs), else None
+    """
+
+    spec: RunSpec
+    model: Any
+    vae: ConvVAE | None
+
+
+def saved_spec(run: str | Path) -> RunSpec | None:
+    """The config a run directory was made with, read from its fingerprint (None: none)."""
+    run = Path(run)
+    if not (run / "fingerprint.json").exists():
+        return None
+    root = str(run.parents[3])  # <root>/<experiment>/<learner>/<env>/seed<k>
+    fingerprint = json.loads((run / "fingerprint.json").read_text())
+    return RunSpec.from_dict({**fingerprint, "eval_steps": [], "root": root})
+
+
+def load_checkpoint(run: str | Path) -> Checkpoint | None:
+    """The model and replay buffer of a run's last checkpoint (the only one that keeps
+    its buffer), for evaluating it again; None when they were not kept (results kept
+    without their models keep the CSV, state and fingerprint only)."""
+    run = Path(run)
+    spec, state_path = saved_spec(run), run / "state.json"
+    if spec is None or not state_path.exists():
+        return None
+    env_steps = int(json.loads(state_path.read_text())["env_steps"])
+    method = METHODS[spec.method]
+    model_path = run / "checkpoints" / str(env_steps) / method.model_file
+    buffer_path = run / f"replay_buffer_{env_steps}{method.buffer_suffix}"
+    if not (model_path.exists() and buffer_path.exists()):
+        return None
+    vae = run_vae(spec)
+    model = method.load(str(model_path), make_env(spec, spec.env_id, vae, seed=spec.seed), None)
+    model.load_replay_buffer(buffer_path)
+    return Checkpoint(spec, model, vae)
 
 
 def evaluate(

@@ -1,0 +1,100 @@
+"""Where the test episodes of a runner grid end on the pointmass, per evaluation, on
+each run's last checkpoint: inside the U under the bar, below the U, beside an arm, or
+above the bar next to the goal. It traces why a method fails the test task (start inside
+the U, goal above the bar; docs/results.md, claim 2), which the CSVs' mean final
+distance cannot tell.
+
+    MUJOCO_GL=egl .venv/bin/python benchmarks/final_positions.py \\
+        outputs/runs_fig1d pointmass_fig1 --evaluations mpc mf_tdm_short planning_tdm_valid \\
+        --out benchmarks/results/pointmass_fig1_final_positions.json
+
+Each evaluation runs as the runner ran it (same policy, same test seeds, the same number
+of episodes unless ``--episodes``), so its success rate is the CSV's at that checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.experiments.latent import make_env
+from sb3_ptp.experiments.registry import ENVS, EVALUATIONS
+from sb3_ptp.experiments.runner import TEST_SEED_OFFSET, load_checkpoint
+
+ENV_DIR = "ptp_PointmassUWall-v0"
+#: The regions of the point's free space (SPEC.md: arms x in [-3, -1] and [1, 3] for
+#: y in [-3, 2], bar x in [-3, 3] for y in [0, 2] are forbidden to its centre).
+REGIONS = ("under the bar", "below the U", "beside an arm", "above the bar")
+
+
+def region(position: np.ndarray) -> str:
+    """Which part of the free space a point's centre is in."""
+    x, y = float(position[0]), float(position[1])
+    if y > 2.0:
+        return "above the bar"
+    if y < -3.0:
+        return "below the U"
+    if abs(x) < 1.0:
+        return "under the bar"
+    return "beside an arm"
+
+
+def trace(run: Path, evaluations: list[str] | None, episodes: int | None) -> list[dict]:
+    """One row per evaluation of the run: success and where its episodes ended."""
+    checkpoint = load_checkpoint(run)
+    if checkpoint is None:
+        raise FileNotFoundError(f"{run}: its last checkpoint's model or buffer was not kept")
+    spec, model = checkpoint.spec, checkpoint.model
+    suite = ENVS[spec.env_id]
+    seed = TEST_SEED_OFFSET + spec.seed
+    rows = []
+    for name in [e for e in spec.evaluations if evaluations is None or e in evaluations]:
+        policy, kwargs = EVALUATIONS[name].policy(model, suite, spec.planner, seed, None)
+        env = make_env(spec, suite.test_id, None, seed=seed)
+        scores = evaluate_goal_policy(policy, env, episodes or spec.episodes, seed=seed, **kwargs)
+        env.close()
+        ends = Counter(region(end) for end in scores["ends"])
+        rows.append(
+            {
+                "run": spec.name,
+                "env_steps": int(model.num_timesteps),
+                "evaluation": name,
+                "n_episodes": scores["n_episodes"],
+                "success_final": scores["success_rate"],
+                "final_distance": scores["final_distance"],
+                "ends": {place: ends[place] for place in REGIONS},
+                "end_positions": [end.round(3).tolist() for end in scores["ends"]],
+            }
+        )
+        print(
+            f"{spec.name} {name}: success {scores['success_rate']:.0%}, final distance "
+            f"{scores['final_distance']:.2f}, ends "
+            + ", ".join(f"{place} {ends[place]}" for place in REGIONS)
+        )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("root", type=Path, help="the runner's --root")
+    parser.add_argument("experiment", help="the experiment's name, e.g. pointmass_fig1")
+    parser.add_argument("--evaluations", nargs="+", help="default: every run's own")
+    parser.add_argument("--episodes", type=int, help="default: the experiment's")
+    parser.add_argument("--out", type=Path, help="JSON file to write")
+    args = parser.parse_args()
+    runs = sorted((args.root / args.experiment).glob(f"*/{ENV_DIR}/seed*"))
+    if not runs:
+        raise SystemExit(f"no pointmass runs under {args.root / args.experiment}")
+    rows = [row for run in runs for row in trace(run, args.evaluations, args.episodes)]
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"root": str(args.root), "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
