@@ -125,6 +125,17 @@ def move(x: float, y: float, dx: float, dy: float) -> tuple[float, float]:
     return min(max(x, ARENA_LOW), ARENA_HIGH), min(max(y, ARENA_LOW), ARENA_HIGH)
 
 
+def step(x: float, y: float, ax: float, ay: float) -> tuple[float, float]:
+    """The centre after one env step from ``(x, y)`` under the action ``(ax, ay)`` in
+    ``[-1, 1]^2``: the action times ``MAX_STEP``, cut to ``MAX_STEP`` long (SPEC.md: "up
+    to 0.25 units in any direction"), then :func:`move`."""
+    dx, dy = ax * MAX_STEP, ay * MAX_STEP
+    norm = math.sqrt(dx * dx + dy * dy)
+    if norm > MAX_STEP:
+        dx, dy = dx * MAX_STEP / norm, dy * MAX_STEP / norm
+    return move(x, y, dx, dy)
+
+
 def segments_free(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     """Whether each straight segment ``starts[i] -> ends[i]`` avoids every wall's open
     interior (Liang-Barsky clipping against each rectangle), shape ``(...)``."""

@@ -197,3 +197,18 @@ def test_the_runners_mpc_learner_resumes_from_its_checkpoint(tmp_path: Path) -> 
     # Row 2k + i is env i's k-th step: its next state is where env i's next step starts.
     states, next_states = two.transitions["states"], two.transitions["next_states"]
     assert np.allclose(next_states[:-2], states[2:])
+
+
+def test_the_runners_mpc_learner_fits_the_same_model_whatever_the_process_drew_before() -> None:
+    """A seeded ``MPCLearner`` is reproducible: its ensemble's initial weights do not
+    depend on torch's global generator, which it leaves as it found it."""
+    settings: dict[str, Any] = dict(n_models=2, net_arch=[16], epochs=1, n_sequences=16, horizon=3)
+    fitted = []
+    for draws in (0, 5):
+        th.rand(draws)  # another history of the process's global generator
+        learner = MPCLearner(make_vec_env("ptp/PointmassUWall-v0", seed=0), seed=3, **settings)
+        state = th.random.get_rng_state()
+        learner.learn(40)
+        assert th.equal(th.random.get_rng_state(), state)
+        fitted.append(learner.dynamics.state_dict())
+    assert all(th.equal(fitted[0][key], fitted[1][key]) for key in fitted[0])

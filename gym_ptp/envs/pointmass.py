@@ -10,7 +10,6 @@ when their shortest path is at least ``min_path_length`` long.
 
 from __future__ import annotations
 
-import math
 from importlib import resources
 from typing import Any
 
@@ -195,13 +194,8 @@ class PointmassUWallEnv(gym.Env):
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         if self._goal_observation is None:
             raise RuntimeError("call reset() before step()")
-        ax, ay = check_action(action)
-        dx, dy = ax * geometry.MAX_STEP, ay * geometry.MAX_STEP
-        norm = math.sqrt(dx * dx + dy * dy)
-        if norm > geometry.MAX_STEP:
-            dx, dy = dx * geometry.MAX_STEP / norm, dy * geometry.MAX_STEP / norm
         x, y = self._position.tolist()
-        self._position = np.array(geometry.move(x, y, dx, dy), dtype=np.float32)
+        self._position = np.array(geometry.step(x, y, *check_action(action)), dtype=np.float32)
         distance = self._distance()
         if self.reward_type == "dense":
             reward = -distance

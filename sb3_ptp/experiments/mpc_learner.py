@@ -69,9 +69,17 @@ class MPCLearner:
                 (self.config.state_dim, self.config.action_dim, self.config.state_dim),
             )
         }
-        self.dynamics = DynamicsEnsemble(self.config)
+        self.dynamics = self._fresh_ensemble()
         self._obs: dict[str, np.ndarray] | None = None
         self._planner = self._make_planner()
+
+    def _fresh_ensemble(self) -> DynamicsEnsemble:
+        """An untrained ensemble whose initial weights come from the seed alone, not from
+        whatever the process drew from torch's global generator before (which is left as
+        it was)."""
+        with th.random.fork_rng():
+            th.manual_seed(self.seed)
+            return DynamicsEnsemble(self.config)
 
     def _make_planner(self) -> RandomShootingMPC:
         return RandomShootingMPC(
@@ -107,8 +115,7 @@ class MPCLearner:
             stacked = np.concatenate(rows).reshape(-1, self.transitions[key].shape[1])
             self.transitions[key] = np.concatenate([self.transitions[key], stacked])
         self.num_timesteps += len(stacked)
-        self.dynamics = DynamicsEnsemble(self.config)
-        th.manual_seed(self.seed)
+        self.dynamics = self._fresh_ensemble()
         self.dynamics.fit(
             *(self.transitions[key] for key in TRANSITION_KEYS), seed=self.seed, **self.fit_kwargs
         )
