@@ -83,13 +83,13 @@ def trace(run: Path, evaluations: list[str] | None, episodes: int | None) -> lis
     spec, model = checkpoint.spec, checkpoint.model
     suite = ENVS[spec.env_id]
     seed = TEST_SEED_OFFSET + spec.seed
+    env = make_env(spec, suite.test_id, None, seed=seed)  # one test env, as the runner's
     rows = []
     for name in [e for e in spec.evaluations if evaluations is None or e in evaluations]:
         policy, kwargs = EVALUATIONS[name].policy(model, suite, spec.planner, seed, None)
-        env = make_env(spec, suite.test_id, None, seed=seed)
         scores = evaluate_goal_policy(policy, env, episodes or spec.episodes, seed=seed, **kwargs)
-        env.close()
         rows.append(ends_row(spec.name, int(model.num_timesteps), name, scores))
+    env.close()
     return rows
 
 

@@ -48,7 +48,8 @@ class RunResult:
 
 @dataclass
 class Checkpoint:
-    """A run's saved model, loaded with its replay buffer, as its evaluations saw it.
+    """A run's saved model, loaded with its replay buffer, as its evaluations saw it (an
+    image run's true states of the buffer's latents are not put back into its env).
 
     :param spec: the run's config, read from its fingerprint
     :param model: the learner at the checkpoint
@@ -74,18 +75,20 @@ def load_checkpoint(run: str | Path) -> Checkpoint | None:
     """The model and replay buffer of a run's last checkpoint (the only one that keeps
     its buffer), for evaluating it again; None when they were not kept (results kept
     without their models keep the CSV, state and fingerprint only)."""
-    run = Path(run)
-    spec, state_path = saved_spec(run), run / "state.json"
-    if spec is None or not state_path.exists():
+    spec = saved_spec(run)
+    if spec is None:
         return None
-    env_steps = int(json.loads(state_path.read_text())["env_steps"])
-    method = METHODS[spec.method]
-    model_path = run / "checkpoints" / str(env_steps) / method.model_file
-    buffer_path = run / f"replay_buffer_{env_steps}{method.buffer_suffix}"
+    directory = RunDirectory(spec)
+    state = directory.state()
+    if state is None:
+        return None
+    model_path = directory.model_path(state.env_steps)
+    buffer_path = directory.buffer_path(state.env_steps)
     if not (model_path.exists() and buffer_path.exists()):
         return None
     vae = run_vae(spec)
-    model = method.load(str(model_path), make_env(spec, spec.env_id, vae, seed=spec.seed), None)
+    env = make_env(spec, spec.env_id, vae, seed=spec.seed)
+    model = METHODS[spec.method].load(str(model_path), env, None)
     model.load_replay_buffer(buffer_path)
     return Checkpoint(spec, model, vae)
 
