@@ -267,6 +267,32 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     assert buffer.pos == budget and not buffer.full  # each step's transition once: none lost
 
 
+def test_the_workers_exit_when_the_runner_is_killed(tmp_path: Path) -> None:
+    """SIGTERM to the runner alone (not its session) leaves no worker training on."""
+    tdm = {**SMOKE["learners"]["tdm"], "evaluations": ["mf_tdm_short"]}
+    path = experiment_file(
+        tmp_path, "orphans", budget=100_000, eval_steps=[150, 100_000], learners={"tdm": tdm}
+    )
+    state = load_experiment(path).runs(tmp_path)[0].run_dir / "state.json"
+    command = [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path)]
+    runner = subprocess.Popen(
+        [*command, "--root", str(tmp_path)],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 300
+    while not state.exists() and runner.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert len(session_processes(runner.pid)) >= 2, "no worker was training"
+    runner.terminate()
+    runner.wait(timeout=30)
+    deadline = time.monotonic() + 30
+    while session_processes(runner.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert session_processes(runner.pid) == []
+
+
 def test_a_killed_ray_grid_resumes_through_tune_restore(tmp_path: Path) -> None:
     """The CLI on its own local Ray (``--backend ray`` without ``--address``), killed with
     its process group once a run has checkpointed; the same command again restores the

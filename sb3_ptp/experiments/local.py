@@ -1,9 +1,14 @@
 """The default backend: a pool of local processes, each run in a fresh process of its own
-with one torch thread (small networks gain nothing from more, and runs share the cores)."""
+with one torch thread (small networks gain nothing from more, and runs share the cores).
+A worker whose runner process is gone exits, so that no orphan goes on writing a run that
+a new runner resumes."""
 
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.connection
+import os
+import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import torch as th
@@ -12,8 +17,19 @@ from sb3_ptp.experiments.config import RunSpec
 from sb3_ptp.experiments.runner import RunResult, run_one
 
 
-def _one_thread() -> None:
+def _exit_with_parent() -> None:
+    """Block until the runner process ends (however it ends: SIGTERM, SIGKILL), then exit.
+    Exiting at any point is safe: a run resumes from the checkpoint that its
+    ``state.json`` names."""
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        multiprocessing.connection.wait([parent.sentinel])
+        os._exit(1)
+
+
+def _init_worker() -> None:
     th.set_num_threads(1)
+    threading.Thread(target=_exit_with_parent, daemon=True).start()
 
 
 def run_local(specs: list[RunSpec], workers: int) -> tuple[list[RunResult], dict[str, str]]:
@@ -23,7 +39,7 @@ def run_local(specs: list[RunSpec], workers: int) -> tuple[list[RunResult], dict
     with ProcessPoolExecutor(
         max_workers=workers,
         mp_context=multiprocessing.get_context("spawn"),
-        initializer=_one_thread,
+        initializer=_init_worker,
         max_tasks_per_child=1,
     ) as pool:
         futures = {pool.submit(run_one, spec): spec for spec in specs}
