@@ -197,13 +197,11 @@ def test_the_local_backend_never_imports_ray(tmp_path: Path) -> None:
     assert_complete_grid(tmp_path / "runs")
 
 
-def kill_after_first_checkpoint(
+def start_until_checkpoint(
     command: list[str], state: Path, ready: Callable[[], bool] = lambda: True
-) -> int:
-    """Start the CLI ``command``, SIGKILL every process of its session (its pool's workers,
-    or its local Ray, whose trial workers lead process groups of their own) once the run's
-    ``state`` file names a checkpoint and ``ready()`` holds, and return the checkpoint's
-    env steps once none of them is left to write another."""
+) -> subprocess.Popen:
+    """Start the CLI ``command`` in a session of its own and return it once the run's
+    ``state`` file names a checkpoint and ``ready()`` holds (or it ended, or 300 s)."""
     runner = subprocess.Popen(
         command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -212,6 +210,17 @@ def kill_after_first_checkpoint(
         not (state.exists() and ready()) and runner.poll() is None and time.monotonic() < deadline
     ):
         time.sleep(0.02)
+    return runner
+
+
+def kill_after_first_checkpoint(
+    command: list[str], state: Path, ready: Callable[[], bool] = lambda: True
+) -> int:
+    """Start the CLI ``command``, SIGKILL every process of its session (its pool's workers,
+    or its local Ray, whose trial workers lead process groups of their own) once the run's
+    ``state`` file names a checkpoint and ``ready()`` holds, and return the checkpoint's
+    env steps once none of them is left to write another."""
+    runner = start_until_checkpoint(command, state, ready)
     while live := session_processes(runner.pid):
         for pid in live:
             with contextlib.suppress(ProcessLookupError):
@@ -275,15 +284,7 @@ def test_the_workers_exit_when_the_runner_is_killed(tmp_path: Path) -> None:
     )
     state = load_experiment(path).runs(tmp_path)[0].run_dir / "state.json"
     command = [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path)]
-    runner = subprocess.Popen(
-        [*command, "--root", str(tmp_path)],
-        start_new_session=True,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 300
-    while not state.exists() and runner.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
+    runner = start_until_checkpoint([*command, "--root", str(tmp_path)], state)
     assert len(session_processes(runner.pid)) >= 2, "no worker was training"
     runner.terminate()
     runner.wait(timeout=30)

@@ -18,13 +18,11 @@ from sb3_ptp.experiments.runner import RunResult, run_one
 
 
 def _exit_with_parent() -> None:
-    """Block until the runner process ends (however it ends: SIGTERM, SIGKILL), then exit.
+    """In a pool worker: block until the runner process ends (SIGTERM, SIGKILL), then exit.
     Exiting at any point is safe: a run resumes from the checkpoint that its
     ``state.json`` names."""
-    parent = multiprocessing.parent_process()
-    if parent is not None:
-        multiprocessing.connection.wait([parent.sentinel])
-        os._exit(1)
+    multiprocessing.connection.wait([multiprocessing.parent_process().sentinel])
+    os._exit(1)
 
 
 def _init_worker() -> None:
