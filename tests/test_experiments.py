@@ -276,19 +276,22 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     assert buffer.pos == budget and not buffer.full  # each step's transition once: none lost
 
 
-def test_the_workers_exit_when_the_runner_is_killed(tmp_path: Path) -> None:
-    """SIGTERM to the runner alone (not its session) leaves no worker training on."""
+@pytest.mark.parametrize("backend", ["local", "ray"])
+def test_the_workers_exit_when_the_runner_is_killed(tmp_path: Path, backend: str) -> None:
+    """SIGTERM to the runner alone (not its session) leaves no worker training on: not a
+    pool worker, nor a Ray trial worker or the local Ray the runner started."""
     tdm = {**SMOKE["learners"]["tdm"], "evaluations": ["mf_tdm_short"]}
     path = experiment_file(
         tmp_path, "orphans", budget=100_000, eval_steps=[150, 100_000], learners={"tdm": tdm}
     )
     state = load_experiment(path).runs(tmp_path)[0].run_dir / "state.json"
     command = [sys.executable, "-m", "sb3_ptp.experiments", "run", str(path)]
-    runner = start_until_checkpoint([*command, "--root", str(tmp_path)], state)
+    command += ["--root", str(tmp_path), "--backend", backend, "--workers", "1"]
+    runner = start_until_checkpoint(command, state)
     assert len(session_processes(runner.pid)) >= 2, "no worker was training"
     runner.terminate()
-    runner.wait(timeout=30)
-    deadline = time.monotonic() + 30
+    runner.wait(timeout=60)
+    deadline = time.monotonic() + 60
     while session_processes(runner.pid) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert session_processes(runner.pid) == []
