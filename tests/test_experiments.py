@@ -47,6 +47,7 @@ from sb3_ptp.experiments.latent import EpisodeTrueStates, weights_sha256
 from sb3_ptp.experiments.metrics import ORACLE_MAX_STEPS, pointmass_oracle_steps
 from sb3_ptp.experiments.plots import read_curves, seed_band
 from sb3_ptp.experiments.registry import EVALUATIONS
+from sb3_ptp.experiments.runner import load_checkpoint
 from sb3_ptp.vae import ConvVAE, VAEConfig
 from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
@@ -418,6 +419,12 @@ def test_image_grid_trains_its_vae_once_resumes_and_refuses_another_vae(
     assert fingerprint["vae"]["config"]["dynamics_weight"] == 1.0
     written = plot_experiment("smoke_image", tmp_path)
     assert f"{IMAGE_DIR}_planned_episode.gif" in {p.name for p in written}
+    # A loaded checkpoint trains on: its env knows the true states of the buffer's latents,
+    # which the true-state reward of relabelled goals needs.
+    checkpoint = load_checkpoint(run_dir)
+    assert checkpoint is not None and checkpoint.model.num_timesteps == 300
+    checkpoint.model.learn(50, reset_num_timesteps=False)
+    assert checkpoint.model.num_timesteps == 350
 
     # Another VAE is refused before any run: another spec, another saved VAE, and (with
     # the experiment's VAE folder gone) runs fingerprinted with another VAE.

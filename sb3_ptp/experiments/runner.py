@@ -48,8 +48,9 @@ class RunResult:
 
 @dataclass
 class Checkpoint:
-    """A run's saved model, loaded with its replay buffer, as its evaluations saw it (an
-    image run's true states of the buffer's latents are not put back into its env).
+    """A run's saved model, loaded with its replay buffer and (image runs) its env's true
+    states of the buffer's latents, as its evaluations saw it: ready to be evaluated, or
+    trained on with ``model.learn(..., reset_num_timesteps=False)``.
 
     :param spec: the run's config, read from its fingerprint
     :param model: the learner at the checkpoint
@@ -73,7 +74,7 @@ def saved_spec(run: str | Path) -> RunSpec | None:
 
 def load_checkpoint(run: str | Path) -> Checkpoint | None:
     """The model and replay buffer of a run's last checkpoint (the only one that keeps
-    its buffer), for evaluating it again; None when they were not kept (results kept
+    its buffer), for evaluating it again or training on; None when they were not kept (results kept
     without their models keep the CSV, state and fingerprint only)."""
     spec = saved_spec(run)
     if spec is None:
@@ -90,6 +91,8 @@ def load_checkpoint(run: str | Path) -> Checkpoint | None:
     env = make_env(spec, spec.env_id, vae, seed=spec.seed)
     model = METHODS[spec.method].load(str(model_path), env, None)
     model.load_replay_buffer(buffer_path)
+    if vae is not None:
+        load_buffer_states(env, directory.latent_states_path(state.env_steps))
     return Checkpoint(spec, model, vae)
 
 
