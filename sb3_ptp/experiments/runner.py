@@ -74,8 +74,8 @@ def saved_spec(run: str | Path) -> RunSpec | None:
 
 def load_checkpoint(run: str | Path) -> Checkpoint | None:
     """The model and replay buffer of a run's last checkpoint (the only one that keeps
-    its buffer), for evaluating it again or training on; None when they were not kept (results kept
-    without their models keep the CSV, state and fingerprint only)."""
+    its buffer), for evaluating it again or training on; None when they were not kept
+    (results kept without their models keep the CSV, state and fingerprint only)."""
     spec = saved_spec(run)
     if spec is None:
         return None
