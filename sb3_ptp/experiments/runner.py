@@ -89,11 +89,25 @@ def load_checkpoint(run: str | Path) -> Checkpoint | None:
         return None
     vae = run_vae(spec)
     env = make_env(spec, spec.env_id, vae, seed=spec.seed)
-    model = METHODS[spec.method].load(str(model_path), env, None)
-    model.load_replay_buffer(buffer_path)
-    if vae is not None:
-        load_buffer_states(env, directory.latent_states_path(state.env_steps))
+    model = restore_model(directory, state.env_steps, env, vae, None)
     return Checkpoint(spec, model, vae)
+
+
+def restore_model(
+    run: RunDirectory,
+    env_steps: int,
+    env: VecEnv,
+    vae: ConvVAE | None,
+    tensorboard_log: str | None,
+) -> Any:
+    """The model of the checkpoint at ``env_steps`` on ``env``, with its replay buffer and
+    (image runs) ``env``'s true states of the buffer's latents: what a resumed run and a
+    loaded checkpoint both train on."""
+    model = run.method.load(str(run.model_path(env_steps)), env, tensorboard_log)
+    model.load_replay_buffer(run.buffer_path(env_steps))
+    if vae is not None:
+        load_buffer_states(env, run.latent_states_path(env_steps))
+    return model
 
 
 def evaluate(
@@ -150,11 +164,7 @@ def run_one(spec: RunSpec, on_checkpoint: CheckpointHook | None = None) -> RunRe
     if state is None:
         model, train_wall_s = method.new(env, spec.seed, log, **spec.hyperparams), 0.0
     else:
-        model = method.load(str(run.model_path(state.env_steps)), env, log)
-        model.load_replay_buffer(run.buffer_path(state.env_steps))
-        if vae is not None:
-            load_buffer_states(env, run.latent_states_path(state.env_steps))
-        train_wall_s = state.train_wall_s
+        model, train_wall_s = restore_model(run, state.env_steps, env, vae, log), state.train_wall_s
     resumed_from = int(model.num_timesteps)
     logger = configure(str(run.tensorboard_dir / "evaluation"), ["tensorboard"])
     for steps in spec.eval_steps:
