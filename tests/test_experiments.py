@@ -450,6 +450,26 @@ def test_image_grid_trains_its_vae_once_resumes_and_refuses_another_vae(
     assert {run_dir: rows(run_dir) for run_dir in csvs} == csvs
 
 
+def test_image_run_with_the_latent_reward_resumes_without_true_states(tmp_path: Path) -> None:
+    """The latent reward (Eq. 4) needs no true states, so its checkpoints save none, and a
+    run resumes from them all the same."""
+    grid = {
+        **SMOKE_IMAGE,
+        "vae": {**TINY_VAE, "reward": "latent"},
+        "learners": {"tdm": {**SMOKE_IMAGE["learners"]["tdm"], "evaluations": ["ptp"]}},
+    }
+    path = tmp_path / "smoke_image.yml"
+    path.write_text(yaml.safe_dump({**grid, "budget": 150, "eval_steps": [150]}))
+    run_experiment(path, root=tmp_path)
+    path.write_text(yaml.safe_dump(grid))
+    [result] = run_experiment(path, root=tmp_path)
+    assert (result.resumed_from, result.env_steps) == (150, 300)
+    run_dir = tmp_path / "smoke_image" / "tdm" / IMAGE_DIR / "seed0"
+    assert evaluated(run_dir) == [(150, "ptp"), (300, "ptp")]
+    assert list(run_dir.glob("latent_states_*")) == []
+    assert json.loads((run_dir / "fingerprint.json").read_text())["vae"]["reward"] == "latent"
+
+
 def test_image_episodes_record_their_true_states_for_the_oracle() -> None:
     """The latents an image test episode starts from map back to the exact true states:
     those of the state test task with the same seed."""

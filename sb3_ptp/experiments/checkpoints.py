@@ -97,8 +97,8 @@ class RunDirectory:
             )
         if state is not None and not self.finished(state):
             needed = [self.model_path(state.env_steps), self.buffer_path(state.env_steps)]
-            if self.spec.vae is not None:  # image runs: the true states of the buffer too
-                needed.append(self.latent_states_path(state.env_steps))
+            if self.spec.vae is not None and self.spec.vae["reward"] == "state":
+                needed.append(self.latent_states_path(state.env_steps))  # its reward needs them
             missing = [str(path) for path in needed if not path.exists()]
             if missing:
                 raise ConfigError(
