@@ -101,8 +101,8 @@ def restore_model(
     tensorboard_log: str | None,
 ) -> Any:
     """The model of the checkpoint at ``env_steps`` on ``env``, with its replay buffer and
-    (image runs) ``env``'s true states of the buffer's latents: what a resumed run and a
-    loaded checkpoint both train on."""
+    (image runs with the true-state reward) ``env``'s true states of the buffer's latents:
+    what a resumed run and a loaded checkpoint both train on."""
     model = run.method.load(str(run.model_path(env_steps)), env, tensorboard_log)
     model.load_replay_buffer(run.buffer_path(env_steps))
     if vae is not None:
