@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.planning import PriorStart, StepCEM, SubgoalSpace
 from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
 from sb3_ptp.vae.wrapper import LatentGoalWrapper, VecLatentGoalWrapper
 
@@ -171,23 +172,21 @@ def planning_costs(vae: ConvVAE, plans: int, seed: int) -> dict[str, float]:
     model = TDM("MultiInputPolicy", env, max_tau=25, learning_starts=1000, seed=seed)
     model.learn(1200)  # a filled buffer (seen states) and trained-for-a-moment networks
     projections, values = CallRecorder(), CallRecorder()
-    planner = PlanningWrapper(
-        model,
-        project=projections.wrap(vae.project),
-        init_mean=vae.prior_mean,
-        init_std=vae.prior_std,
-        seed=seed,
-    )
+    # CEM by step counts from the latent prior, every candidate projected (as
+    # latent_planner_kwargs(vae, "cem") sets it up, with the projection recorded)
+    cem = StepCEM(start=PriorStart(mean=vae.prior_mean, std=vae.prior_std))
+    space = SubgoalSpace(project=projections.wrap(vae.project))
+    planner = PlanningWrapper(model, planner=cem, space=space, seed=seed)
     adapter = planner.value
     adapter.values = values.wrap(adapter.values)  # type: ignore[method-assign]
     adapter.steps = values.wrap(adapter.steps)  # type: ignore[method-assign]
     single = {key: value[0] for key, value in env.reset().items()}
-    planner.plan_by_steps(single)  # warm-up
+    cem.plan(single, None, 0, None)  # warm-up
     projections.clear()
     values.clear()
     started = time.perf_counter()
     for _ in range(plans):
-        planner.plan_by_steps(single)
+        cem.plan(single, None, 0, None)
     copies = projections.copy_seconds + values.copy_seconds
     plan_s = (time.perf_counter() - started - copies) / plans
     project_s = projections.replay_seconds() / plans

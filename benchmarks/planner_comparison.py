@@ -13,9 +13,10 @@ shortest-path oracle's on the same start and goal; each planner's replanning lat
 given next to its compute floor (the time inside the value function). The JSON is
 rewritten after every evaluation, and a rerun with the same ``--out`` keeps every cell it
 holds (those of other seeds and budgets too) and runs only the missing ones (an
-interrupted comparison resumes). ``--planner-kwargs`` (JSON) goes to every
-``PlanningWrapper`` and is kept in the file's settings; a rerun with other settings
-needs another ``--out``.
+interrupted comparison resumes). ``--planner-kwargs`` (JSON, ``planner_parts.py``: the
+arguments of each part, ``{"cem": {...}, "graph": {...}, "space": {...}, "follower":
+{...}, "value": {...}, "failures": ...}``) sets the parts of every ``PlanningWrapper``
+and is kept in the file's settings; a rerun with other settings needs another ``--out``.
 
     .venv/bin/python benchmarks/planner_comparison.py \\
         benchmarks/results/pointmass13_tdm_short.json --learner tdm_short --steps 40000 \\
@@ -32,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from planner_parts import check_parts, planner_parts
 from pointmass_learning import LEARNERS, SHORT_TAU, saved_runs, steps_ratio
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
@@ -41,6 +43,7 @@ from gym_ptp import geometry
 from gym_ptp.envs.pointmass import PointmassUWallEnv
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.planning import GraphPlanner
 
 TASKS = {"test": "ptp/PointmassUWall-Test-v0", "long": "ptp/PointmassUWall-Long-v0"}
 EVALUATIONS = ("alone", "cem", "cem_valid", "graph")
@@ -59,27 +62,24 @@ def make_policy(
     name: str, model: BaseAlgorithm, seed: int, planner_kwargs: dict[str, Any]
 ) -> tuple[Any, dict[str, Any]]:
     """The policy of evaluation ``name`` and the keyword arguments of its evaluation;
-    ``planner_kwargs`` go to every ``PlanningWrapper`` (the defaults when empty)."""
+    ``planner_kwargs`` (``planner_parts.py``) set the parts of every ``PlanningWrapper``
+    (the defaults when empty)."""
     if name == "alone":
         is_tdm = isinstance(model, TDM)
         return model, dict(tau_mode="fixed", tau=SHORT_TAU) if is_tdm else {}
     seen = seen_states(seed)
     if name == "cem":
-        return PlanningWrapper(model, seen_states=seen, seed=seed, **planner_kwargs), {}
+        parts = planner_parts(model, planner_kwargs, "cem", seen_states=seen)
+        return PlanningWrapper(model, seed=seed, **parts), {}
     if name == "cem_valid":
-        planner = PlanningWrapper(
-            model,
-            seen_states=seen,
-            is_valid=geometry.is_valid_state,
-            seed=seed,
-            **planner_kwargs,
+        parts = planner_parts(
+            model, planner_kwargs, "cem", seen_states=seen, is_valid=geometry.is_valid_state
         )
-        return planner, {}
+        return PlanningWrapper(model, seed=seed, **parts), {}
     if name == "graph":
         started = time.perf_counter()
-        planner = PlanningWrapper(
-            model, planner="graph", seen_states=seen, seed=seed, **planner_kwargs
-        )
+        parts = planner_parts(model, planner_kwargs, "graph", seen_states=seen)
+        planner = PlanningWrapper(model, seed=seed, **parts)
         planner.graph_build_seconds = time.perf_counter() - started
         return planner, {}
     raise ValueError(f"unknown evaluation {name!r}; choose from {EVALUATIONS}")
@@ -112,9 +112,10 @@ def evaluate(
         result["plan_value_ms"] = 1000 * stats.value_seconds / stats.plans
         result["mean_subgoals"] = stats.subgoals / stats.plans
         result["direct_plan_fraction"] = stats.direct / stats.plans
-        if policy.graph is not None:
-            result["graph_nodes"] = policy.graph.n_nodes
-            result["graph_bytes"] = policy.graph.nbytes
+        if isinstance(policy.planner, GraphPlanner):
+            graph = policy.planner.graph
+            result["graph_nodes"] = graph.n_nodes
+            result["graph_bytes"] = graph.nbytes
             result["graph_build_s"] = round(policy.graph_build_seconds, 2)
     env.close()
     return result
@@ -172,13 +173,18 @@ def main() -> None:
         "--planner-kwargs",
         type=json.loads,
         default={},
-        help="JSON keyword arguments for every PlanningWrapper, e.g. '{\"reach_tolerance\": 0.5}'",
+        help="JSON arguments of every PlanningWrapper's parts (planner_parts.py), e.g. "
+        '\'{"value": {"reach": 0.5}}\'',
     )
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     unknown = set(args.evaluations) - set(EVALUATIONS)
     if unknown:
         parser.error(f"unknown evaluations {sorted(unknown)}; choose from {EVALUATIONS}")
+    try:
+        check_parts(args.planner_kwargs)
+    except ValueError as error:
+        parser.error(str(error))
     th.set_num_threads(args.threads)
     try:
         records, settings = saved_runs(args.runs, args.learner, args.seeds)

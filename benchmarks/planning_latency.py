@@ -26,7 +26,8 @@ import stable_baselines3
 import torch as th
 
 import gym_ptp  # noqa: F401  (registers the ids)
-from sb3_ptp.planning import PlanningWrapper
+from sb3_ptp.planning import PaperCEM, PlanningWrapper, TDMValue
+from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
 from sb3_ptp.tdm import TDM
 
 ENV_ID = "ptp/PointmassUWall-Test-v0"
@@ -60,24 +61,27 @@ def main() -> None:
     th.set_num_threads(args.threads)
     env = gym.make(ENV_ID)
     model = TDM("MultiInputPolicy", env, policy_kwargs=dict(net_arch=[400, 300]), seed=0)
-    planner = PlanningWrapper(
-        model,
-        objective="value",
+    paper = PaperCEM(
         n_segments=args.segments,
-        population_size=args.population,
-        n_iterations=args.iterations,
-        seed=0,
+        cem_kwargs=dict(population_size=args.population, n_iterations=args.iterations),
+    )
+    # the wrapper binds the planner to the model's value (Eq. 3 counts no steps: the
+    # tolerances are given only so that the untrained model needs no replay buffer to
+    # calibrate them on); the planner's plans are then timed alone
+    tolerance, reach = UNCALIBRATED_TOLERANCES
+    PlanningWrapper(
+        model, planner=paper, value=TDMValue(model, tolerance=tolerance, reach=reach), seed=0
     )
     obs, _ = env.reset(seed=0)
-    n_subgoals = args.segments - 1
     rows = args.population * args.segments
+    tau = paper.segment_steps - 1
     load_before = os.getloadavg()
-    planner.plan(obs, n_subgoals)  # warm-up
-    network_floor(model, rows, args.iterations, planner.segment_steps - 1)
+    paper.plan(obs, None, 0, None)  # warm-up: K - 1 sub-goals, no warm start
+    network_floor(model, rows, args.iterations, tau)
     plan_s, floor_s = [], []
     for _ in range(args.repeats):
-        plan_s.append(planner.plan(obs, n_subgoals).seconds)
-        floor_s.append(network_floor(model, rows, args.iterations, planner.segment_steps - 1))
+        plan_s.append(paper.plan(obs, None, 0, None).seconds)
+        floor_s.append(network_floor(model, rows, args.iterations, tau))
         print(
             f"replanning {1e3 * plan_s[-1]:7.1f} ms   network floor {1e3 * floor_s[-1]:7.1f} ms",
             flush=True,

@@ -38,6 +38,15 @@ from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.experiments.metrics import pointmass_oracle_steps, steps_over_oracle
+from sb3_ptp.planning import (
+    Follower,
+    PaperCEM,
+    ScheduleFollower,
+    SubgoalSpace,
+    TDMValue,
+    ValueAdapter,
+)
+from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
 from sb3_ptp.vae.wrapper import load_buffer_states, save_buffer_states
 
 TRAIN_ID = "ptp/PointmassUWall-v0"
@@ -56,12 +65,39 @@ class Learner:
     evaluations: tuple[str, ...]
 
 
-def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
-    """Planning TDM's settings (SPEC.md): K = 4 segments of T = 25 steps."""
+def _planned(
+    model: BaseAlgorithm,
+    env: VecEnv,
+    n: int,
+    seed: int,
+    space: SubgoalSpace | None = None,
+    follower: Follower | None = None,
+    value: ValueAdapter | None = None,
+) -> dict:
+    """Planning TDM's settings (SPEC.md): K = 4 segments of T = 25 steps (Eq. 3, the
+    paper's schedule unless ``follower`` says otherwise)."""
     planner = PlanningWrapper(
-        model, objective="value", n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs
+        model,
+        planner=PaperCEM(n_segments=4, segment_steps=SHORT_TAU),
+        space=space,
+        follower=follower,
+        value=value,
+        seed=seed,
     )
     return evaluate_goal_policy(planner, env, n, seed=seed)
+
+
+def _valid() -> SubgoalSpace:
+    """The sub-goal space with the state-validity check ("state penalty")."""
+    return SubgoalSpace(is_valid=geometry.is_valid_state)
+
+
+def _pointmass_tolerances(model: TDM) -> TDMValue:
+    """The TDM's value with the tolerances of ``adaptive_horizon``'s measurements: 0.2 of
+    value a shorter horizon may lose (a 0.25 step of the pointmass is worth 0.25), and a
+    reach of 1.0 (unused by the schedule)."""
+    tolerance, reach = UNCALIBRATED_TOLERANCES
+    return TDMValue(model, tolerance=tolerance, reach=reach)
 
 
 EVALUATIONS: dict[str, Evaluation] = {
@@ -75,18 +111,20 @@ EVALUATIONS: dict[str, Evaluation] = {
     ),
     # Planning TDM (Eq. 3), without and with the state-validity check ("state penalty").
     "planning_tdm": lambda model, env, n, seed: _planned(model, env, n, seed),
-    "planning_tdm_valid": lambda model, env, n, seed: _planned(
-        model, env, n, seed, is_valid=geometry.is_valid_state
-    ),
+    "planning_tdm_valid": lambda model, env, n, seed: _planned(model, env, n, seed, _valid()),
     # The same with the policy told the steps it needs (segments end at their sub-goal).
     "planning_tdm_valid_adaptive": lambda model, env, n, seed: _planned(
-        model, env, n, seed, is_valid=geometry.is_valid_state, adaptive_horizon=True
+        model,
+        env,
+        n,
+        seed,
+        _valid(),
+        ScheduleFollower(segment_steps=SHORT_TAU, adaptive_horizon=True),
+        _pointmass_tolerances(model),
     ),
     # The paper's model-free baseline, SB3's TD3 + HER, alone and with the planner.
     "td3_her": lambda model, env, n, seed: evaluate_goal_policy(model, env, n, seed=seed),
-    "planning_td3_her_valid": lambda model, env, n, seed: _planned(
-        model, env, n, seed, is_valid=geometry.is_valid_state
-    ),
+    "planning_td3_her_valid": lambda model, env, n, seed: _planned(model, env, n, seed, _valid()),
 }
 
 LEARNERS: dict[str, Learner] = {

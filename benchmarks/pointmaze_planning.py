@@ -27,6 +27,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.planning import GraphPlanner, StepCEM, SubgoalSpace
 
 ENV_ID = "PointMaze_UMaze-v3"
 #: the U's two ends (row, column of the maze map) and the free area's bounds
@@ -73,6 +74,21 @@ def subgoal_to_observation(subgoals: np.ndarray) -> np.ndarray:
     return np.concatenate([subgoals, np.zeros_like(subgoals)], axis=-1)
 
 
+def evaluation_parts(name: str) -> dict[str, Any] | None:
+    """The ``PlanningWrapper`` parts of evaluation ``name`` (None: the TDM alone), new for
+    every wrapper: the planner at its defaults, told only what the env does not say."""
+    if name == "alone":
+        return None
+    if name == "cem":
+        space = SubgoalSpace(low=FREE_LOW, high=FREE_HIGH, to_observation=subgoal_to_observation)
+        return dict(planner=StepCEM(), space=space)
+    if name == "graph":
+        return dict(
+            planner=GraphPlanner(), space=SubgoalSpace(to_observation=subgoal_to_observation)
+        )
+    raise ValueError(f"unknown evaluation {name!r}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=50_000)
@@ -100,22 +116,16 @@ def main() -> None:
         "env_steps": model.num_timesteps,
         "train_or_load_s": round(time.perf_counter() - started, 1),
     }
-    planners = {
-        "alone": None,
-        "cem": dict(goal_low=FREE_LOW, goal_high=FREE_HIGH),
-        "graph": dict(planner="graph"),
-    }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     for task in ("long", "random"):
-        for name, kwargs in planners.items():
+        for name in ("alone", "cem", "graph"):
             eval_env = make_env(long=task == "long", seed=10_000 + args.seed)
-            if kwargs is None:
+            parts = evaluation_parts(name)
+            if parts is None:
                 policy, extra = model, dict(tau_mode="fixed", tau=SHORT_TAU)
             else:
-                policy = PlanningWrapper(
-                    model, subgoal_to_observation=subgoal_to_observation, seed=args.seed, **kwargs
-                )
+                policy = PlanningWrapper(model, seed=args.seed, **parts)
                 extra = {}
             start = time.perf_counter()
             scores = evaluate_goal_policy(
@@ -125,7 +135,7 @@ def main() -> None:
                 "eval_wall_s": round(time.perf_counter() - start, 1),
                 **{key: value for key, value in scores.items() if not isinstance(value, list)},
             }
-            if kwargs is not None:
+            if parts is not None:
                 row["plan_ms"] = 1000 * policy.stats.seconds / max(policy.stats.plans, 1)
                 row["mean_subgoals"] = policy.stats.subgoals / max(policy.stats.plans, 1)
             results[f"{task}/{name}"] = row

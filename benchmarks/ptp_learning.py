@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,9 +43,24 @@ import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
-from sb3_ptp.planning import calibrated_tolerances
-from sb3_ptp.planning.graph import replay_buffer_states
-from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, latent_planner_kwargs, train_vae
+from sb3_ptp.planning import (
+    GraphPlanner,
+    GraphStart,
+    PriorStart,
+    SeenStart,
+    TDMValue,
+    calibrated_tolerances,
+    replay_buffer_states,
+)
+from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
+from sb3_ptp.vae import (
+    ConvVAE,
+    VAEConfig,
+    collect_dataset,
+    latent_planner_kwargs,
+    latent_space,
+    train_vae,
+)
 from sb3_ptp.vae.wrapper import VecLatentGoalWrapper
 
 TRAIN_ID = "ptp/PointmassUWall-Image-v0"
@@ -84,65 +100,73 @@ def vae_settings(path: Path, reward: str) -> dict[str, Any]:
 def latent_suite(vae: ConvVAE, reward: str) -> Suite:
     """Learners and evaluations on the latents of ``vae``."""
 
-    def planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
-        return evaluate_goal_policy(PlanningWrapper(model, seed=seed, **kwargs), env, n, seed=seed)
+    def planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **parts: Any) -> dict:
+        return evaluate_goal_policy(PlanningWrapper(model, seed=seed, **parts), env, n, seed=seed)
 
-    def calibrated(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
-        """The planner with TDM's tolerances scaled to its own error floor on latents."""
-        tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
-        return planned(
-            model, env, n, seed, horizon_tolerance=tolerance, reach_tolerance=reach, **kwargs
+    def with_tolerances(calibrated: bool) -> Callable[..., dict]:
+        """:func:`planned` with a TDM's step-count tolerances scaled to its own error floor
+        on the replay buffer's latents (``calibrated_tolerances``), or fixed at the state
+        pointmass's (0.2, 1.0); other models plan with their default value."""
+
+        def evaluate(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **parts: Any) -> dict:
+            if isinstance(model, TDM):
+                if calibrated:
+                    tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
+                else:
+                    tolerance, reach = UNCALIBRATED_TOLERANCES
+                parts["value"] = TDMValue(model, tolerance=tolerance, reach=reach)
+            return planned(model, env, n, seed, **parts)
+
+        return evaluate
+
+    def step_cem(
+        start: type[PriorStart] = PriorStart, projected: bool = True, calibrated: bool = True
+    ) -> Evaluation:
+        """CEM by step counts over the latents, its first population from ``start`` (with
+        the VAE's prior); ``projected=False`` is the paper's ablation (no projection, no
+        sub-goal check); ``calibrated``: see :func:`with_tolerances`."""
+        evaluate = with_tolerances(calibrated)
+        return lambda model, env, n, seed: evaluate(
+            model, env, n, seed, **latent_planner_kwargs(vae, "cem", start, projected)
         )
 
-    def ptp_calibrated(cem_start: str, projected: bool = True) -> Evaluation:
-        """PTP with calibrated tolerances, CEM's first population from ``cem_start``;
-        ``projected=False`` is the paper's ablation (no projection, no sub-goal check)."""
-        options = latent_planner_kwargs(vae, projected=projected, cem_start=cem_start)
-        return lambda model, env, n, seed: calibrated(model, env, n, seed, **options)
+    def graph(calibrated: bool) -> Evaluation:
+        """Shortest paths over the replay buffer's latents, nodes projected."""
+        evaluate = with_tolerances(calibrated)
+        return lambda model, env, n, seed: evaluate(
+            model, env, n, seed, planner=GraphPlanner(), space=latent_space(vae)
+        )
 
-    ptp = latent_planner_kwargs(vae)
+    # PTP by value (Eq. 3, K = 4 segments of T = 25 steps, the CEM budget of the
+    # pointmass_fig2 experiment): the planner for learners without step counts (TD3 + HER)
+    ptp_value = {
+        "name": "paper",
+        "n_segments": 4,
+        "segment_steps": SHORT_TAU,
+        "cem_kwargs": {"population_size": 200, "n_iterations": 8},
+    }
     evaluations = {
         # the model-free evaluations of the state benchmark, unchanged on latents
         **{name: EVALUATIONS[name] for name in ("mf_tdm_short", "mf_tdm_long", "td3_her")},
-        # PTP by value (Eq. 3, K = 4 segments of T = 25 steps, the CEM budget of the
-        # pointmass_fig2 experiment): the planner for learners without step counts (TD3 + HER)
         "ptp_value": lambda model, env, n, seed: planned(
-            model,
-            env,
-            n,
-            seed,
-            objective="value",
-            n_segments=4,
-            segment_steps=SHORT_TAU,
-            population_size=200,
-            n_iterations=8,
-            **ptp,
+            model, env, n, seed, **latent_planner_kwargs(vae, ptp_value)
         ),
         # the step planner from the latent prior, every candidate projected (PTP) or not
-        "ptp": lambda model, env, n, seed: planned(model, env, n, seed, **ptp),
+        "ptp": step_cem(calibrated=False),
         # the paper's ablation: no projection and no check of the sub-goals at all
-        "no_projection": lambda model, env, n, seed: planned(
-            model, env, n, seed, **latent_planner_kwargs(vae, projected=False)
-        ),
-        # shortest paths over the replay buffer's latents, nodes projected
-        "graph": lambda model, env, n, seed: planned(
-            model, env, n, seed, planner="graph", project=vae.project
-        ),
-        "graph_calibrated": lambda model, env, n, seed: calibrated(
-            model, env, n, seed, planner="graph", project=vae.project
-        ),
-        "ptp_calibrated": ptp_calibrated("gaussian"),
+        "no_projection": step_cem(projected=False, calibrated=False),
+        "graph": graph(calibrated=False),
+        "graph_calibrated": graph(calibrated=True),
+        "ptp_calibrated": step_cem(),
         # the paper's ablation with the calibrated tolerances of the PTP cells it is set against
-        "no_projection_calibrated": ptp_calibrated("gaussian", projected=False),
+        "no_projection_calibrated": step_cem(projected=False),
         # PTP with CEM's first sub-goals drawn from the replay buffer's latents
-        "ptp_seen": lambda model, env, n, seed: planned(
-            model, env, n, seed, **latent_planner_kwargs(vae, cem_start="seen")
-        ),
-        "ptp_seen_calibrated": ptp_calibrated("seen"),
+        "ptp_seen": step_cem(SeenStart, calibrated=False),
+        "ptp_seen_calibrated": step_cem(SeenStart),
         # PTP with CEM started from the shortest path over the replay buffer's latents
-        "ptp_graph_calibrated": ptp_calibrated("graph"),
+        "ptp_graph_calibrated": step_cem(GraphStart),
         # the same without projection (the paper's ablation on the start that works)
-        "graph_start_no_projection_calibrated": ptp_calibrated("graph", projected=False),
+        "graph_start_no_projection_calibrated": step_cem(GraphStart, projected=False),
     }
     planners = ("ptp", "no_projection", "graph")
     learners = {

@@ -9,7 +9,7 @@ latent TDM's value there is untested. Prints one line per plan and writes JSON.
 
     .venv/bin/python benchmarks/ptp_trace.py --vae outputs/ptp17/vae \\
         --model outputs/ptp17/tdm_short_seed0_50000.zip --episodes 3 \\
-        --planner-kwargs '{"cem_start": "seen", "keep_near_seen": true}' \\
+        --planner-kwargs '{"cem": {"start": "seen"}, "space": {"keep_near_seen": true}}' \\
         --out benchmarks/results/ptp_trace.json
 """
 
@@ -22,13 +22,14 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from planner_parts import check_parts, planner_parts
 from pointmass_learning import load_saved_buffer, make_envs
 from ptp_learning import latent_suite
 from vae_projection import manifold_latents, nearest
 
 from sb3_ptp import PlanningWrapper
-from sb3_ptp.planning import calibrated_tolerances
-from sb3_ptp.planning.graph import replay_buffer_states
+from sb3_ptp.planning import PRESETS, calibrated_tolerances, replay_buffer_states
+from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
 from sb3_ptp.vae import ConvVAE
 
 
@@ -41,6 +42,19 @@ def placed(points: np.ndarray, grid: np.ndarray, grid_latents: np.ndarray) -> li
     ]
 
 
+def with_latent_prior(options: dict[str, Any], preset: str, vae: ConvVAE) -> dict[str, Any]:
+    """``options`` with a CEM planner's start centred on the VAE's latent prior, unless
+    the start's ``mean`` and ``std`` are given (the graph planner has no start)."""
+    if preset == "graph":
+        return options
+    arguments = dict(options.get(preset) or {})
+    start = arguments.get("start", "prior")
+    start = {"name": start} if isinstance(start, str) else dict(start)
+    start.setdefault("mean", vae.prior_mean)
+    start.setdefault("std", vae.prior_std)
+    return {**options, preset: {**arguments, "start": start}}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--vae", required=True, help="path given to ConvVAE.save")
@@ -50,18 +64,30 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--default-tolerances",
+        "--uncalibrated-tolerances",
         action="store_true",
-        help="the wrapper's tolerances instead of calibrated_tolerances",
+        help=f"the TDM's tolerances fixed at {UNCALIBRATED_TOLERANCES} (the state pointmass's) "
+        "instead of calibrated_tolerances on its replay buffer",
+    )
+    parser.add_argument(
+        "--planner",
+        default="cem",
+        choices=list(PRESETS),
+        help="the planner preset (cem: CEM by step counts, graph: graph search, paper: Eq. 3)",
     )
     parser.add_argument(
         "--planner-kwargs",
         default="{}",
-        help="JSON keyword arguments of the PlanningWrapper (projection and the VAE's "
-        "prior are set unless given)",
+        help="JSON arguments of the PlanningWrapper's parts (planner_parts.py; every "
+        "candidate is projected, and CEM starts from the VAE's prior, unless given)",
     )
     parser.add_argument("--out", default="benchmarks/results/ptp_trace.json")
     args = parser.parse_args()
+    options = json.loads(args.planner_kwargs)
+    try:
+        check_parts(options)
+    except ValueError as error:
+        parser.error(str(error))
     th.set_num_threads(1)
     vae = ConvVAE.load(Path(args.vae))
     grid, grid_latents = manifold_latents(vae, 0.125)
@@ -71,15 +97,14 @@ def main() -> None:
     model.set_parameters(args.model, exact_match=True)
     buffer = Path(args.model.removesuffix(".zip") + "_buffer.pkl")  # pointmass_learning's name
     load_saved_buffer(model, env, buffer)
-    kwargs: dict[str, Any] = dict(project=vae.project, seed=10_000 + args.seed)
-    if not args.default_tolerances:
+    if args.uncalibrated_tolerances:
+        tolerance, reach = UNCALIBRATED_TOLERANCES
+    else:
         tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
-        kwargs.update(horizon_tolerance=tolerance, reach_tolerance=reach)
-    kwargs.update(json.loads(args.planner_kwargs))
-    if kwargs.get("planner", "cem") == "cem":
-        kwargs.setdefault("init_mean", vae.prior_mean)
-        kwargs.setdefault("init_std", vae.prior_std)
-    planner = PlanningWrapper(model, **kwargs)
+    options["value"] = {"tolerance": tolerance, "reach": reach, **(options.get("value") or {})}
+    options = with_latent_prior(options, args.planner, vae)
+    parts = planner_parts(model, options, args.planner, project=vae.project)
+    planner = PlanningWrapper(model, seed=10_000 + args.seed, **parts)
     eval_env.seed(10_000 + args.seed)
     observation = eval_env.reset()
     episodes = []
@@ -94,7 +119,9 @@ def main() -> None:
                 "step": plan.step,
                 "start": placed(plan.start, grid, grid_latents)[0],
                 "subgoals": placed(plan.subgoals, grid, grid_latents) if len(plan.subgoals) else [],
-                "segment_steps": [round(float(s), 1) for s in plan.segment_steps],
+                "segment_steps": None
+                if plan.segment_steps is None  # the paper's planner counts no steps
+                else [round(float(s), 1) for s in plan.segment_steps],
                 "reason": plan.reason,
             }
             for plan in planner.episode_plans[0]

@@ -22,6 +22,16 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.planning import (
+    Follower,
+    GraphPlanner,
+    PaperCEM,
+    Planner,
+    ScheduleFollower,
+    StepCEM,
+    TDMValue,
+    ValueAdapter,
+)
 
 SHORT_TAU = 25
 FINAL_INFO = ("hand_distance", "puck_distance", "is_success_0.08", "is_success_0.12")
@@ -31,14 +41,30 @@ def _evaluate(model: Any, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict
     return evaluate_goal_policy(model, env, n, seed=seed, final_info_keys=FINAL_INFO, **kwargs)
 
 
-def _default_planner(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
-    """The PlanningWrapper at its defaults (step objective), e.g. ``planner="graph"``."""
-    return _evaluate(PlanningWrapper(model, seed=seed, **kwargs), env, n, seed)
+def _default_planner(
+    model: BaseAlgorithm, env: VecEnv, n: int, seed: int, planner: Planner
+) -> dict:
+    """The PlanningWrapper at its defaults around ``planner`` (a step planner: ``StepCEM``
+    or ``GraphPlanner``)."""
+    return _evaluate(PlanningWrapper(model, planner=planner, seed=seed), env, n, seed)
 
 
-def _planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **kwargs: Any) -> dict:
+def _planned(
+    model: BaseAlgorithm,
+    env: VecEnv,
+    n: int,
+    seed: int,
+    follower: Follower | None = None,
+    value: ValueAdapter | None = None,
+) -> dict:
+    """Planning TDM: K = 4 segments of T = 25 steps (Eq. 3, the paper's schedule unless
+    ``follower`` says otherwise)."""
     planner = PlanningWrapper(
-        model, objective="value", n_segments=4, segment_steps=SHORT_TAU, seed=seed, **kwargs
+        model,
+        planner=PaperCEM(n_segments=4, segment_steps=SHORT_TAU),
+        follower=follower,
+        value=value,
+        seed=seed,
     )
     return _evaluate(planner, env, n, seed)
 
@@ -68,11 +94,16 @@ SAWYER = Suite(
         # The policy told the steps it needs; a hand step of 0.02 m is worth 0.2 of
         # the value at reward scale 10, about the pointmass's 0.25, so the same tolerance.
         "planning_tdm_adaptive": lambda model, env, n, seed: _planned(
-            model, env, n, seed, adaptive_horizon=True, horizon_tolerance=0.2
+            model,
+            env,
+            n,
+            seed,
+            ScheduleFollower(segment_steps=SHORT_TAU, adaptive_horizon=True),
+            TDMValue(model, tolerance=0.2, reach=1.0),
         ),
         "td3_her": lambda model, env, n, seed: _evaluate(model, env, n, seed),
-        "cem": _default_planner,
-        "graph": lambda model, env, n, seed: _default_planner(model, env, n, seed, planner="graph"),
+        "cem": lambda model, env, n, seed: _default_planner(model, env, n, seed, StepCEM()),
+        "graph": lambda model, env, n, seed: _default_planner(model, env, n, seed, GraphPlanner()),
     },
 )
 

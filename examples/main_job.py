@@ -28,6 +28,7 @@ import gym_ptp  # noqa: F401  (registers the envs)
 from gym_ptp import geometry
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.planning import PaperCEM, SubgoalSpace
 from sb3_ptp.planning.plotting import plot_pointmass_plan
 
 TRAIN_ID = "ptp/PointmassUWall-v0"
@@ -94,14 +95,14 @@ def main() -> None:
     )
     paper = PlanningWrapper(
         model,
-        objective="value",
-        n_segments=4,
-        segment_steps=SEGMENT_STEPS,
-        is_valid=geometry.is_valid_state,
+        planner=PaperCEM(n_segments=4, segment_steps=SEGMENT_STEPS),
+        space=SubgoalSpace(is_valid=geometry.is_valid_state),
         seed=args.seed,
     )
     scheduled = evaluate_goal_policy(paper, test_env, args.episodes, seed=1000 + args.seed)
-    planner = PlanningWrapper(model, is_valid=geometry.is_valid_state, seed=args.seed)
+    planner = PlanningWrapper(
+        model, space=SubgoalSpace(is_valid=geometry.is_valid_state), seed=args.seed
+    )
     planned = evaluate_goal_policy(planner, test_env, args.episodes, seed=1000 + args.seed)
     graph = PlanningWrapper(model, planner="graph", seed=args.seed)
     searched = evaluate_goal_policy(graph, test_env, args.episodes, seed=1000 + args.seed)

@@ -32,8 +32,7 @@ from stable_baselines3.common.env_util import make_vec_env
 import gym_ptp  # noqa: F401  (registers the envs)
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
-from sb3_ptp.planning import calibrated_tolerances
-from sb3_ptp.planning.graph import replay_buffer_states
+from sb3_ptp.planning import GraphStart
 from sb3_ptp.vae import (
     ConvVAE,
     VAEConfig,
@@ -125,18 +124,18 @@ def main() -> None:
             model, test_env, args.episodes, tau_mode="fixed", tau=MAX_TAU, seed=seed
         )
     }
-    # the benchmarks' settings: tolerances scaled to the latent TDM's own error floor
-    tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
-    calibrated = dict(horizon_tolerance=tolerance, reach_tolerance=reach, seed=args.seed)
+    # CEM by the TDM's step counts (its tolerances calibrated on the replay buffer's latents)
     planners = {
         "PTP from the latent prior (the paper's)": PlanningWrapper(
-            model, **calibrated, **latent_planner_kwargs(vae)
+            model, seed=args.seed, **latent_planner_kwargs(vae, "cem")
         ),
         "PTP from the graph's path": PlanningWrapper(
-            model, **calibrated, **latent_planner_kwargs(vae, cem_start="graph")
+            model, seed=args.seed, **latent_planner_kwargs(vae, "cem", GraphStart)
         ),
         "the same CEM without projection": PlanningWrapper(
-            model, **calibrated, **latent_planner_kwargs(vae, projected=False, cem_start="graph")
+            model,
+            seed=args.seed,
+            **latent_planner_kwargs(vae, "cem", GraphStart, projected=False),
         ),
     }
     for name, planner in planners.items():

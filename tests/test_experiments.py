@@ -622,7 +622,36 @@ def tdm_with(**settings: Any) -> dict[str, Any]:
         ({"eval_steps": [150, 250]}, r"up to the budget \(300\)"),
         ({"seeds": [0, 0]}, r"seeds repeats"),
         ({"episodes": 0}, r"episodes must be an integer >= 1"),
-        ({"planner": {"populaton_size": 3}}, r"unknown planner argument"),
+        # The planner: section, checked by the planner's constructor when it is read.
+        (
+            {"planner": {"populaton_size": 3}},
+            r"planner: unknown planner argument\(s\) \['populaton_size'\]",
+        ),
+        (
+            {"planner": {**SMOKE["planner"], "objective": "value"}},
+            r"planner: unknown planner argument\(s\) \['objective'\] for PaperCEM",
+        ),
+        (
+            {"planner": {**SMOKE["planner"], "name": "papr"}},
+            r"planner: planner must be one of \['cem', 'graph', 'paper'\], got 'papr'",
+        ),
+        (
+            {"planner": {**SMOKE["planner"], "start": "gauss"}},
+            r"planner: start must be one of \['graph', 'prior', 'seen'\], got 'gauss'",
+        ),
+        ({"planner": ["paper"]}, r"planner must be a mapping \{name: preset"),
+        (
+            {"planner": {**SMOKE["planner"], "cem_kwargs": {"populaton_size": 3}}},
+            r"populaton_size",
+        ),
+        (
+            {"planner": {**SMOKE["planner"], "n_segments": 0}},
+            r"planner: n_segments \(K\) must be an integer >= 1, got 0",
+        ),
+        (
+            {**SMOKE_IMAGE, "planner": {**SMOKE_IMAGE["planner"], "segment_steps": -1}},
+            r"planner: segment_steps \(T\) must be an integer >= 1, got -1",
+        ),
         ({"budgets": 300}, r"unknown key \['budgets'\]"),
         ({"vae": TINY_VAE}, r"a VAE encodes image observations, but .* is a state env id"),
         ({"envs": [SMOKE_IMAGE["envs"][0]]}, r"observe images, which need a vae: section"),
@@ -637,12 +666,8 @@ def tdm_with(**settings: Any) -> dict[str, Any]:
         ),
         # Values, which the learners and the planner check when they are built.
         (
-            {"planner": {**SMOKE["planner"], "n_segments": 0}},
-            r"'planning_tdm_valid' cannot be built .*: n_segments \(K\) must be an integer",
-        ),
-        (
-            {"planner": {**SMOKE["planner"], "objective": "valu"}},
-            r"cannot be built .*: objective must be one of",
+            {"planner": {**SMOKE["planner"], "segment_steps": 30}},
+            r"'planning_tdm_valid' cannot be built .*: segment_steps \(T=30\) exceeds the 26",
         ),
         (
             {"learners": tdm_with(hyperparams={"policy_kwargs": {"net_archh": [8]}})},
@@ -653,8 +678,8 @@ def tdm_with(**settings: Any) -> dict[str, Any]:
             r"method 'mpc' rejects its hyperparameters: .*horizon",
         ),
         (
-            {**SMOKE_IMAGE, "planner": {**SMOKE_IMAGE["planner"], "segment_steps": -1}},
-            r"'ptp' cannot be built .*: segment_steps \(T\) must be an integer >= 1",
+            {**SMOKE_IMAGE, "planner": {**SMOKE_IMAGE["planner"], "segment_steps": 30}},
+            r"'ptp' cannot be built .*: segment_steps \(T=30\) exceeds the 26",
         ),
     ],
 )

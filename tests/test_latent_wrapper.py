@@ -21,9 +21,9 @@ from stable_baselines3.her import HerReplayBuffer
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp import geometry
 from gym_ptp.envs.pointmass import PointmassUWallImageEnv
-from sb3_ptp.planning import HerValue
+from sb3_ptp.planning import HerValue, PaperCEM, PriorStart, SeenStart, StepCEM, SubgoalSpace
 from sb3_ptp.tdm import TDM
-from sb3_ptp.vae import ConvVAE, VAEConfig
+from sb3_ptp.vae import ConvVAE, VAEConfig, latent_planner_kwargs
 from sb3_ptp.vae.wrapper import (
     LatentGoalWrapper,
     LatentStates,
@@ -509,8 +509,10 @@ def test_bad_input_is_refused(vae: ConvVAE, tmp_path: Any) -> None:
         TDM.load(tmp_path / "tdm", env=DummyVecEnv([lambda: other]))
 
 
-@pytest.mark.parametrize("cem_start", ["gaussian", "seen"])
-def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_start: str) -> None:
+@pytest.mark.parametrize("start", [PriorStart, SeenStart])
+def test_planning_in_latent_space_projects_every_candidate(
+    vae: ConvVAE, start: type[PriorStart]
+) -> None:
     """PTP's planner: CEM starts from the VAE's latent prior (or from the replay buffer's
     latents), every candidate is projected before it is scored, so the chosen sub-goals
     are projections too; they decode to images, and evaluate_policy runs the planner on
@@ -539,27 +541,28 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
 
     planner = PlanningWrapper(
         model,
-        objective="value",  # Eq. 3's fixed segments: always n_segments - 1 sub-goals
-        n_segments=3,
-        segment_steps=5,
-        project=project,
-        init_mean=vae.prior_mean,
-        init_std=vae.prior_std,
-        population_size=32,
-        n_iterations=2,
-        cem_start=cem_start,
+        # Eq. 3's fixed segments: always n_segments - 1 sub-goals
+        planner=PaperCEM(
+            n_segments=3,
+            segment_steps=5,
+            start=start(mean=vae.prior_mean, std=vae.prior_std),
+            cem_kwargs=dict(population_size=32, n_iterations=2),
+        ),
+        space=SubgoalSpace(project=project),
         seed=0,
     )
-    assert planner.goal_low is None  # a Gaussian start, not the buffer's bounding box
+    assert planner.space.low is None  # a Gaussian start, not the buffer's bounding box
     obs = env.reset()
     planner.predict(obs)
     plan = planner.episode_plans[0][-1]
     assert len(plan.subgoals) == 2  # n_segments - 1
     assert outputs  # candidates went through the projection
-    if cem_start == "seen":  # the first population: latents of the replay buffer
+    # CEM's first population (the straight line's sub-goals are projected before it)
+    population = [batch for batch in inputs if len(batch) == 32 * len(plan.subgoals)]
+    assert population
+    if start is SeenStart:  # the first population: latents of the replay buffer
         buffer = model.replay_buffer.observations["achieved_goal"][: model.replay_buffer.pos]
-        first = inputs[0].astype(np.float32)
-        assert len(first) == 32 * len(plan.subgoals)
+        first = population[0].astype(np.float32)
         assert (first[:, None] == buffer.reshape(1, -1, LATENT)).all(-1).any(1).all()
     projected = np.concatenate(outputs)
     for subgoal in plan.subgoals:
@@ -572,55 +575,64 @@ def test_planning_in_latent_space_projects_every_candidate(vae: ConvVAE, cem_sta
 def test_cem_starts_from_the_given_prior_and_refuses_a_vae_of_another_size(
     vae: ConvVAE,
 ) -> None:
-    """CEM's first Gaussian population is drawn from ``init_mean`` / ``init_std`` (here
+    """CEM's first Gaussian population is drawn from the start's ``mean`` / ``std`` (here
     the VAE's prior, shifted so that it cannot pass for CEM's default N(0, 1)); a prior of
     another latent size is refused when the planner is built."""
     from sb3_ptp import PlanningWrapper
 
     env = wrapped_envs(vae)
     model = TDM("MultiInputPolicy", env, max_tau=5, policy_kwargs=dict(net_arch=[8]), seed=0)
-    first: list[np.ndarray] = []
+    batches: list[np.ndarray] = []
 
     def project(latents: np.ndarray) -> np.ndarray:
-        if not first:
-            first.append(latents.copy())
+        batches.append(latents.copy())
         return latents
 
     mean = np.asarray(vae.prior_mean) + 5.0
     std = np.asarray(vae.prior_std) * 0.1
     planner = PlanningWrapper(
         model,
-        objective="value",
-        n_segments=2,
-        segment_steps=5,
-        project=project,
-        init_mean=mean,
-        init_std=std,
-        population_size=400,
-        n_iterations=1,
+        planner=PaperCEM(
+            n_segments=2,
+            segment_steps=5,
+            start=PriorStart(mean=mean, std=std),
+            cem_kwargs=dict(population_size=400, n_iterations=1),
+        ),
+        space=SubgoalSpace(project=project),
         seed=0,
     )
     planner.predict(env.reset())
-    draws = first[0]
+    # the first batch of 400: CEM's first population (the straight line's one sub-goal,
+    # projected before it, is no draw)
+    draws = next(batch for batch in batches if len(batch) == 400)
     assert draws.shape == (400, LATENT)
     np.testing.assert_allclose(draws.mean(axis=0), mean, atol=0.5 * std.max())
     np.testing.assert_allclose(draws.std(axis=0), std, rtol=0.25)
 
     other = ConvVAE(VAEConfig(latent_dim=LATENT + 2))
     with pytest.raises(ValueError, match="latent size does not match"):
-        PlanningWrapper(model, project=other.project, init_mean=other.prior_mean)
+        PlanningWrapper(
+            model,
+            planner=StepCEM(start=PriorStart(mean=other.prior_mean)),
+            space=SubgoalSpace(project=other.project),
+        )
+    with pytest.raises(ValueError, match="latent size does not match"):
+        PlanningWrapper(model, **latent_planner_kwargs(other))
 
 
 def test_latent_planner_kwargs_build_ptp_and_its_ablation(vae: ConvVAE) -> None:
-    """The helper's settings: PTP projects with the VAE and starts from its prior; the
-    ablation neither projects nor keeps sub-goals near seen latents."""
-    from sb3_ptp.vae import latent_planner_kwargs
-
-    ptp = latent_planner_kwargs(vae, cem_start="seen")
-    assert ptp["project"] == vae.project and "keep_near_seen" not in ptp
-    assert ptp["cem_start"] == "seen"
-    np.testing.assert_array_equal(ptp["init_mean"], vae.prior_mean)
-    np.testing.assert_array_equal(ptp["init_std"], vae.prior_std)
+    """The helper's parts: PTP (Eq. 3) projects with the VAE and starts from its prior;
+    the ablation neither projects nor keeps sub-goals near seen latents."""
+    ptp = latent_planner_kwargs(vae, start=SeenStart)
+    assert isinstance(ptp["planner"], PaperCEM)
+    assert ptp["space"].project == vae.project and ptp["space"].keep_near_seen is None
+    assert type(ptp["planner"].start) is SeenStart
+    np.testing.assert_array_equal(ptp["planner"].start.mean, vae.prior_mean)
+    np.testing.assert_array_equal(ptp["planner"].start.std, vae.prior_std)
     ablation = latent_planner_kwargs(vae, projected=False)
-    assert ablation["keep_near_seen"] is False and "project" not in ablation
-    assert ablation["cem_start"] == "gaussian"
+    assert ablation["space"].keep_near_seen is False and ablation["space"].project is None
+    assert type(ablation["planner"].start) is PriorStart
+    np.testing.assert_array_equal(ablation["planner"].start.mean, vae.prior_mean)
+    by_steps = latent_planner_kwargs(vae, {"name": "cem", "cem_kwargs": {"n_iterations": 2}})
+    assert isinstance(by_steps["planner"], StepCEM)
+    assert by_steps["planner"].cem_kwargs["n_iterations"] == 2

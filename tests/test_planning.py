@@ -1,5 +1,5 @@
-"""PlanningWrapper with the paper's objective (Eq. 3, fixed segments): sub-goals from an oracle
-value, per-env state, SB3 interface, bad input."""
+"""PlanningWrapper with the paper's planner (``PaperCEM``: Eq. 3, fixed segments): sub-goals
+from an oracle value, per-env state, SB3 interface, bad input."""
 
 from pathlib import Path
 
@@ -17,7 +17,12 @@ from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.planning import (
     FunctionValue,
     HerValue,
+    PaperCEM,
     PlanningWrapper,
+    PriorStart,
+    ScheduleFollower,
+    SeenStart,
+    SubgoalSpace,
     TDMValue,
     make_value_adapter,
     planning_objective,
@@ -30,9 +35,30 @@ TRAIN_ID = "ptp/PointmassUWall-v0"
 SMALL_CEM = dict(population_size=100, n_iterations=3)
 
 
-def paper_planner(model, **kwargs) -> PlanningWrapper:
-    """The wrapper with the paper's objective and schedule (``objective="value"``)."""
-    return PlanningWrapper(model, objective="value", **kwargs)
+def paper_planner(
+    model,
+    value=None,
+    is_valid=None,
+    project=None,
+    cem=None,
+    follower=None,
+    seed=None,
+    **planner_kwargs,
+) -> PlanningWrapper:
+    """The wrapper with the paper's planner and schedule (:class:`PaperCEM`)."""
+    return PlanningWrapper(
+        model,
+        planner=PaperCEM(cem_kwargs=cem, **planner_kwargs),
+        space=SubgoalSpace(is_valid=is_valid, project=project),
+        follower=follower,
+        value=value,
+        seed=seed,
+    )
+
+
+def first_plan(planner: PlanningWrapper, obs: dict):
+    """The plan a new episode starts with from ``obs``."""
+    return planner.planner.plan(obs, None, 0, None)
 
 
 def oracle_value(observation, achieved_goal, desired_goal, horizon):
@@ -88,7 +114,7 @@ def test_planning_objective() -> None:
 def test_subgoals_go_round_the_wall_and_solve_the_test_task(test_env, tmp_path: Path) -> None:
     controller = GreedyController(test_env)
     planner = paper_planner(
-        controller, value_fn=oracle_value, is_valid=geometry.is_valid_state, seed=0
+        controller, value=oracle_value, is_valid=geometry.is_valid_state, seed=0
     )
     for seed in range(3):
         solved_alone, _ = run_episode(controller, test_env, seed)
@@ -115,7 +141,7 @@ def test_worst_segment_variant_solves(test_env) -> None:
     controller = GreedyController(test_env)
     planner = paper_planner(
         controller,
-        value_fn=oracle_value,
+        value=oracle_value,
         aggregate="min",
         is_valid=geometry.is_valid_state,
         seed=1,
@@ -128,10 +154,9 @@ def test_replanning_is_warm_started(test_env) -> None:
     controller = GreedyController(test_env)
     planner = paper_planner(
         controller,
-        value_fn=oracle_value,
-        population_size=2,
-        n_iterations=1,
-        init_std=1e-9,
+        value=oracle_value,
+        cem=dict(population_size=2, n_iterations=1),
+        start=PriorStart(std=1e-9),
         seed=0,
     )
     obs, _ = test_env.reset(seed=0)
@@ -151,14 +176,14 @@ def test_validity_rejection_never_returns_invalid_subgoals(test_env) -> None:
 
     planner = paper_planner(
         GreedyController(test_env),
-        value_fn=into_the_wall,
+        value=into_the_wall,
         is_valid=geometry.is_valid_state,
         seed=0,
-        **SMALL_CEM,
+        cem=SMALL_CEM,
     )
     for seed in range(5):
         obs, _ = test_env.reset(seed=seed)
-        plan = planner.plan(obs, 3)
+        plan = first_plan(planner, obs)
         assert geometry.is_valid_state(plan.subgoals).all()
         assert np.linalg.norm(plan.subgoals - inside_wall, axis=-1).min() < 1.5
 
@@ -168,16 +193,16 @@ def test_projection_is_applied(test_env) -> None:
         return np.round(points)
 
     planner = paper_planner(
-        GreedyController(test_env), value_fn=oracle_value, project=to_grid, seed=0, **SMALL_CEM
+        GreedyController(test_env), value=oracle_value, project=to_grid, seed=0, cem=SMALL_CEM
     )
-    plan = planner.plan(test_env.reset(seed=0)[0], 3)
+    plan = first_plan(planner, test_env.reset(seed=0)[0])
     np.testing.assert_array_equal(plan.subgoals, np.round(plan.subgoals))
 
 
 def test_per_env_state_is_independent() -> None:
     venv = make_vec_env(TEST_ID, n_envs=3, seed=0)
     controller = GreedyController(venv)
-    planner = paper_planner(controller, value_fn=oracle_value, segment_steps=5, **SMALL_CEM)
+    planner = paper_planner(controller, value=oracle_value, segment_steps=5, cem=SMALL_CEM)
     obs = venv.reset()
     starts = np.ones(3, dtype=bool)
     for step in range(12):
@@ -195,7 +220,7 @@ def test_per_env_state_is_independent() -> None:
 
 def test_evaluate_policy_runs(tdm) -> None:
     venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
-    planner = paper_planner(tdm, **SMALL_CEM)
+    planner = paper_planner(tdm, cem=SMALL_CEM)
     rewards, lengths = evaluate_policy(
         planner, venv, n_eval_episodes=2, return_episode_rewards=True
     )
@@ -204,7 +229,7 @@ def test_evaluate_policy_runs(tdm) -> None:
 
 
 def test_single_observation_is_accepted(test_env) -> None:
-    planner = paper_planner(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
+    planner = paper_planner(GreedyController(test_env), value=oracle_value, cem=SMALL_CEM)
     action, state = planner.predict(test_env.reset(seed=0)[0])
     assert action.shape == (2,) and state is None
 
@@ -231,7 +256,7 @@ def test_her_adapter(algo) -> None:
     assert isinstance(adapter, HerValue)
     values = adapter.values(np.zeros((4, 2)), np.zeros((4, 2)), np.ones((4, 2)), 25)
     assert values.shape == (4,) and np.isfinite(values).all()
-    plan = paper_planner(model, **SMALL_CEM).plan(env.reset(seed=0)[0], 3)
+    plan = first_plan(paper_planner(model, cem=SMALL_CEM), env.reset(seed=0)[0])
     assert plan.subgoals.shape == (3, 2)
 
 
@@ -246,7 +271,7 @@ def test_model_without_goal_space_raises(test_env) -> None:
     controller = GreedyController(test_env)
     controller.observation_space = spaces.Box(-1, 1, (2,))
     with pytest.raises(TypeError, match="goal-conditioned"):
-        paper_planner(controller, value_fn=oracle_value)
+        paper_planner(controller, value=oracle_value)
 
 
 @pytest.mark.parametrize(
@@ -257,27 +282,32 @@ def test_model_without_goal_space_raises(test_env) -> None:
         (dict(segment_steps="25"), "segment_steps"),
         (dict(segment_steps=0), "segment_steps"),
         (dict(aggregate="mean"), "aggregate"),
-        (dict(value_fn=3), "value_fn"),
-        (dict(cem_start="buffer"), "cem_start must be one of"),
-        (dict(cem_start="seen"), "cem_start='seen' draws CEM's first sub-goals from seen"),
-        (dict(init_std=np.ones(16)), "init_std has 16 values for goals of 2 dimensions"),
-        (dict(init_mean=np.zeros(3)), "init_mean has 3 values for goals of 2 dimensions"),
-        (dict(init_mean=np.zeros((2, 2))), "init_mean has 4 values"),
+        (dict(value=3), "value must be a ValueAdapter"),
+        (dict(start=SeenStart()), "SeenStart draws CEM's first sub-goals from seen states"),
+        (dict(start=PriorStart(std=np.ones(16))), "std has 16 values for goals of 2 dim"),
+        (dict(start=PriorStart(mean=np.zeros(3))), "mean has 3 values for goals of 2 dim"),
+        (dict(start=PriorStart(mean=np.zeros((2, 2)))), "mean has 4 values"),
     ],
 )
 def test_bad_parameters(test_env, kwargs: dict, match: str) -> None:
-    kwargs.setdefault("value_fn", oracle_value)
+    kwargs.setdefault("value", oracle_value)
     with pytest.raises((ValueError, TypeError), match=match):
         paper_planner(GreedyController(test_env), **kwargs)
 
 
-def test_cem_start_is_refused_for_graph_search(test_env) -> None:
-    with pytest.raises(ValueError, match="use it with planner='cem'"):
-        PlanningWrapper(GreedyController(test_env), planner="graph", cem_start="seen")
+def test_bad_preset_names_the_presets(test_env) -> None:
+    with pytest.raises(ValueError, match=r"planner must be one of \['cem', 'graph', 'paper'\]"):
+        PlanningWrapper(GreedyController(test_env), planner="papr", value=oracle_value)
+    with pytest.raises(ValueError, match=r"unknown planner argument\(s\) \['n_segmnts'\]"):
+        PlanningWrapper(
+            GreedyController(test_env),
+            planner={"name": "paper", "n_segmnts": 3},
+            value=oracle_value,
+        )
 
 
 def test_goal_of_wrong_shape_raises(test_env) -> None:
-    planner = paper_planner(GreedyController(test_env), value_fn=oracle_value, **SMALL_CEM)
+    planner = paper_planner(GreedyController(test_env), value=oracle_value, cem=SMALL_CEM)
     obs = test_env.reset(seed=0)[0]
     with pytest.raises(ValueError, match="desired_goal must have shape"):
         planner.predict({**obs, "desired_goal": np.zeros(3)})
@@ -288,48 +318,30 @@ def test_goal_of_wrong_shape_raises(test_env) -> None:
 def test_projection_of_wrong_shape_raises(test_env) -> None:
     planner = paper_planner(
         GreedyController(test_env),
-        value_fn=oracle_value,
+        value=oracle_value,
         project=lambda x: x[:, :1],
-        **SMALL_CEM,
+        cem=SMALL_CEM,
     )
     with pytest.raises(ValueError, match="project must map"):
-        planner.plan(test_env.reset(seed=0)[0], 3)
+        first_plan(planner, test_env.reset(seed=0)[0])
 
 
 def test_nan_value_raises(test_env) -> None:
     def broken(observation, achieved_goal, desired_goal, horizon):
         return np.full(len(observation), np.nan)
 
-    planner = paper_planner(GreedyController(test_env), value_fn=broken, **SMALL_CEM)
+    planner = paper_planner(GreedyController(test_env), value=broken, cem=SMALL_CEM)
     with pytest.raises(FloatingPointError, match="NaN"):
         planner.predict(test_env.reset(seed=0)[0])
     # A projection producing NaN is caught before the policy sees it.
     planner = paper_planner(
         GreedyController(test_env),
-        value_fn=FunctionValue(lambda o, a, d, h: np.zeros(len(o)), test_env.observation_space),
+        value=FunctionValue(lambda o, a, d, h: np.zeros(len(o)), test_env.observation_space),
         project=lambda x: np.full_like(x, np.nan),
-        **SMALL_CEM,
+        cem=SMALL_CEM,
     )
     with pytest.raises(FloatingPointError, match="NaN"):
         planner.predict(test_env.reset(seed=0)[0])
-
-
-def test_advance_distance_ends_segments_early(test_env) -> None:
-    controller = GreedyController(test_env)
-    planner = paper_planner(
-        controller,
-        value_fn=oracle_value,
-        is_valid=geometry.is_valid_state,
-        advance_distance=0.5,
-        seed=0,
-    )
-    solved, path = run_episode(controller, test_env, 0, planner)
-    assert solved
-    steps = [plan.step for plan in planner.episode_plans[0]]
-    assert len(steps) == 4 and steps != [0, 25, 50, 75]
-    for plan, next_plan in zip(planner.episode_plans[0], planner.episode_plans[0][1:]):
-        if next_plan.step - plan.step < 25:
-            assert np.linalg.norm(next_plan.start - plan.subgoals[0]) < 0.5
 
 
 def test_new_goal_starts_a_new_plan_without_episode_start() -> None:
@@ -340,9 +352,9 @@ def test_new_goal_starts_a_new_plan_without_episode_start() -> None:
     venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
     planner = paper_planner(
         GreedyController(venv),
-        value_fn=oracle_value,
+        value=oracle_value,
         is_valid=geometry.is_valid_state,
-        population_size=500,
+        cem=dict(population_size=500),
         seed=0,
     )
     result = evaluate_goal_policy(planner, venv, n_episodes=4, seed=0)
@@ -371,12 +383,13 @@ def test_adaptive_horizon_goes_straight_to_each_subgoal(test_env) -> None:
             told.append((observation["achieved_goal"][0], goals[0], int(steps_left[0])))
             return super().policy_observation(observation, goals, steps_left)
 
+    recorder = Recorder(oracle_value, test_env.observation_space)
+    recorder.tolerance = 0.0  # the value a shorter horizon may lose
     planner = paper_planner(
         controller,
-        value_fn=Recorder(oracle_value, test_env.observation_space),
+        value=recorder,
         is_valid=geometry.is_valid_state,
-        adaptive_horizon=True,
-        horizon_tolerance=0.0,
+        follower=ScheduleFollower(adaptive_horizon=True),
         seed=0,
     )
     obs, _ = test_env.reset(seed=0)
@@ -419,13 +432,12 @@ def test_adaptive_horizon_needs_a_horizon(test_env) -> None:
 
     model = TD3("MultiInputPolicy", test_env, policy_kwargs=dict(net_arch=[8]))
     with pytest.raises(ValueError, match="adaptive_horizon needs a value function"):
-        paper_planner(model, adaptive_horizon=True)
-    with pytest.raises(ValueError, match="horizon_tolerance"):
+        paper_planner(model, follower=ScheduleFollower(adaptive_horizon=True))
+    with pytest.raises(ValueError, match="FunctionValue has no tolerance"):
         paper_planner(
             GreedyController(test_env),
-            value_fn=oracle_value,
-            adaptive_horizon=True,
-            horizon_tolerance=-1.0,
+            value=oracle_value,
+            follower=ScheduleFollower(adaptive_horizon=True),
         )
 
 
@@ -438,11 +450,14 @@ def test_value_of_wrong_shape_raises(test_env, adaptive: bool) -> None:
         per_row_horizons = np.ndim(horizon) == 1
         return np.zeros(1 if per_row_horizons == adaptive else len(observation))
 
+    value = FunctionValue(one_value_for_all, test_env.observation_space)
+    value.tolerance = 0.0
+
     planner = paper_planner(
         GreedyController(test_env),
-        value_fn=one_value_for_all,
-        adaptive_horizon=adaptive,
-        **SMALL_CEM,
+        value=value,
+        follower=ScheduleFollower(adaptive_horizon=adaptive),
+        cem=SMALL_CEM,
     )
     with pytest.raises(ValueError, match="the value function returned shape"):
         planner.predict(test_env.reset(seed=0)[0])
@@ -457,14 +472,47 @@ def test_trained_tdm_with_the_planner_solves_the_test_task() -> None:
     model.learn(20_000)
     test_env = make_vec_env("ptp/PointmassUWall-Test-v0", n_envs=1, seed=1000)
     alone = evaluate_goal_policy(model, test_env, 10, tau_mode="fixed", tau=25, seed=1000)
-    planner = PlanningWrapper(
-        model,
-        objective="value",
-        n_segments=4,
-        segment_steps=25,
-        is_valid=geometry.is_valid_state,
-        seed=0,
+    planner = paper_planner(
+        model, n_segments=4, segment_steps=25, is_valid=geometry.is_valid_state, seed=0
     )
     planned = evaluate_goal_policy(planner, test_env, 10, seed=1000)
     assert alone["success_rate"] <= 0.2, alone
     assert planned["success_rate"] >= 0.6, planned
+
+
+def test_paper_cem_keeps_going_straight_among_its_candidates(test_env) -> None:
+    """With V = minus the distance, no plan scores better than the straight line (its
+    segments sum to the distance): the kept plan is the straight one, to rounding."""
+
+    def minus_distance(observation, achieved_goal, desired_goal, horizon):
+        return -np.linalg.norm(desired_goal - achieved_goal, axis=-1)
+
+    planner = paper_planner(GreedyController(test_env), value=minus_distance, cem=SMALL_CEM)
+    obs = {
+        "observation": np.array([-3.0, -3.0]),
+        "achieved_goal": np.array([-3.0, -3.0]),
+        "desired_goal": np.array([3.0, -3.0]),
+    }
+    plan = first_plan(planner, obs)
+    assert plan.objective == pytest.approx(-6.0, abs=1e-9)
+    assert "straight line" in plan.reason
+    np.testing.assert_allclose(plan.subgoals, [[-1.5, -3.0], [0.0, -3.0], [1.5, -3.0]])
+
+
+@pytest.mark.parametrize("make_planner", ["paper", "cem"])
+def test_last_episode_plans_after_a_single_evaluation_episode(tdm, make_planner: str) -> None:
+    """``last_episode_plans`` holds an episode's plans as soon as it ends, so the README's
+    ``planner.last_episode_plans[0][0]`` works after ``evaluate_policy`` of one episode."""
+    venv = make_vec_env(TEST_ID, n_envs=1, seed=0)
+    positions = geometry.sample_valid_states(np.random.default_rng(0), 500)
+    seen = {"observation": positions, "achieved_goal": positions}
+    planner = PlanningWrapper(
+        tdm,
+        planner={"name": make_planner, "cem_kwargs": SMALL_CEM},
+        space=SubgoalSpace(seen_states=seen),
+        seed=0,
+    )
+    evaluate_policy(planner, venv, n_eval_episodes=1)
+    plans = planner.last_episode_plans[0]
+    assert plans and plans[0].step == 0
+    assert plans[0].subgoals.shape[1] == 2

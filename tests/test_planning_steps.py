@@ -1,13 +1,17 @@
-"""PlanningWrapper with the step-count objective: value adapters' step counts, plans of
-0 .. max_subgoals sub-goals with the direct plan always a candidate, switching at reached
-sub-goals, the seen-state support, and bad input."""
+"""PlanningWrapper with the step-count planners (``StepCEM``, ``GraphPlanner``): value
+adapters' step counts, plans of 0 .. max_subgoals sub-goals with the direct plan always a
+candidate, the graph start, the sub-goal follower (switching at reached sub-goals,
+budgets, the stopped rule and the lead), the failure memory, the seen-state support, the
+defaults on trained SB3 and TDM models, and bad input."""
+
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 from planning_helpers import GreedyController
-from stable_baselines3 import SAC, TD3
+from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.her import HerReplayBuffer
@@ -15,10 +19,20 @@ from stable_baselines3.her import HerReplayBuffer
 from gym_ptp import geometry
 from gym_ptp.envs.pointmass import SUCCESS_DISTANCE
 from sb3_ptp.planning import (
+    EpisodeState,
+    FailureMemory,
+    Failures,
     FunctionValue,
+    GraphPlanner,
+    GraphStart,
     HerValue,
+    PaperCEM,
     PlanningWrapper,
+    ScheduleFollower,
     SeenStates,
+    StepCEM,
+    SubgoalFollower,
+    SubgoalSpace,
     TDMValue,
     calibrated_tolerances,
     plan_steps,
@@ -26,9 +40,10 @@ from sb3_ptp.planning import (
     sparse_reward_steps,
     tdm_steps,
 )
-from sb3_ptp.planning.plans import FAILED_REGION_FRACTION
+from sb3_ptp.planning.failures import FAILED_REGION_FRACTION
+from sb3_ptp.planning.follow import LEAD_FACTOR, STUCK_FRACTION
+from sb3_ptp.planning.problem import SEGMENT_STEPS_WITHOUT_HORIZON
 from sb3_ptp.planning.support import CELL_INDEX_MAX_DIM
-from sb3_ptp.planning.wrapper import SEGMENT_STEPS_WITHOUT_HORIZON, STUCK_FRACTION, _EnvPlanState
 from sb3_ptp.tdm import TDM
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -64,18 +79,74 @@ def straight(observation, achieved_goal, desired_goal):
     )
 
 
-def oracle_steps_value(env: gym.Env) -> FunctionValue:
-    def value(observation, achieved_goal, desired_goal, horizon):
-        return -straight_line_steps(observation, achieved_goal, desired_goal)
+def steps_value(env: gym.Env, steps_fn, max_horizon: int | None = None) -> FunctionValue:
+    """Minus ``steps_fn`` as the value, with ``steps_fn`` as its step counts.
 
-    return FunctionValue(value, env.observation_space, steps_fn=straight_line_steps)
-
-
-def oracle_planner(env: gym.Env, seen: dict, **kwargs) -> PlanningWrapper:
-    """The greedy controller planned for with the oracle's step counts."""
-    return PlanningWrapper(
-        GreedyController(env), value_fn=oracle_steps_value(env), seen_states=seen, **kwargs
+    :param max_horizon: the longest segment the value is trusted for
+        (``PlanningProblem.max_segment_steps``; None: ``SEGMENT_STEPS_WITHOUT_HORIZON``)
+    """
+    value = FunctionValue(
+        lambda *args: -steps_fn(*args[:3]), env.observation_space, steps_fn=steps_fn
     )
+    value.max_horizon = max_horizon
+    return value
+
+
+def oracle_steps_value(env: gym.Env, max_horizon: int | None = None) -> FunctionValue:
+    return steps_value(env, straight_line_steps, max_horizon)
+
+
+def oracle_planner(
+    env: gym.Env,
+    seen: dict,
+    planner="cem",
+    *,
+    cem: dict | None = None,
+    max_horizon: int | None = None,
+    is_valid=None,
+    follower=None,
+    failures=True,
+    seed: int | None = None,
+    **planner_kwargs,
+) -> PlanningWrapper:
+    """The greedy controller planned for with the oracle's step counts.
+
+    :param planner: a preset name, made with ``planner_kwargs`` and ``cem`` (its CEM
+        settings), or a :class:`Planner`
+    """
+    if isinstance(planner, str):
+        planner = {"name": planner, **planner_kwargs}
+        if cem is not None:
+            planner["cem_kwargs"] = cem
+    return PlanningWrapper(
+        GreedyController(env),
+        planner=planner,
+        space=SubgoalSpace(seen_states=seen, is_valid=is_valid),
+        follower=follower,
+        value=oracle_steps_value(env, max_horizon),
+        failures=failures,
+        seed=seed,
+    )
+
+
+def first_plan(wrapper: PlanningWrapper, obs: dict, failures: Failures | None = None):
+    """The plan a new episode starts with from ``obs``, given the ``failures`` so far."""
+    return wrapper.planner.plan(obs, None, 0, failures)
+
+
+def failures_of(*segments) -> Failures:
+    """A failure record of ``(where, subgoal)`` segments at the default repeat radius."""
+    failures = Failures()
+    for where, subgoal in segments:
+        failures.add(where, subgoal)
+    return failures
+
+
+def follow(wrapper: PlanningWrapper, state: EpisodeState, observation: dict, planned: bool):
+    """The follower's target for one env at one step (replanning through the wrapper)."""
+    return wrapper.follower.step(
+        state, observation, lambda passed: wrapper.replan(state, observation, passed), planned
+    )[0]
 
 
 @pytest.fixture(scope="module")
@@ -132,12 +203,18 @@ def test_tdm_steps_from_the_oracle() -> None:
 
 
 def test_tdm_adapter_steps_on_a_coarse_grid(seen) -> None:
+    """The adapter's step counts on a grid of 3 horizons, once its tolerances are set (by
+    calibration on the seen states; before that it refuses)."""
     model = TDM(
         "MultiInputPolicy", gym.make(TRAIN_ID), policy_kwargs=dict(SMALL_NET), buffer_size=1000
     )
     adapter = TDMValue(model, n_horizons=3)
     assert adapter.horizons.tolist() == [9, 17, 26]
     points = seen["achieved_goal"][:10]
+    with pytest.raises(RuntimeError, match="tolerances are not set"):
+        adapter.steps(points, points, points[::-1])
+    adapter.calibrate(seen)
+    assert adapter.tolerance is not None and adapter.reach is not None
     steps = adapter.steps(points, points, points[::-1])
     assert steps.shape == (10,) and (steps >= 1).all() and np.isfinite(steps).all()
     for bad in (1, float("nan"), "8"):
@@ -171,15 +248,17 @@ def test_her_adapter_counts_steps_only_for_a_sparse_reward(algo) -> None:
     dense_model = build("dense")
     assert "sparse" in HerValue(dense_model).steps_unavailable
     assert HerValue(dense_model).success_radius is None
-    with pytest.raises(ValueError, match="reward is dense"):
-        PlanningWrapper(dense_model)
+    with pytest.raises(ValueError, match="reward is dense"):  # a step planner refuses it
+        PlanningWrapper(dense_model, planner=StepCEM())
     with pytest.raises(NotImplementedError, match="reward is dense"):
         HerValue(dense_model).steps(points, points, points)
     # Told that the reward is sparse, the adapter believes it; a wrong discount refuses.
     assert HerValue(dense_model, reward="sparse").steps_unavailable is None
     dense_model.gamma = 1.0
     with pytest.raises(ValueError, match="gamma"):
-        PlanningWrapper(dense_model, value_fn=HerValue(dense_model, reward="sparse"))
+        PlanningWrapper(
+            dense_model, planner=StepCEM(), value=HerValue(dense_model, reward="sparse")
+        )
 
 
 # ----------------------------------------------------------------------- the objective
@@ -191,13 +270,14 @@ def test_plan_steps_scores_every_prefix() -> None:
 
 def test_direct_plan_wins_in_the_open(test_env, seen) -> None:
     """With no wall in the way no sub-goal can make the straight line shorter."""
-    planner = oracle_planner(test_env, seen, max_segment_steps=50, seed=0, **SMALL_CEM)
+    wrapper = oracle_planner(test_env, seen, cem=SMALL_CEM, max_horizon=50, seed=0)
+    assert wrapper.problem.max_segment_steps == 50
     obs = {
         "observation": np.array([-3.0, 3.0]),
         "achieved_goal": np.array([-3.0, 3.0]),
         "desired_goal": np.array([3.0, 3.0]),
     }
-    plan = planner.plan_by_steps(obs)
+    plan = first_plan(wrapper, obs)
     assert len(plan.subgoals) == 0
     assert plan.reason.startswith("direct")
     assert plan.direct_steps == pytest.approx(24.0)
@@ -209,30 +289,32 @@ def test_a_direct_plan_that_failed_from_here_gives_way_to_sub_goals(
 ) -> None:
     """In the open the direct plan wins, until going straight failed from here: then a
     plan whose last segment starts away from the failure wins."""
-    planner = oracle_planner(
-        test_env, seen, planner=planner_name, max_segment_steps=50, seed=0, **SMALL_CEM
-    )
+    cem = SMALL_CEM if planner_name == "cem" else None
+    wrapper = oracle_planner(test_env, seen, planner_name, cem=cem, max_horizon=50, seed=0)
     start, goal = np.array([-3.0, 3.0]), np.array([3.0, 3.0])
     obs = {"observation": start, "achieved_goal": start, "desired_goal": goal}
-    failures = [(start, goal)]  # a radius of FAILED_REGION_FRACTION x 6 round both
-    plan = planner.plan_by_steps(obs, failures=failures)
+    assert len(first_plan(wrapper, obs).subgoals) == 0
+    failures = failures_of((start, goal))  # a radius of FAILED_REGION_FRACTION x 6 round both
+    plan = first_plan(wrapper, obs, failures)
     assert len(plan.subgoals) >= 1
     chain = np.vstack([start, plan.subgoals, goal])
-    assert not repeats_failure(failures, chain[:-1], chain[1:]).any()
+    assert not failures.repeats(chain[:-1], chain[1:]).any()
 
 
 def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) -> None:
-    planner = oracle_planner(test_env, seen, is_valid=geometry.is_valid_state, seed=0)
+    wrapper = oracle_planner(test_env, seen, is_valid=geometry.is_valid_state, seed=0)
+    assert isinstance(wrapper.planner, StepCEM)  # the default planner
+    assert isinstance(wrapper.follower, SubgoalFollower)
     for seed in range(3):
         obs, _ = test_env.reset(seed=seed)
         for step in range(100):
-            action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
+            action, _ = wrapper.predict(obs, episode_start=np.array([step == 0]))
             obs, _, _, _, info = test_env.step(action)
             if info["is_success"]:
                 break
         assert info["is_success"], f"episode {seed} failed"
-        plans = planner.episode_plans[0]
-        assert 1 <= len(plans[0].subgoals) <= planner.max_subgoals
+        plans = wrapper.episode_plans[0]
+        assert 1 <= len(plans[0].subgoals) <= wrapper.planner.max_subgoals
         straight = np.linalg.norm(plans[0].goal - plans[0].start) / geometry.MAX_STEP
         assert plans[0].direct_steps > 1.5 * straight  # going straight runs into the wall
         assert "sub-goals" in plans[0].reason
@@ -241,32 +323,42 @@ def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) ->
 
 
 def test_cem_from_the_graphs_path_refines_it(test_env, seen) -> None:
-    """``cem_start="graph"``: CEM's warm start is the graph's shortest path (thinned to
-    ``max_subgoals`` with its last waypoint kept), which CEM scores, so its plan is never
-    slower by the value than that path; and it solves the test task."""
-    planner = oracle_planner(
-        test_env, seen, cem_start="graph", is_valid=geometry.is_valid_state, seed=0, **SMALL_CEM
+    """``StepCEM(start=GraphStart())``: CEM's first mean is the graph's shortest path
+    (thinned to ``max_subgoals`` with its last waypoint kept, padded with the goal), which
+    CEM scores, so its plan is never slower by the value than that path; and it solves
+    the test task."""
+    wrapper = oracle_planner(
+        test_env,
+        seen,
+        StepCEM(start=GraphStart(), cem_kwargs=SMALL_CEM),
+        is_valid=geometry.is_valid_state,
+        seed=0,
     )
-    assert planner.graph is not None and planner._graph_start_std > 0
+    graph_start, problem = wrapper.planner.start, wrapper.problem
+    n = wrapper.planner.max_subgoals
+    assert graph_start.graph is not None and graph_start.spacing > 0
     obs, _ = test_env.reset(seed=0)
     one = {key: np.asarray(value, dtype=float) for key, value in obs.items()}
-    direct = float(
-        planner._steps(
-            one["observation"][None], one["achieved_goal"][None], one["desired_goal"][None]
-        )[0]
+    direct_steps = problem.steps(
+        one["observation"][None], one["achieved_goal"][None], one["desired_goal"][None]
     )
-    path = planner.graph.search(one, direct)[0]
-    start = planner.graph_start(one, direct)
-    if len(path) <= planner.max_subgoals:
-        np.testing.assert_array_equal(start, path)
+    direct = float(problem.cost(direct_steps)[0])  # as the planner ranks it
+    path = graph_start.graph.search(one, direct)[0]
+    population = wrapper.planner.cem(n).population_size
+    start = graph_start.start(problem, one, n, None, direct, None, population)
+    assert start.std == graph_start.spacing
+    mean = start.mean.reshape(n, 2)
+    if len(path) <= n:
+        np.testing.assert_array_equal(mean[: len(path)], path)
+        padding = np.tile(one["desired_goal"], (n - len(path), 1))
+        np.testing.assert_array_equal(mean[len(path) :], padding)
     else:
-        assert len(start) == planner.max_subgoals
-        np.testing.assert_array_equal(start[-1], path[-1])
-    path_steps = planner.chain_steps(one, path).sum()
-    plan = planner.plan_by_steps(one)
+        np.testing.assert_array_equal(mean[-1], path[-1])
+    path_steps = problem.chain_steps(one, path).sum()
+    plan = first_plan(wrapper, one)
     assert plan.segment_steps.sum() <= path_steps + 1e-9
     for step in range(100):
-        action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
+        action, _ = wrapper.predict(obs, episode_start=np.array([step == 0]))
         obs, _, _, _, info = test_env.step(action)
         if info["is_success"]:
             break
@@ -274,33 +366,38 @@ def test_cem_from_the_graphs_path_refines_it(test_env, seen) -> None:
 
 
 def test_graph_start_thins_a_long_path_keeping_its_last_waypoint(test_env, seen) -> None:
-    planner = oracle_planner(test_env, seen, cem_start="graph", max_subgoals=2, **SMALL_CEM)
+    wrapper = oracle_planner(
+        test_env, seen, StepCEM(max_subgoals=2, start=GraphStart(), cem_kwargs=SMALL_CEM)
+    )
+    graph_start = wrapper.planner.start
     chain = np.array([[float(i), 0.0] for i in range(5)])
-    planner.graph.search = lambda observation, direct, cut=None: (chain, 0.0, "")
-    np.testing.assert_array_equal(planner.graph_start({}, 0.0), chain[[2, 4]])
+    graph_start.graph.search = lambda observation, direct, cut=None: (chain, 0.0, "")
+    obs = {"desired_goal": np.array([9.0, 9.0])}
+    start = graph_start.start(wrapper.problem, obs, 2, None, 0.0, None, 10)
+    np.testing.assert_array_equal(start.mean.reshape(2, 2), chain[[2, 4]])
 
 
 def test_reached_subgoal_replans(test_env, seen) -> None:
     # segments trusted for 25 steps: the oracle's run up to 20, none overruns its budget
-    planner = oracle_planner(
+    wrapper = oracle_planner(
         test_env,
         seen,
+        cem=SMALL_CEM,
+        max_horizon=25,
         is_valid=geometry.is_valid_state,
-        max_segment_steps=25,
         seed=0,
-        **SMALL_CEM,
     )
     obs, _ = test_env.reset(seed=0)
     for step in range(60):
-        action, _ = planner.predict(obs, episode_start=np.array([step == 0]))
+        action, _ = wrapper.predict(obs, episode_start=np.array([step == 0]))
         obs, _, _, _, _ = test_env.step(action)
-    plans = planner.episode_plans[0]
+    plans = wrapper.episode_plans[0]
     assert len(plans) >= 2
     # Each replanning happened where the previous plan's first sub-goal was reached.
     for previous, plan in zip(plans, plans[1:]):
         if len(previous.subgoals):
             gap = np.linalg.norm(plan.start - previous.subgoals[0])
-            assert gap <= planner.reach_steps * geometry.MAX_STEP + 1e-6
+            assert gap <= wrapper.follower.reach_steps * geometry.MAX_STEP + 1e-6
 
 
 def test_budget_overrun_replans(test_env, seen) -> None:
@@ -310,22 +407,21 @@ def test_budget_overrun_replans(test_env, seen) -> None:
         def predict(self, obs, state=None, episode_start=None, deterministic=False):
             return np.zeros_like(obs["desired_goal"], dtype=np.float32), state
 
-    planner = PlanningWrapper(
+    wrapper = PlanningWrapper(
         Frozen(test_env),
-        value_fn=oracle_steps_value(test_env),
-        seen_states=seen,
-        is_valid=geometry.is_valid_state,
-        budget_factor=1.0,
+        planner=StepCEM(cem_kwargs=SMALL_CEM),
+        space=SubgoalSpace(seen_states=seen, is_valid=geometry.is_valid_state),
+        follower=SubgoalFollower(budget_factor=1.0),
+        value=oracle_steps_value(test_env),
         seed=0,
-        **SMALL_CEM,
     )
     obs, _ = test_env.reset(seed=0)
     for step in range(40):
-        planner.predict(obs, episode_start=np.array([step == 0]))
-    plans = planner.episode_plans[0]
+        wrapper.predict(obs, episode_start=np.array([step == 0]))
+    plans = wrapper.episode_plans[0]
     assert len(plans) >= 2
     expected = plans[0].segment_steps[0]
-    assert plans[1].step == planner._budget(expected)
+    assert plans[1].step == wrapper.follower.budget(expected)
 
 
 def test_calibrated_tolerances_scale_with_the_tdms_error_floor(seen) -> None:
@@ -347,6 +443,7 @@ def test_calibrated_tolerances_scale_with_the_tdms_error_floor(seen) -> None:
         calibrated_tolerances(model, {key: value[:0] for key, value in seen.items()})
 
 
+# ---------------------------------------------------------------------- failure memory
 def test_a_segment_repeats_a_failure_near_both_of_its_ends() -> None:
     where, subgoal = np.array([0.0, 0.0]), np.array([2.0, 0.0])
     radius = FAILED_REGION_FRACTION * 2.0
@@ -360,10 +457,14 @@ def test_a_segment_repeats_a_failure_near_both_of_its_ends() -> None:
     far_sources = sources + [0.0, 1.1 * radius]
     np.testing.assert_array_equal(repeats_failure(failures, far_sources, targets), False)
     np.testing.assert_array_equal(repeats_failure([], sources, targets), False)
-    # a wider region (the wrapper's failed_region) rules out the farthest target too
+    # a wider region (FailureMemory's region) rules out the farthest target too
     np.testing.assert_array_equal(
         repeats_failure(failures, sources, targets, fraction=1.2 * FAILED_REGION_FRACTION), True
     )
+    # an episode's record asks the same at its region, and is falsy while empty
+    record = failures_of((where, subgoal))
+    assert record and not Failures()
+    np.testing.assert_array_equal(record.repeats(sources, targets), [True, True, True, False])
 
 
 def test_repeats_failure_broadcasts_every_source_with_every_target() -> None:
@@ -379,13 +480,18 @@ def test_repeats_failure_broadcasts_every_source_with_every_target() -> None:
 
 
 def test_failed_region_is_the_wrappers_repeat_radius(test_env, seen) -> None:
-    planner = oracle_planner(test_env, seen, failed_region=0.25, **SMALL_CEM)
-    failures = [(np.array([0.0, 0.0]), np.array([2.0, 0.0]))]
+    wrapper = oracle_planner(test_env, seen, cem=SMALL_CEM, failures=FailureMemory(region=0.25))
+    assert oracle_planner(test_env, seen, cem=SMALL_CEM).failures.region == FAILED_REGION_FRACTION
+    assert oracle_planner(test_env, seen, cem=SMALL_CEM, failures=False).failures is None
+    wrapper.predict(test_env.reset(seed=0)[0])
+    failures = wrapper._envs[0].failures  # the episode's record, at the wrapper's region
+    assert failures.region == 0.25 and not failures
+    failures.add(np.array([0.0, 0.0]), np.array([2.0, 0.0]))
     targets = np.array([[2.4, 0.0], [2.6, 0.0]])  # within 0.5 (= 0.25 x 2) of the sub-goal
-    np.testing.assert_array_equal(planner._repeats(failures, np.zeros((2, 2)), targets), [1, 0])
+    np.testing.assert_array_equal(failures.repeats(np.zeros((2, 2)), targets), [1, 0])
     for bad in (0.0, -1.0):
-        with pytest.raises(ValueError, match="failed_region"):
-            oracle_planner(test_env, seen, failed_region=bad)
+        with pytest.raises(ValueError, match="region"):
+            oracle_planner(test_env, seen, failures=FailureMemory(region=bad))
 
 
 def lying_steps(observation, achieved_goal, desired_goal):
@@ -403,28 +509,24 @@ def in_lying_patch(points: np.ndarray) -> np.ndarray:
     return (points[..., 0] < -3.0) & (np.abs(points[..., 1] + 1.0) < 0.5)
 
 
-def run_lied_to_episode(test_env, seen, planner_name: str, avoid_failed: bool):
+def run_lied_to_episode(test_env, seen, planner_name: str, failures: bool):
     """One test-task episode of the greedy controller planned for with ``lying_steps``."""
-    value = FunctionValue(
-        lambda *args: -lying_steps(*args[:3]), test_env.observation_space, steps_fn=lying_steps
-    )
-    planner = PlanningWrapper(
+    wrapper = PlanningWrapper(
         GreedyController(test_env),
         planner=planner_name,
-        value_fn=value,
-        seen_states=seen,
-        is_valid=geometry.is_valid_state,
-        avoid_failed=avoid_failed,
-        max_segment_steps=25,  # the lie is a 25-step segment away from the start
+        space=SubgoalSpace(seen_states=seen, is_valid=geometry.is_valid_state),
+        # segments trusted for 25 steps: the lie is a 25-step segment away from the start
+        value=steps_value(test_env, lying_steps, max_horizon=25),
+        failures=failures,
         seed=0,
     )
     obs, _ = test_env.reset(seed=0)
     episode_start, done = True, False
     while not done:
-        action, _ = planner.predict(obs, episode_start=np.array([episode_start]))
+        action, _ = wrapper.predict(obs, episode_start=np.array([episode_start]))
         obs, _, terminated, truncated, info = test_env.step(action)
         episode_start, done = False, terminated or truncated
-    return planner.episode_plans[0], info["is_success"]
+    return wrapper.episode_plans[0], info["is_success"]
 
 
 @pytest.mark.parametrize("planner_name", ["cem", "graph"])
@@ -432,7 +534,7 @@ def test_a_sub_goal_that_failed_is_not_tried_again_from_there(test_env, seen, pl
     """A value that is wrong about one patch of sub-goals: the policy gets stuck on the
     way there; the planner then leaves the patch out of plans made near where it failed,
     and reaches the goal."""
-    plans, success = run_lied_to_episode(test_env, seen, planner_name, avoid_failed=True)
+    plans, success = run_lied_to_episode(test_env, seen, planner_name, failures=True)
     failed = plans[0].subgoals[0]
     assert in_lying_patch(failed)  # the lie is what the planner takes first
     # the segment began at the episode's start and got stuck where the plan was redone
@@ -443,10 +545,10 @@ def test_a_sub_goal_that_failed_is_not_tried_again_from_there(test_env, seen, pl
     assert success
 
 
-def test_without_avoid_failed_the_graph_retries_the_failed_sub_goal(test_env, seen) -> None:
-    """The same episode with ``avoid_failed=False``: the (deterministic) graph keeps
-    sending the policy into the wall."""
-    plans, success = run_lied_to_episode(test_env, seen, "graph", avoid_failed=False)
+def test_without_a_failure_memory_the_graph_retries_the_failed_sub_goal(test_env, seen) -> None:
+    """The same episode with ``failures=False``: the (deterministic) graph keeps sending
+    the policy into the wall."""
+    plans, success = run_lied_to_episode(test_env, seen, "graph", failures=False)
     assert all(in_lying_patch(plan.subgoals).any() for plan in plans)
     assert not success
 
@@ -466,22 +568,27 @@ def test_a_reached_sub_goal_is_not_passed_for_a_target_that_failed_from_here(
         )
         return np.where(lie, 1.0, np.maximum(straight, 1.0))
 
-    value = FunctionValue(lambda *args: -steps(*args[:3]), test_env.observation_space, steps)
-    planner = PlanningWrapper(GreedyController(test_env), value_fn=value, seen_states=seen)
+    wrapper = PlanningWrapper(
+        GreedyController(test_env),
+        space=SubgoalSpace(seen_states=seen),
+        value=steps_value(test_env, steps),
+    )
     goal = np.array([0.0, -1.0])
 
-    def target_from(point: np.ndarray, failures: list) -> np.ndarray:
-        state = _EnvPlanState(goal=goal, subgoals=np.array([corner, beyond]), steps_left=5)
-        state.segment_start, state.failures = point, failures
+    def target_from(point: np.ndarray, failures: Failures) -> np.ndarray:
+        state = EpisodeState(
+            goal=goal, failures=failures, subgoals=np.array([corner, beyond]), steps_left=5
+        )
+        state.segment_start = point
         observation = {"observation": point, "achieved_goal": point, "desired_goal": goal}
-        return planner._pursuit_by_steps(state, observation, planned=True)[0]
+        return follow(wrapper, state, observation, planned=True)
 
-    failed_here = [(here, beyond)]
-    np.testing.assert_array_equal(target_from(here, []), beyond)  # the lie passes it
+    failed_here = failures_of((here, beyond))
+    np.testing.assert_array_equal(target_from(here, Failures()), beyond)  # the lie passes it
     np.testing.assert_array_equal(target_from(here, failed_here), corner)
     elsewhere = here + [0.0, 0.05]  # still the lie, within the failure's region
     np.testing.assert_array_equal(target_from(elsewhere, failed_here), corner)
-    with_failure_far = [(np.array([3.0, 3.0]), beyond)]
+    with_failure_far = failures_of((np.array([3.0, 3.0]), beyond))
     np.testing.assert_array_equal(target_from(here, with_failure_far), beyond)
 
 
@@ -489,28 +596,29 @@ def test_going_straight_counts_as_failed_only_if_it_got_nowhere(test_env, seen) 
     """A direct segment over its budget is recorded as a failure only while the value
     still expects more than ``STUCK_FRACTION`` of its planned steps (a slow policy that
     is getting there keeps its direct plan)."""
-    planner = PlanningWrapper(
+    wrapper = PlanningWrapper(
         GreedyController(test_env),
-        value_fn=FunctionValue(
-            lambda *args: -straight(*args[:3]), test_env.observation_space, steps_fn=straight
-        ),
-        seen_states=seen,
+        planner=StepCEM(cem_kwargs=SMALL_CEM),
+        space=SubgoalSpace(seen_states=seen),
+        value=steps_value(test_env, straight),
         seed=0,
-        **SMALL_CEM,
     )
     start, goal = np.array([-3.0, 3.0]), np.array([2.0, 3.0])  # 20 steps in the open
 
-    def failures_after_overrun(at: np.ndarray) -> list:
-        state = _EnvPlanState(goal=goal, subgoals=np.empty((0, 2)), steps_left=0)
+    def failures_after_overrun(at: np.ndarray) -> Failures:
+        state = EpisodeState(
+            goal=goal, failures=Failures(), subgoals=np.empty((0, 2)), steps_left=0
+        )
         state.segment_start, state.segment_steps = start, 20.0
         observation = {"observation": at, "achieved_goal": at, "desired_goal": goal}
-        planner._pursuit_by_steps(state, observation, planned=False)
+        follow(wrapper, state, observation, planned=False)
+        assert len(state.plans) == 1  # the overrun redid the plan
         return state.failures
 
     assert STUCK_FRACTION == 0.5
-    assert failures_after_overrun(np.array([0.5, 3.0])) == []  # 6 steps left of 20
+    assert failures_after_overrun(np.array([0.5, 3.0])).segments == []  # 6 steps left of 20
     stuck = failures_after_overrun(np.array([-1.0, 3.0]))  # 12 steps left of 20
-    assert [target.tolist() for _, target in stuck] == [goal.tolist()] * 2
+    assert [target.tolist() for _, target in stuck.segments] == [goal.tolist()] * 2
 
 
 class HorizonRecorder(FunctionValue):
@@ -527,39 +635,30 @@ class HorizonRecorder(FunctionValue):
         return super().policy_observation(observation, goals, steps_left)
 
 
-@pytest.mark.parametrize("policy_horizon", ["estimate", "budget", None])
-def test_policy_horizon_is_the_estimate_or_the_budget_left(
-    test_env, seen, policy_horizon: str | None
-) -> None:
-    """``"estimate"`` tells the value's steps to the target at every step; ``"budget"``
-    (the default) the segment's budget, counting down by one per step; both capped at
-    the horizon."""
+def test_policy_is_told_the_budget_left(test_env, seen) -> None:
+    """The sub-goal follower tells the policy the segment's budget, counting down by one
+    per step, capped at the value's longest horizon."""
     value = HorizonRecorder(test_env.observation_space)
-    planner = PlanningWrapper(
+    wrapper = PlanningWrapper(
         GreedyController(test_env),
-        value_fn=value,
-        seen_states=seen,
-        policy_horizon=policy_horizon,
+        planner=StepCEM(cem_kwargs=SMALL_CEM),
+        space=SubgoalSpace(seen_states=seen),
+        value=value,
         seed=0,
-        **SMALL_CEM,
     )
-    assert planner.policy_horizon == (policy_horizon or "budget")
     start, goal = np.array([-3.0, 3.0]), np.array([2.0, 3.0])  # 20 steps in the open
     obs = {"observation": start, "achieved_goal": start, "desired_goal": goal}
     for step in range(5):
-        planner.predict(obs, episode_start=np.array([step == 0]))  # standing still
-    (plan,) = planner.episode_plans[0]
+        wrapper.predict(obs, episode_start=np.array([step == 0]))  # standing still
+    (plan,) = wrapper.episode_plans[0]
     assert len(plan.subgoals) == 0 and plan.segment_steps[0] == pytest.approx(20.0)
-    if policy_horizon == "estimate":
-        assert value.told == [20] * 5
-    else:
-        budget = planner._budget(20.0)  # 1.5 * 20 + 1 = 31, over the horizon of 26
-        assert budget == 31
-        assert value.told == [26, 26, 26, 26, 26]
-        planner._envs[0].steps_left = 3
-        planner.predict(obs)
-        planner.predict(obs)
-        assert value.told[-2:] == [3, 2]
+    budget = wrapper.follower.budget(20.0)  # 1.5 * 20 + 1 = 31, over the horizon of 26
+    assert budget == 31
+    assert value.told == [26, 26, 26, 26, 26]
+    wrapper._envs[0].steps_left = 3
+    wrapper.predict(obs)
+    wrapper.predict(obs)
+    assert value.told[-2:] == [3, 2]
 
 
 def test_defaults_follow_the_time_limit_and_horizon() -> None:
@@ -567,34 +666,44 @@ def test_defaults_follow_the_time_limit_and_horizon() -> None:
     model = TDM(
         "MultiInputPolicy", env, max_tau=25, policy_kwargs=dict(SMALL_NET), buffer_size=1000
     )
-    planner = PlanningWrapper(model, **SMALL_CEM)
-    assert planner.max_segment_steps == 26 and planner.episode_steps == 100
-    assert planner.max_subgoals == 3  # ceil(100 / 26) - 1
-    long = PlanningWrapper(model, episode_steps=300, **SMALL_CEM)
-    assert long.max_subgoals == 11
+    cem = {"name": "cem", "cem_kwargs": SMALL_CEM}
+    with pytest.warns(UserWarning, match="no filled replay buffer"):
+        wrapper = PlanningWrapper(model, planner=cem)
+    assert wrapper.problem.max_segment_steps == 26 and wrapper.problem.episode_steps == 100
+    assert wrapper.planner.max_subgoals == 3  # ceil(100 / 26) - 1
+    with pytest.warns(UserWarning, match="no filled replay buffer"):
+        long = PlanningWrapper(model, planner=cem, episode_steps=300)
+    assert long.planner.max_subgoals == 11
     short_tdm = TDM(
         "MultiInputPolicy", env, max_tau=99, policy_kwargs=dict(SMALL_NET), buffer_size=1000
     )
-    assert PlanningWrapper(short_tdm, **SMALL_CEM).max_subgoals == 1
+    with pytest.warns(UserWarning, match="no filled replay buffer"):
+        assert PlanningWrapper(short_tdm, planner=cem).planner.max_subgoals == 1
 
 
 @pytest.mark.parametrize(
-    "kwargs", [dict(planner="cem"), dict(planner="graph"), dict(cem_start="graph")]
+    "planner",
+    [
+        lambda: StepCEM(cem_kwargs=SMALL_CEM),
+        lambda: GraphPlanner(n_nodes=40),
+        lambda: StepCEM(start=GraphStart(n_nodes=40), cem_kwargs=SMALL_CEM),
+    ],
+    ids=["cem", "graph", "cem-graph-start"],
 )
-def test_evaluate_policy_runs_on_every_planner(kwargs: dict, seen) -> None:
+def test_evaluate_policy_runs_on_every_planner(planner, seen) -> None:
     env = make_vec_env(TRAIN_ID, n_envs=1)
     model = small_tdm(env, seed=0)
     model.learn(300)
     venv = make_vec_env(TEST_ID, n_envs=2, seed=0)
-    planner = PlanningWrapper(
-        model, seen_states=seen, n_graph_nodes=40, seed=0, **SMALL_CEM, **kwargs
+    wrapper = PlanningWrapper(
+        model, planner=planner(), space=SubgoalSpace(seen_states=seen), seed=0
     )
     rewards, lengths = evaluate_policy(
-        planner, venv, n_eval_episodes=2, return_episode_rewards=True
+        wrapper, venv, n_eval_episodes=2, return_episode_rewards=True
     )
     assert lengths == [100, 100]
-    assert planner.stats.plans >= 2
-    assert 0 <= planner.stats.value_seconds <= planner.stats.seconds
+    assert wrapper.stats.plans >= 2
+    assert 0 <= wrapper.stats.value_seconds <= wrapper.stats.seconds
 
 
 def test_reach_rule_defaults_to_stopped_for_a_graph_on_a_value_without_horizon(seen) -> None:
@@ -606,31 +715,41 @@ def test_reach_rule_defaults_to_stopped_for_a_graph_on_a_value_without_horizon(s
         policy_kwargs=dict(SMALL_NET),
         seed=0,
     )
-    graph = PlanningWrapper(her, planner="graph", seen_states=seen, n_graph_nodes=40, seed=0)
-    assert graph.reach_rule == "stopped"
-    assert graph.graph.waypoint_steps == graph.reach_steps == 2.0  # walked past the value
-    cem = PlanningWrapper(her, seen_states=seen, **SMALL_CEM)
-    assert cem.reach_rule == "value"
-    assert cem.max_segment_steps == SEGMENT_STEPS_WITHOUT_HORIZON == 12
-    assert cem.max_subgoals == 8  # ceil(100 / 12) - 1
+
+    def wrap(model, planner, follower=None, seed=None) -> PlanningWrapper:
+        space = SubgoalSpace(seen_states=seen)
+        return PlanningWrapper(model, planner=planner, space=space, follower=follower, seed=seed)
+
+    graph = wrap(her, GraphPlanner(n_nodes=40), seed=0)
+    assert graph.follower.reach_rule == "stopped"
+    assert graph.planner.graph.waypoint_steps == graph.follower.reach_steps == 2.0  # walked past
+    # the lead: just outside the sparse reward's threshold, probed from the env
+    assert graph.follower.lead_distance == pytest.approx(LEAD_FACTOR * SUCCESS_DISTANCE)
+    cem = wrap(her, StepCEM(cem_kwargs=SMALL_CEM))
+    assert cem.follower.reach_rule == "value" and cem.follower.lead_distance == 0.0
+    assert cem.problem.max_segment_steps == SEGMENT_STEPS_WITHOUT_HORIZON == 12
+    assert cem.planner.max_subgoals == 8  # ceil(100 / 12) - 1
     tdm = small_tdm(env, seed=0)
-    tdm_graph = PlanningWrapper(tdm, planner="graph", seen_states=seen, n_graph_nodes=40)
-    assert tdm_graph.reach_rule == "value"  # TDM's value counts single steps
-    assert tdm_graph.graph.waypoint_steps == 0.0
-    given = PlanningWrapper(her, planner="graph", seen_states=seen, reach_rule="value")
-    assert given.reach_rule == "value" and given.graph.waypoint_steps == 0.0
-    charged = PlanningWrapper(her, planner="graph", seen_states=seen, waypoint_steps=4.0)
-    assert charged.graph.waypoint_steps == 4.0
+    tdm_graph = wrap(tdm, GraphPlanner(n_nodes=40))
+    assert tdm_graph.follower.reach_rule == "value"  # TDM's value counts single steps
+    assert tdm_graph.planner.graph.waypoint_steps == 0.0
+    # the waypoint charge follows the value (no horizon), not the follower's rule
+    given = wrap(her, GraphPlanner(n_nodes=40), follower=SubgoalFollower(reach_rule="value"))
+    assert given.follower.reach_rule == "value" and given.follower.lead_distance == 0.0
+    assert given.planner.graph.waypoint_steps == 2.0
+    charged = wrap(her, GraphPlanner(n_nodes=40, waypoint_steps=4.0))
+    assert charged.planner.graph.waypoint_steps == 4.0
 
 
 def test_replay_buffer_gives_the_seen_states() -> None:
     env = make_vec_env(TRAIN_ID, n_envs=1, seed=0)
     model = small_tdm(env, seed=0)
     model.learn(250)
-    planner = PlanningWrapper(model, **SMALL_CEM)
-    assert planner.support is not None
+    wrapper = PlanningWrapper(model, planner=StepCEM(cem_kwargs=SMALL_CEM))
+    assert wrapper.space.support is not None
     stored = model.replay_buffer.observations["achieved_goal"][: model.replay_buffer.pos, 0]
-    assert planner.support(stored).all()
+    assert wrapper.space.support(stored).all()
+    np.testing.assert_array_equal(wrapper.space.seen_states["achieved_goal"], stored)
 
 
 def test_no_seen_states_warns(test_env) -> None:
@@ -638,10 +757,31 @@ def test_no_seen_states_warns(test_env) -> None:
         "MultiInputPolicy", gym.make(TRAIN_ID), policy_kwargs=dict(SMALL_NET), buffer_size=1000
     )
     with pytest.warns(UserWarning, match="no filled replay buffer"):
-        planner = PlanningWrapper(model, **SMALL_CEM)
-    assert planner.support is None
-    with pytest.raises(ValueError, match="replay buffer"):
+        wrapper = PlanningWrapper(model, planner=StepCEM(cem_kwargs=SMALL_CEM))
+    assert wrapper.space.support is None
+    with pytest.warns(UserWarning), pytest.raises(ValueError, match="replay buffer"):
         PlanningWrapper(model, planner="graph")
+
+
+def test_projecting_onto_seen_states_puts_cem_sub_goals_on_them(test_env, seen) -> None:
+    """``SubgoalSpace(project=SeenStates(...).nearest)`` moves CEM's sub-goals onto seen
+    states (none a hair inside a wall); without it (the default) they are only near them."""
+    obs, _ = test_env.reset(seed=0)
+    snap = SeenStates(seen["achieved_goal"], seed=0)
+    for project in (snap.nearest, None):
+        wrapper = PlanningWrapper(
+            GreedyController(test_env),
+            planner=StepCEM(cem_kwargs=SMALL_CEM),
+            space=SubgoalSpace(seen_states=seen, project=project),
+            value=oracle_steps_value(test_env),
+            seed=0,
+        )
+        plan = first_plan(wrapper, obs)
+        assert len(plan.subgoals) >= 1
+        on_seen = (plan.subgoals[:, None] == snap.goals[None]).all(-1).any(-1)
+        assert on_seen.all() == (project is not None)
+        if project is not None:
+            assert geometry.is_valid_state(plan.subgoals).all()
 
 
 # ------------------------------------------------------------------- seen-state support
@@ -671,27 +811,6 @@ def test_seen_states_nearest_is_the_closest_seen_state() -> None:
         support.nearest_index(np.array([[0.0, np.inf]]), use_index=False)
     with pytest.raises(ValueError, match=r"shape \(n, 2\)"):
         support.nearest_index(np.zeros((4, 3)))
-
-
-def test_cem_sub_goals_are_seen_states(test_env, seen) -> None:
-    """With ``snap_to_seen`` CEM's sub-goals are moved onto seen states (none a hair
-    inside a wall); without it (the default) they are only near them."""
-    obs, _ = test_env.reset(seed=0)
-    assert not oracle_planner(test_env, seen).snap_to_seen
-    for snap in (True, False):
-        planner = oracle_planner(test_env, seen, snap_to_seen=snap, seed=0, **SMALL_CEM)
-        plan = planner.plan_by_steps(obs)
-        assert len(plan.subgoals) >= 1
-        on_seen = (plan.subgoals[:, None] == planner.support.goals[None]).all(-1).any(-1)
-        assert on_seen.all() == snap
-        if snap:
-            assert geometry.is_valid_state(plan.subgoals).all()
-    with pytest.raises(ValueError, match="snap_to_seen"):  # no replay buffer, no seen states
-        PlanningWrapper(
-            GreedyController(test_env), value_fn=oracle_steps_value(test_env), snap_to_seen=True
-        )
-    with pytest.raises(ValueError, match="planner='cem'"):
-        oracle_planner(test_env, seen, planner="graph", snap_to_seen=True)
 
 
 def test_seen_states_radius_ignores_repeated_states() -> None:
@@ -748,27 +867,26 @@ def test_cem_subgoals_stay_near_seen_states(test_env, seen) -> None:
         return np.where(into_wall, 1.0, np.where(out_of_wall, 10.0, 30.0))
 
     def planner(keep_near_seen: bool) -> PlanningWrapper:
-        value = FunctionValue(lambda o, a, d, h: -shortcut(o, a, d), test_env.observation_space)
-        value.steps_fn, value.steps_unavailable = shortcut, None
         return PlanningWrapper(
             GreedyController(test_env),
-            value_fn=value,
-            seen_states=seen,
-            keep_near_seen=keep_near_seen,
-            max_segment_steps=50,
+            planner=StepCEM(cem_kwargs=SMALL_CEM),
+            space=SubgoalSpace(seen_states=seen, keep_near_seen=keep_near_seen),
+            value=steps_value(test_env, shortcut, max_horizon=50),
             seed=0,
-            **SMALL_CEM,
         )
 
     obs = test_env.reset(seed=0)[0]
-    lured = planner(keep_near_seen=False).plan_by_steps(obs)
+    lured_wrapper = planner(keep_near_seen=False)
+    assert lured_wrapper.space.support is None
+    lured = first_plan(lured_wrapper, obs)
     assert len(lured.subgoals) and not geometry.is_valid_state(lured.subgoals).all()
     kept = planner(keep_near_seen=True)
-    plan = kept.plan_by_steps(obs)
+    plan = first_plan(kept, obs)
     # Every sub-goal lies within the radius of a seen state: at most that deep in a wall.
     offsets = plan.subgoals[:, None] - seen["achieved_goal"][None]
-    assert (np.linalg.norm(offsets, axis=-1).min(axis=1) <= kept.support.radius + 1e-6).all()
-    assert kept.support.radius < 0.2
+    radius = kept.space.support.radius
+    assert (np.linalg.norm(offsets, axis=-1).min(axis=1) <= radius + 1e-6).all()
+    assert radius < 0.2
 
 
 def test_stopped_rule_passes_a_sub_goal_only_once_the_policy_stops_closing_in(
@@ -783,24 +901,26 @@ def test_stopped_rule_passes_a_sub_goal_only_once_the_policy_stops_closing_in(
         straight = np.linalg.norm(desired_goal - achieved_goal, axis=-1) / geometry.MAX_STEP
         return np.where(np.linalg.norm(desired_goal - corner, axis=-1) < 0.3, 1.0, straight)
 
-    value = FunctionValue(lambda *args: -steps(*args[:3]), test_env.observation_space, steps)
     goal = np.array([0.0, -1.0])
 
-    def target_from(planner: PlanningWrapper, point: np.ndarray, came_from: np.ndarray, pursued):
-        state = _EnvPlanState(goal=goal, subgoals=np.array([corner, beyond]), steps_left=5)
+    def target_from(wrapper: PlanningWrapper, point: np.ndarray, came_from: np.ndarray, pursued):
+        state = EpisodeState(goal=goal, subgoals=np.array([corner, beyond]), steps_left=5)
         state.segment_start, state.last_achieved = point, came_from
         state.last_target = corner if pursued else None
         observation = {"observation": point, "achieved_goal": point, "desired_goal": goal}
-        return planner._pursuit_by_steps(state, observation, planned=True)[0]
+        return follow(wrapper, state, observation, planned=True)
 
-    by_value = PlanningWrapper(GreedyController(test_env), value_fn=value, seen_states=seen)
-    stopped = PlanningWrapper(
-        GreedyController(test_env),
-        value_fn=value,
-        seen_states=seen,
-        reach_rule="stopped",
-    )
-    assert by_value.reach_rule == "value"  # the default here: CEM
+    def wrap(follower=None) -> PlanningWrapper:
+        return PlanningWrapper(
+            GreedyController(test_env),
+            space=SubgoalSpace(seen_states=seen),
+            follower=follower,
+            value=steps_value(test_env, steps),
+        )
+
+    by_value = wrap()
+    stopped = wrap(SubgoalFollower(reach_rule="stopped"))
+    assert by_value.follower.reach_rule == "value"  # the default here: CEM
     above = here + [0.0, 0.25]
     np.testing.assert_array_equal(target_from(by_value, here, above, False), beyond)
     # first sight, 1.1 away after a 0.25 step: pursued
@@ -821,39 +941,59 @@ def threshold_steps(observation, achieved_goal, desired_goal):
     return np.where(distance <= 1.0, 1.0, distance / geometry.MAX_STEP)
 
 
-def threshold_planner(env: gym.Env, seen: dict, **kwargs) -> PlanningWrapper:
-    value = FunctionValue(
-        lambda *args: -threshold_steps(*args[:3]), env.observation_space, threshold_steps
-    )
+def threshold_planner(
+    env: gym.Env,
+    seen: dict,
+    success_radius: float | None = None,
+    reach_rule: str = "stopped",
+    lead: bool = True,
+    is_valid=None,
+) -> PlanningWrapper:
+    """The threshold value, whose reward counts ``success_radius`` as reached (None:
+    unknown), followed by the ``reach_rule``."""
+    value = steps_value(env, threshold_steps)
+    value.success_radius = success_radius
     return PlanningWrapper(
-        GreedyController(env), value_fn=value, seen_states=seen, reach_rule="stopped", **kwargs
+        GreedyController(env),
+        space=SubgoalSpace(seen_states=seen, is_valid=is_valid),
+        follower=SubgoalFollower(reach_rule=reach_rule, lead=lead),
+        value=value,
     )
 
 
 def test_lead_aims_just_past_a_near_sub_goal_on_the_ray_through_it(test_env, seen) -> None:
-    assert threshold_planner(test_env, seen).lead_distance == 0.0  # no reward radius known
-    planner = threshold_planner(test_env, seen, lead_distance=1.2)
+    assert threshold_planner(test_env, seen).follower.lead_distance == 0.0  # no radius known
+    # the lead distance is derived: LEAD_FACTOR (1.2) x the reward's success radius, with
+    # the stopped rule (which holds sub-goals the value calls reached) and the lead on
+    wrapper = threshold_planner(test_env, seen, success_radius=1.0)
+    assert wrapper.follower.lead_distance == pytest.approx(LEAD_FACTOR * 1.0) == 1.2
+    for rule, lead in (("value", True), ("stopped", False)):
+        unled = threshold_planner(test_env, seen, 1.0, reach_rule=rule, lead=lead)
+        assert unled.follower.lead_distance == 0.0
     here = np.array([2.0, 2.0])
-    np.testing.assert_allclose(planner.lead(here, np.array([2.5, 2.0])), [3.2, 2.0])
-    np.testing.assert_array_equal(planner.lead(here, np.array([2.0, 0.5])), [2.0, 0.5])  # far
-    np.testing.assert_array_equal(planner.lead(here, here), here)
+    lead = wrapper.follower.lead
+    np.testing.assert_allclose(lead(here, np.array([2.5, 2.0])), [3.2, 2.0])
+    np.testing.assert_array_equal(lead(here, np.array([2.0, 0.5])), [2.0, 0.5])  # far
+    np.testing.assert_array_equal(lead(here, here), here)
     # a direction, not a sub-goal: not clipped to the goal bounds, not checked for validity
-    walled = threshold_planner(test_env, seen, lead_distance=1.2, is_valid=lambda p: p[..., 0] < 3)
+    walled = threshold_planner(test_env, seen, 1.0, is_valid=lambda p: p[..., 0] < 3)
     end = np.array([geometry.ARENA_HIGH, 2.0])
-    np.testing.assert_allclose(walled.lead(end - [0.5, 0.0], end - [0.4, 0.0]), end + [0.7, 0])
+    np.testing.assert_allclose(
+        walled.follower.lead(end - [0.5, 0.0], end - [0.4, 0.0]), end + [0.7, 0]
+    )
 
 
-def closest_approach_to_held_subgoal(planner: PlanningWrapper) -> float:
+def closest_approach_to_held_subgoal(wrapper: PlanningWrapper) -> float:
     """Walks a policy that stands still once its target is within the reward's
     threshold (what a sparse-reward HER policy learns) from 2.0 before a sub-goal on to
     the goal behind it, and returns how near it came to the sub-goal before passing it."""
     position, subgoal, goal = np.array([-1.0, 3.0]), np.array([1.0, 3.0]), np.array([1.0, 0.0])
-    state = _EnvPlanState(goal=goal, subgoals=np.array([subgoal, goal]), steps_left=100)
+    state = EpisodeState(goal=goal, subgoals=np.array([subgoal, goal]), steps_left=100)
     state.segment_start, closest = position, np.inf
     for _ in range(40):
         closest = min(closest, float(np.linalg.norm(position - subgoal)))
         observation = {"observation": position, "achieved_goal": position, "desired_goal": goal}
-        aim = planner._pursuit_by_steps(state, observation, planned=True)[0]
+        aim = follow(wrapper, state, observation, planned=True)
         if len(state.subgoals) == 1:
             return closest
         offset = aim - position
@@ -868,7 +1008,7 @@ def test_lead_walks_a_sparse_reward_policy_through_its_sub_goal(test_env, seen) 
     """Without the lead the policy stops at the threshold, 1.0 short of a sub-goal the
     value calls reached, and the stopped rule passes it there; led, it walks on until it
     is within a step of it."""
-    led = threshold_planner(test_env, seen, lead_distance=1.2)
+    led = threshold_planner(test_env, seen, success_radius=1.0)
     assert closest_approach_to_held_subgoal(led) <= geometry.MAX_STEP
     unled = threshold_planner(test_env, seen)
     assert closest_approach_to_held_subgoal(unled) == pytest.approx(1.0)
@@ -876,54 +1016,77 @@ def test_lead_walks_a_sparse_reward_policy_through_its_sub_goal(test_env, seen) 
 
 # -------------------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
-    "kwargs, match",
+    "planner, follower, match",
     [
-        (dict(objective="fastest"), "objective"),
-        (dict(planner="rrt"), "planner"),
-        (dict(planner="graph", objective="value"), "plans by steps"),
-        (dict(max_subgoals=0), "max_subgoals"),
-        (dict(max_subgoals=float("nan")), "max_subgoals"),
-        (dict(max_subgoals=2.5), "max_subgoals"),
-        (dict(max_segment_steps=0), "max_segment_steps"),
-        (dict(reach_steps=0.5), "reach_steps"),
-        (dict(reach_rule="sometimes"), "reach_rule"),
-        (dict(waypoint_steps=1.0), "planner='graph'"),
-        (dict(planner="graph", waypoint_steps=-1.0), "waypoint_steps"),
-        (dict(lead_distance=1.0), "lead_distance aims"),
-        (dict(cem_start="graph", objective="value"), "cem_start='graph'"),
-        (dict(planner="graph", lead_distance=-1.0), "lead_distance must"),
-        (dict(planner="graph", lead_distance=np.inf), "lead_distance must"),
-        (dict(planner="graph", lead_distance=np.nan), "lead_distance must"),
-        (dict(budget_factor=0.5), "budget_factor"),
-        (dict(prior_weight=0.1), "prior_weight"),
-        (dict(policy_horizon="remaining"), "policy_horizon"),
-        (dict(objective="value", policy_horizon="budget"), "policy_horizon belongs"),
+        ("rrt", None, r"planner must be one of \['cem', 'graph', 'paper'\]"),
+        ({"name": "cem", "max_subgoals": 0}, None, "max_subgoals"),
+        ({"name": "cem", "max_subgoals": float("nan")}, None, "max_subgoals"),
+        ({"name": "cem", "max_subgoals": 2.5}, None, "max_subgoals"),
+        ("cem", dict(reach_steps=0.5), "reach_steps"),
+        ("cem", dict(reach_rule="sometimes"), "reach_rule"),
+        ("cem", dict(budget_factor=0.5), "budget_factor"),
+        # the graph's waypoint charge and the paper's prior belong to those planners
+        ({"name": "cem", "waypoint_steps": 1.0}, None, r"argument\(s\) \['waypoint_steps'\]"),
+        ({"name": "cem", "prior_weight": 0.1}, None, r"argument\(s\) \['prior_weight'\]"),
+        ({"name": "graph", "waypoint_steps": -1.0}, None, "waypoint_steps must be finite"),
+        ({"name": "graph", "waypoint_steps": np.inf}, None, "waypoint_steps must be finite"),
+        ({"name": "cem", "start": "graf"}, None, r"start must be one of"),
     ],
 )
-def test_bad_parameters(test_env, seen, kwargs: dict, match: str) -> None:
+def test_bad_parameters(test_env, seen, planner, follower, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        oracle_planner(test_env, seen, **kwargs)
+        oracle_planner(
+            test_env,
+            seen,
+            planner,
+            follower=None if follower is None else SubgoalFollower(**follower),
+        )
 
 
 def test_no_valid_subgoal_plans_direct(test_env, seen) -> None:
-    planner = oracle_planner(
-        test_env, seen, is_valid=lambda p: np.zeros(p.shape[:-1], dtype=bool), **SMALL_CEM
+    wrapper = oracle_planner(
+        test_env, seen, cem=SMALL_CEM, is_valid=lambda p: np.zeros(p.shape[:-1], dtype=bool)
     )
     obs = test_env.reset(seed=0)[0]
-    plan = planner.plan_by_steps(obs)
+    plan = first_plan(wrapper, obs)
     assert len(plan.subgoals) == 0
     assert plan.reason == "direct: CEM found no candidate with valid sub-goals"
     # going straight failed from here before: still the fallback, and the reason says so
-    failed = planner.plan_by_steps(obs, failures=[(obs["achieved_goal"], obs["desired_goal"])])
+    failed = first_plan(wrapper, obs, failures_of((obs["achieved_goal"], obs["desired_goal"])))
     assert len(failed.subgoals) == 0
     assert failed.reason.endswith(
         "(going straight failed from here before; no plan avoids the failures)"
     )
 
 
-def test_function_value_without_steps_is_refused(test_env) -> None:
-    with pytest.raises(ValueError, match="no steps_fn"):
-        PlanningWrapper(GreedyController(test_env), value_fn=lambda o, a, d, h: -np.ones(len(o)))
+def test_a_value_without_steps_plans_as_the_paper_or_is_refused(test_env) -> None:
+    """A function without ``steps_fn``: the preset ``"cem"`` (the default) falls back to
+    the paper's planner with one warning; a step planner, the graph start or the sub-goal
+    follower given explicitly refuses it."""
+
+    def no_steps(observation, achieved_goal, desired_goal, horizon):
+        return -np.ones(len(observation))
+
+    controller = GreedyController(test_env)
+    with pytest.warns(UserWarning) as caught:
+        wrapper = PlanningWrapper(controller, value=no_steps)
+    assert len(caught) == 1
+    assert "planner='paper'" in str(caught[0].message) and "no steps_fn" in str(caught[0].message)
+    assert isinstance(wrapper.planner, PaperCEM)
+    for planner, follower, match in [
+        (StepCEM(), None, "StepCEM plans by the steps the policy takes: .*no steps_fn"),
+        (GraphPlanner(), None, "GraphPlanner plans by the steps the policy takes"),
+        (PaperCEM(start=GraphStart()), None, "GraphStart builds a graph by the policy's steps"),
+        (PaperCEM(), SubgoalFollower(), "SubgoalFollower needs the steps the policy takes"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            PlanningWrapper(
+                controller,
+                planner=planner,
+                space=SubgoalSpace(keep_near_seen=False),
+                follower=follower,
+                value=no_steps,
+            )
 
 
 def test_nan_steps_raise(test_env, seen) -> None:
@@ -932,9 +1095,11 @@ def test_nan_steps_raise(test_env, seen) -> None:
         test_env.observation_space,
         steps_fn=lambda o, a, d: np.full(len(o), np.nan),
     )
-    planner = PlanningWrapper(GreedyController(test_env), value_fn=broken, seen_states=seen)
+    wrapper = PlanningWrapper(
+        GreedyController(test_env), space=SubgoalSpace(seen_states=seen), value=broken
+    )
     with pytest.raises(FloatingPointError, match="NaN"):
-        planner.predict(test_env.reset(seed=0)[0])
+        wrapper.predict(test_env.reset(seed=0)[0])
 
 
 def test_steps_of_wrong_shape_raise(test_env, seen) -> None:
@@ -943,6 +1108,78 @@ def test_steps_of_wrong_shape_raise(test_env, seen) -> None:
         test_env.observation_space,
         steps_fn=lambda o, a, d: np.ones(3),
     )
-    planner = PlanningWrapper(GreedyController(test_env), value_fn=broken, seen_states=seen)
+    wrapper = PlanningWrapper(
+        GreedyController(test_env), space=SubgoalSpace(seen_states=seen), value=broken
+    )
     with pytest.raises(ValueError, match="steps have shape"):
-        planner.predict(test_env.reset(seed=0)[0])
+        wrapper.predict(test_env.reset(seed=0)[0])
+
+
+# ------------------------------------------------------ the defaults on trained models
+def trained(algo, reward_type: str, **kwargs):
+    """``algo`` (with ``HerReplayBuffer`` unless TDM) with tiny networks after 300 steps
+    on the pointmass with ``reward_type``, the first 100 filling the buffer."""
+    env = make_vec_env(TRAIN_ID, n_envs=1, seed=0, env_kwargs=dict(reward_type=reward_type))
+    if algo is not TDM:
+        kwargs["replay_buffer_class"] = HerReplayBuffer
+    model = algo(
+        "MultiInputPolicy",
+        env,
+        policy_kwargs=dict(net_arch=[16]),
+        buffer_size=1000,
+        learning_starts=100,
+        seed=0,
+        **kwargs,
+    )
+    model.learn(300)
+    return model
+
+
+def evaluate_at_the_defaults(model, reward_type: str):
+    """``PlanningWrapper(model)`` at its defaults, the UserWarnings it gave, after one
+    ``evaluate_policy`` episode on the pointmass with ``reward_type``."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        wrapper = PlanningWrapper(model)
+    venv = make_vec_env(TRAIN_ID, n_envs=1, seed=1, env_kwargs=dict(reward_type=reward_type))
+    _, lengths = evaluate_policy(wrapper, venv, n_eval_episodes=1, return_episode_rewards=True)
+    assert lengths == [100]
+    assert wrapper.stats.plans >= 1 and wrapper.last_episode_plans[0]
+    return wrapper, [w for w in caught if issubclass(w.category, UserWarning)]
+
+
+def check_the_planner(wrapper: PlanningWrapper, caught: list, has_steps: bool) -> None:
+    """By step counts where the value has them; else the paper's planner, with exactly one
+    warning that says so."""
+    if has_steps:
+        assert [str(w.message) for w in caught] == []
+        assert isinstance(wrapper.planner, StepCEM)
+        assert isinstance(wrapper.follower, SubgoalFollower)
+    else:
+        assert len(caught) == 1, [str(w.message) for w in caught]
+        assert "planner='paper'" in str(caught[0].message)
+        assert isinstance(wrapper.planner, PaperCEM)
+        assert isinstance(wrapper.follower, ScheduleFollower)
+
+
+@pytest.mark.parametrize("reward_type", ["dense", "sparse"])
+@pytest.mark.parametrize("algo", [TD3, DDPG, SAC])
+def test_the_defaults_evaluate_a_her_model(algo, reward_type: str) -> None:
+    """A dense reward's value has no step counts: the default planner becomes the paper's."""
+    model = trained(algo, reward_type)
+    wrapper, caught = evaluate_at_the_defaults(model, reward_type)
+    assert wrapper.value.reward == reward_type  # detected from the env
+    check_the_planner(wrapper, caught, has_steps=reward_type == "sparse")
+
+
+@pytest.mark.parametrize(
+    "reward_type, vectorized", [("dense", True), ("sparse", True), ("dense", False)]
+)
+def test_the_defaults_evaluate_a_tdm(reward_type: str, vectorized: bool) -> None:
+    """A vectorized TDM counts steps whatever the env's reward; a scalar one does not."""
+    model = trained(TDM, reward_type, vectorized=vectorized)
+    wrapper, caught = evaluate_at_the_defaults(model, reward_type)
+    assert isinstance(wrapper.value, TDMValue)
+    check_the_planner(wrapper, caught, has_steps=vectorized)
+    if vectorized:  # calibrated on the replay buffer's states
+        assert wrapper.value.tolerance > 0 and wrapper.value.reach > 0

@@ -27,6 +27,7 @@ from torch import nn
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp import PlanningWrapper
+from sb3_ptp.planning import GraphPlanner, SubgoalSpace
 from sb3_ptp.tdm import TDM
 
 ENV_ID = "ptp/PointmassUWall-v0"
@@ -349,13 +350,13 @@ def test_tdm_trains_and_plans_on_a_goal_env_with_velocities_and_unbounded_goals(
     eval_env.seed(7)
     after, _ = evaluate_policy(model, eval_env, n_eval_episodes=10)
     assert after > before + 3.0, (before, after)  # summed distances over 40 steps shrink
-    with pytest.raises(ValueError, match="subgoal_to_observation"):
+    with pytest.raises(ValueError, match=r"SubgoalSpace\(to_observation=\.\.\.\)"):
         PlanningWrapper(model)
-    planner = PlanningWrapper(model, subgoal_to_observation=at_rest, seed=0)
+    planner = PlanningWrapper(model, space=SubgoalSpace(to_observation=at_rest), seed=0)
     # the unbounded goal space takes its bounds from the replay buffer's goals
     seen = model.replay_buffer.observations["achieved_goal"][: model.replay_buffer.pos, 0]
-    np.testing.assert_allclose(planner.goal_low, seen.min(axis=0))
-    np.testing.assert_allclose(planner.goal_high, seen.max(axis=0))
+    np.testing.assert_allclose(planner.space.low, seen.min(axis=0))
+    np.testing.assert_allclose(planner.space.high, seen.max(axis=0))
     eval_env.seed(7)
     planned, _ = evaluate_policy(planner, eval_env, n_eval_episodes=4)
     # planned, the same policy ends much nearer its goals (measured: -3.7 against -23.0
@@ -363,19 +364,22 @@ def test_tdm_trains_and_plans_on_a_goal_env_with_velocities_and_unbounded_goals(
     assert planned > after + 5.0, (after, planned)
     plans = [plan for episode in planner.episode_plans for plan in episode]
     assert plans and all(
-        (plan.subgoals >= planner.goal_low - 1e-6).all()
-        and (plan.subgoals <= planner.goal_high + 1e-6).all()
+        (plan.subgoals >= planner.space.low - 1e-6).all()
+        and (plan.subgoals <= planner.space.high + 1e-6).all()
         for plan in plans
     )
-    graph = PlanningWrapper(model, planner="graph", subgoal_to_observation=at_rest, seed=0)
-    assert graph.graph is not None
+    graph = PlanningWrapper(
+        model, planner="graph", space=SubgoalSpace(to_observation=at_rest), seed=0
+    )
+    assert isinstance(graph.planner, GraphPlanner) and graph.planner.graph is not None
 
 
 def test_planner_on_unbounded_goals_without_bounds_or_seen_states_is_refused() -> None:
     model = TDM("MultiInputPolicy", DummyVecEnv([DriftingPointEnv]), max_tau=5, seed=0)
     with pytest.raises(ValueError, match="unbounded"):
-        PlanningWrapper(model, subgoal_to_observation=at_rest, keep_near_seen=False)
+        PlanningWrapper(model, space=SubgoalSpace(to_observation=at_rest, keep_near_seen=False))
     planner = PlanningWrapper(
-        model, subgoal_to_observation=at_rest, goal_low=-1.0, goal_high=1.0, keep_near_seen=False
+        model,
+        space=SubgoalSpace(low=-1.0, high=1.0, to_observation=at_rest, keep_near_seen=False),
     )
-    assert planner.goal_low.tolist() == [-1.0, -1.0]
+    assert planner.space.low.tolist() == [-1.0, -1.0]

@@ -3,7 +3,6 @@ dataclasses: every name and every hyperparameter is validated here, before any r
 
 from __future__ import annotations
 
-import inspect
 import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -11,8 +10,8 @@ from typing import Any
 
 import yaml
 
-from sb3_ptp import PlanningWrapper
 from sb3_ptp.experiments.registry import ENVS, EVALUATIONS, METHODS
+from sb3_ptp.planning import make_planner
 from sb3_ptp.vae import VAEConfig
 
 CONFIG_DIR = Path(__file__).parent / "configs"
@@ -34,9 +33,6 @@ LEARNER_KEYS = frozenset({"method", "evaluations", "hyperparams"})
 VAE_TRAIN_KEYS = ("samples", "epochs", "dynamics_weight", "latent_dim", "beta")
 VAE_REWARDS = ("state", "latent")
 NAME = re.compile(r"[A-Za-z0-9_.-]+")  # learner names are directory names
-#: PlanningWrapper arguments a ``planner`` entry may not set (the runner or the
-#: evaluation's name does).
-PLANNER_RESERVED = frozenset({"self", "model", "seed", "is_valid", "project"})
 
 
 class ConfigError(ValueError):
@@ -399,8 +395,14 @@ def load_experiment(name: str | Path) -> Experiment:
     if type(episodes) is not int or episodes < 1:
         raise ConfigError(f"{where}: episodes must be an integer >= 1, got {episodes!r}")
     planner = data.get("planner") or {}
-    accepted = set(inspect.signature(PlanningWrapper.__init__).parameters) - PLANNER_RESERVED
-    _unknown("planner argument", planner, accepted, where)
+    if not isinstance(planner, dict):
+        raise ConfigError(
+            f"{where}: planner must be a mapping {{name: preset, **arguments}}, got {planner!r}"
+        )
+    try:
+        make_planner(planner)
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"{where}: planner: {error}") from None
     learners = data.get("learners")
     if not isinstance(learners, dict) or not learners:
         raise ConfigError(f"{where}: learners must map learner names to their settings")

@@ -21,9 +21,14 @@ from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.experiments.metrics import pointmass_oracle_steps
 from sb3_ptp.experiments.mpc_learner import MPCLearner
-from sb3_ptp.planning import calibrated_tolerances
-from sb3_ptp.planning.graph import replay_buffer_states
-from sb3_ptp.vae import ConvVAE, latent_planner_kwargs
+from sb3_ptp.planning import (
+    GraphStart,
+    SubgoalSpace,
+    TDMValue,
+    calibrated_tolerances,
+    replay_buffer_states,
+)
+from sb3_ptp.vae import ConvVAE, latent_planner_kwargs, latent_space
 
 #: Constructor arguments the runner sets itself (a YAML file may not).
 RUNNER_ARGUMENTS = frozenset({"self", "policy", "env", "seed", "tensorboard_log"})
@@ -136,11 +141,9 @@ ENVS: dict[str, EnvSuite] = {
 }
 
 
-#: PlanningWrapper arguments of ``objective="value"`` only, which an evaluation that
-#: plans by steps leaves out of the experiment's ``planner``.
-VALUE_OBJECTIVE_ARGS = frozenset(
-    {"n_segments", "segment_steps", "prior_weight", "advance_distance", "adaptive_horizon"}
-)
+#: ``latent_planner(vae, planner)``: ``PlanningWrapper``'s parts for planning in ``vae``'s
+#: latent space, given the experiment's ``planner`` section
+LatentPlanner = Callable[[ConvVAE, dict[str, Any]], dict[str, Any]]
 
 
 @dataclass(frozen=True)
@@ -149,49 +152,62 @@ class Evaluation:
 
     :param methods: the methods whose models it runs on
     :param tau_mode: MF TDM's horizon mode (``sb3_ptp.common.evaluation.TAU_MODES``)
-    :param planned: wrap the model in :class:`~sb3_ptp.PlanningWrapper` (Eq. 3)
+    :param planned: wrap the model in :class:`~sb3_ptp.PlanningWrapper` (Eq. 3) with the
+        experiment's ``planner``
     :param valid_only: give the planner the env's state-validity check
-    :param latent_planner: the planner's arguments taken from the experiment's VAE (the
-        evaluation needs one); they take precedence over the experiment's ``planner``
-    :param calibrated: give a TDM's planner tolerances scaled to the TDM's own error floor
-        on its replay buffer's states (:func:`~sb3_ptp.planning.calibrated_tolerances`):
-        on latents the defaults count most reachable goals as out of reach
+    :param latent_planner: the planner's parts taken from the experiment's VAE (the
+        evaluation needs one); they replace those the experiment's ``planner`` names
+    :param calibrated: give a TDM's step counts tolerances scaled to the TDM's own error
+        floor on its replay buffer's states (:func:`~sb3_ptp.planning.calibrated_tolerances`)
+        in place of the default, its moves' lengths: on latents the TDM's error floor is
+        large against its moves
     """
 
     methods: frozenset[str]
     tau_mode: str | None = None
     planned: bool = False
     valid_only: bool = False
-    latent_planner: Callable[[ConvVAE], dict[str, Any]] | None = None
+    latent_planner: LatentPlanner | None = None
     calibrated: bool = False
 
     def policy(
         self,
         model: Any,
         suite: EnvSuite,
-        planner_kwargs: dict[str, Any],
+        planner: dict[str, Any],
         seed: int,
         vae: ConvVAE | None = None,
     ) -> tuple[Any, dict[str, Any]]:
-        """The policy to run and the extra arguments of ``evaluate_goal_policy``."""
+        """The policy to run and the extra arguments of ``evaluate_goal_policy``.
+
+        :param planner: the experiment's ``planner`` section (``{"name": preset,
+            **arguments}``, :func:`~sb3_ptp.planning.make_planner`)
+        """
         if self.planned:
-            kwargs = dict(planner_kwargs)
+            kwargs: dict[str, Any] = {"planner": dict(planner)}
             if self.valid_only:
-                kwargs["is_valid"] = suite.is_valid
+                kwargs["space"] = SubgoalSpace(is_valid=suite.is_valid)
             if self.latent_planner is not None:
                 if vae is None:
                     raise ValueError("this evaluation plans in a VAE's latent space: give vae")
-                latent = self.latent_planner(vae)
-                if latent.get("objective") == "steps":  # Eq. 3's schedule is not for it
-                    kwargs = {k: v for k, v in kwargs.items() if k not in VALUE_OBJECTIVE_ARGS}
-                kwargs.update(latent)
+                kwargs.update(self.latent_planner(vae, planner))
             if self.calibrated:
                 tolerance, reach = calibrated_tolerances(model, replay_buffer_states(model))
-                kwargs.update(horizon_tolerance=tolerance, reach_tolerance=reach)
+                kwargs["value"] = TDMValue(model, tolerance=tolerance, reach=reach)
             return PlanningWrapper(model, seed=seed, **kwargs), {}
         if self.tau_mode == "fixed":  # the short horizon it was trained with, restarting
             return model, {"tau_mode": "fixed", "tau": model.max_tau}
         return model, {"tau_mode": self.tau_mode} if self.tau_mode else {}
+
+
+def _graph_latent(vae: ConvVAE, planner: dict[str, Any]) -> dict[str, Any]:
+    """Graph search over the replay buffer's latents, every node projected."""
+    return dict(planner="graph", space=latent_space(vae))
+
+
+def _step_cem(planner: dict[str, Any]) -> dict[str, Any]:
+    """CEM by step counts with the experiment's CEM settings (not its Eq. 3 schedule)."""
+    return {"name": "cem", "cem_kwargs": planner.get("cem_kwargs")}
 
 
 #: The goal-conditioned methods a planner in latent space can run around.
@@ -215,39 +231,28 @@ EVALUATIONS: dict[str, Evaluation] = {
     "mpc": Evaluation(frozenset({"mpc"})),
     # Planning in a VAE's latent space (image envs, paper Figure 2). PTP: CEM from the
     # latent prior, every candidate projected (Section 4).
-    "ptp": Evaluation(
-        LATENT_METHODS,
-        planned=True,
-        latent_planner=latent_planner_kwargs,
-    ),
+    "ptp": Evaluation(LATENT_METHODS, planned=True, latent_planner=latent_planner_kwargs),
     # The paper's ablation: the same CEM, no projection and no check of the sub-goals.
     "planning_no_projection": Evaluation(
         LATENT_METHODS,
         planned=True,
-        latent_planner=lambda vae: latent_planner_kwargs(vae, projected=False),
+        latent_planner=lambda vae, planner: latent_planner_kwargs(vae, planner, projected=False),
     ),
     # Shortest paths over the replay buffer's latents, nodes projected (plans by steps).
-    "graph_latent": Evaluation(
-        LATENT_METHODS,
-        planned=True,
-        latent_planner=lambda vae: dict(planner="graph", objective="steps", project=vae.project),
-    ),
-    # The same with the TDM's calibrated tolerances.
+    "graph_latent": Evaluation(LATENT_METHODS, planned=True, latent_planner=_graph_latent),
+    # The same with the TDM's tolerances calibrated to its error floor.
     "graph_latent_calibrated": Evaluation(
-        frozenset({"tdm"}),
-        planned=True,
-        calibrated=True,
-        latent_planner=lambda vae: dict(planner="graph", objective="steps", project=vae.project),
+        frozenset({"tdm"}), planned=True, calibrated=True, latent_planner=_graph_latent
     ),
-    # PTP with CEM started from the graph's shortest path over the replay buffer's
-    # latents, every candidate projected, calibrated tolerances (not in the paper: from the
-    # prior, PTP solves nothing here; docs/vae.md).
+    # CEM by steps started from the graph's shortest path over the replay buffer's
+    # latents, every candidate projected, calibrated tolerances (not in the paper: from
+    # the prior, PTP solves nothing here; docs/vae.md).
     "ptp_graph": Evaluation(
         frozenset({"tdm"}),
         planned=True,
         calibrated=True,
-        latent_planner=lambda vae: dict(
-            objective="steps", **latent_planner_kwargs(vae, cem_start="graph")
+        latent_planner=lambda vae, planner: latent_planner_kwargs(
+            vae, _step_cem(planner), GraphStart
         ),
     ),
     # Its ablation: the same start, no projection and no check of the sub-goals.
@@ -255,9 +260,8 @@ EVALUATIONS: dict[str, Evaluation] = {
         frozenset({"tdm"}),
         planned=True,
         calibrated=True,
-        latent_planner=lambda vae: dict(
-            objective="steps",
-            **latent_planner_kwargs(vae, projected=False, cem_start="graph"),
+        latent_planner=lambda vae, planner: latent_planner_kwargs(
+            vae, _step_cem(planner), GraphStart, projected=False
         ),
     ),
 }

@@ -13,12 +13,15 @@ search from the start instead (:func:`shortest_paths_from`).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.planning.values import StepsFunction
+
+if TYPE_CHECKING:
+    from sb3_ptp.planning.problem import PlanningProblem
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
 #: which segments ``sources -> targets`` to leave out; the two ``(..., d)`` arrays broadcast
@@ -26,26 +29,6 @@ PointFunction = Callable[[np.ndarray], np.ndarray]
 SegmentCut = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: value rows per batched call while the pairwise steps are computed
 CHUNK_ROWS = 32_768
-
-
-def replay_buffer_states(model: Any) -> dict[str, np.ndarray]:
-    """The observations and achieved goals stored in ``model.replay_buffer``.
-
-    :raises ValueError: if the model has no replay buffer or it is empty
-    """
-    buffer = getattr(model, "replay_buffer", None)
-    if buffer is None or not isinstance(getattr(buffer, "observations", None), dict):
-        raise ValueError(
-            "planner='graph' takes its nodes from the model's replay buffer, and this model "
-            "has none (after load, call load_replay_buffer), or give seen_states="
-        )
-    stored = buffer.buffer_size if buffer.full else buffer.pos
-    if stored == 0:
-        raise ValueError("the model's replay buffer is empty: no states to build a graph on")
-    return {
-        key: buffer.observations[key][:stored].reshape(-1, *buffer.observations[key].shape[2:])
-        for key in ("observation", "achieved_goal")
-    }
 
 
 def all_pairs_shortest_paths(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -114,7 +97,7 @@ class GraphSearch:
         each link from the start, after the cut): what reaching a waypoint costs beyond
         the value's count of it. A value that reads one step to every point within a
         reward threshold counts a chain of short hops as almost free, while a policy held
-        to each waypoint walks all of it (``PlanningWrapper``'s ``reach_rule="stopped"``)
+        to each waypoint walks all of it (``SubgoalFollower(reach_rule="stopped")``)
     :param is_valid: if given, states whose goal it rejects are left out
     :param project: if given, applied to every node's goal (e.g. a VAE projection); the
         node's observation is then made from the projected goal
@@ -290,3 +273,32 @@ class GraphSearch:
                 f"{direct_steps:.1f} going straight"
             ),
         )
+
+
+def graph_over_seen_states(
+    problem: PlanningProblem, n_nodes: int, waypoint_steps: float, seed: int
+) -> GraphSearch:
+    """A :class:`GraphSearch` over the sub-goal space's seen states, by the problem's step
+    counts, edges cut at its ``max_segment_steps``, nodes checked and projected as the
+    space's sub-goals are.
+
+    :raises ValueError: where the space has no seen states
+    """
+    space = problem.space
+    if space.seen_states is None:
+        raise ValueError(
+            "graph search takes its nodes from seen states and the model has no filled replay "
+            "buffer: after load, call model.load_replay_buffer, or give "
+            "SubgoalSpace(seen_states=...)"
+        )
+    return GraphSearch(
+        problem.steps,
+        space.seen_states,
+        n_nodes=n_nodes,
+        max_edge_steps=problem.max_segment_steps,
+        waypoint_steps=waypoint_steps,
+        is_valid=space.is_valid,
+        project=None if space.project is None else space.project_points,
+        subgoal_to_observation=None if space.to_observation is None else space.as_observation,
+        seed=seed,
+    )

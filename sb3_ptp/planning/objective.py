@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sb3_ptp.planning.options import AGGREGATES
+AGGREGATES = ("sum", "min")
 
 
 def steps_needed(values: np.ndarray, tolerance: float) -> int:

@@ -1,15 +1,10 @@
-"""What a planner records of its plans, and which planned segments repeat a failed one."""
+"""What a planner records of its plans."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-
-#: a segment that overran its budget is not planned again: no segment from within this
-#: fraction of its length of where it failed to as near its sub-goal (``failed_region``;
-#: 1.0 fixed a SAC+HER cell and cost seven TD3+HER ones: docs/planning.md)
-FAILED_REGION_FRACTION = 0.5
 
 
 @dataclass
@@ -58,27 +53,3 @@ class PlanStats:
         self.value_seconds += plan.value_seconds
         self.subgoals += len(plan.subgoals)
         self.direct += int(len(plan.subgoals) == 0)
-
-
-def repeats_failure(
-    failures: list[tuple[np.ndarray, np.ndarray]],
-    sources: np.ndarray,
-    targets: np.ndarray,
-    fraction: float = FAILED_REGION_FRACTION,
-) -> np.ndarray:
-    """Which segments ``sources -> targets`` repeat one that failed: the source within
-    ``fraction`` of the failed segment's length of where it failed, and the target as near
-    its sub-goal. ``sources`` and ``targets`` (``(..., goal_dim)``) broadcast against each
-    other: ``(m, d)`` and ``(m, d)`` pair them row by row, ``(a, 1, d)`` and ``(1, b, d)``
-    give every source with every target, ``(a, b)``.
-
-    A sub-goal the policy could not reach in its budget is one its value is wrong about
-    from there (it expected the steps, the policy did not take them); the same segment
-    planned again would fail the same way.
-    """
-    repeats = np.zeros(np.broadcast_shapes(sources.shape[:-1], targets.shape[:-1]), dtype=bool)
-    for where, subgoal in failures:
-        radius = fraction * float(np.linalg.norm(subgoal - where))
-        near_where = np.linalg.norm(sources - where, axis=-1) <= radius
-        repeats |= near_where & (np.linalg.norm(targets - subgoal, axis=-1) <= radius)
-    return repeats

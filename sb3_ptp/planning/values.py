@@ -20,6 +20,7 @@ to pursue a sub-goal with a given number of steps left.
 from __future__ import annotations
 
 import functools
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any
@@ -133,9 +134,16 @@ class ValueAdapter(ABC):
     #: the distance within which the model's reward counts a goal reached, where it has
     #: one (a sparse reward's threshold, probed from the env); None: unknown
     success_radius: float | None = None
+    #: the value a shorter horizon may lose and still do as well (None: unknown)
+    tolerance: float | None = None
 
     def __init__(self, observation_space: spaces.Space) -> None:
         self.observation_space = check_goal_conditioned(observation_space)
+
+    def calibrate(self, seen_states: dict[str, np.ndarray] | None) -> None:
+        """Scale what this value's step counts need to the states the agent has seen (None:
+        none seen); a no-op for values whose steps need no scale."""
+        return None
 
     def steps(
         self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
@@ -261,7 +269,8 @@ class HerValue(_TorchValue):
             self.steps_unavailable = (
                 f"{type(model).__name__}'s reward is {self.reward}: step counts are read from "
                 "the value of a sparse -1/0 reward only (train with reward_type='sparse', "
-                "pass reward='sparse' if it was, or give value_fn with a steps_fn)"
+                "pass value=HerValue(model, reward='sparse') if it was, or "
+                "value=FunctionValue(..., steps_fn=...))"
             )
         elif not 0.0 < self.gamma < 1.0:
             self.steps_unavailable = f"step counts need 0 < gamma < 1, got gamma={self.gamma}"
@@ -386,12 +395,11 @@ class TDMValue(_TorchValue):
     :param model: the trained TDM
     :param reduction: how vectorized values become scalars: ``"sum"`` (minus the L1
         distance the policy expects to remain) or ``"norm"`` (minus its Euclidean norm)
-    :param tolerance: the value a shorter horizon may lose in ``steps`` (as
-        ``PlanningWrapper``'s ``horizon_tolerance``; in the value's units, so it scales
-        with ``reward_scale``)
+    :param tolerance: the value a shorter horizon may lose in ``steps``, in the value's
+        units (default: :func:`move_tolerances` on the seen states, see :meth:`calibrate`)
     :param reach: the value left at the largest horizon that still counts as reaching
         the goal in ``steps`` (minus the summed distance expected to remain, times
-        ``reward_scale``; :func:`tdm_steps`)
+        ``reward_scale``; :func:`tdm_steps`; default: calibrated as ``tolerance``)
     :param n_horizons: horizons evaluated per pair in ``steps`` (evenly spaced up to
         ``max_tau + 1``; the value in between is interpolated): more is finer and costs
         one value row per pair each
@@ -401,22 +409,22 @@ class TDMValue(_TorchValue):
         self,
         model: TDM,
         reduction: str = "sum",
-        tolerance: float = 0.2,
-        reach: float = 1.0,
+        tolerance: float | None = None,
+        reach: float | None = None,
         n_horizons: int = 3,
     ) -> None:
         super().__init__(model)
         if reduction not in ("sum", "norm"):
             raise ValueError(f"reduction must be 'sum' or 'norm', got {reduction!r}")
-        if not tolerance >= 0:
+        if tolerance is not None and not tolerance >= 0:
             raise ValueError(f"tolerance must be >= 0, got {tolerance}")
-        if not reach > 0:
+        if reach is not None and not reach > 0:
             raise ValueError(f"reach must be > 0, got {reach}")
         if not (is_whole_number(n_horizons) and n_horizons >= 2):
             raise ValueError(f"n_horizons must be an integer >= 2, got {n_horizons}")
         self.reduction = reduction
-        self.tolerance = float(tolerance)
-        self.reach = float(reach)
+        self.tolerance = None if tolerance is None else float(tolerance)
+        self.reach = None if reach is None else float(reach)
         self.max_horizon = model.max_tau + 1
         grid = np.linspace(0, self.max_horizon, int(n_horizons) + 1)[1:]
         self.horizons = np.unique(np.maximum(np.round(grid), 1)).astype(np.int64)
@@ -432,6 +440,11 @@ class TDMValue(_TorchValue):
     ) -> np.ndarray:
         if self.steps_unavailable:
             return super().steps(observation, achieved_goal, desired_goal)
+        if self.tolerance is None or self.reach is None:
+            raise RuntimeError(
+                "TDMValue's tolerances are not set: call calibrate(seen_states) (PlanningWrapper "
+                "does) or give tolerance= and reach="
+            )
         n, g = len(observation), len(self.horizons)
         values = self.values(
             np.repeat(observation, g, axis=0),
@@ -444,6 +457,29 @@ class TDMValue(_TorchValue):
             np.abs(offset).sum(-1) if self.reduction == "sum" else np.linalg.norm(offset, axis=-1)
         )
         return tdm_steps(self.horizons, values, -self._scale * distance, self.tolerance, self.reach)
+
+    def calibrate(self, seen_states: dict[str, np.ndarray] | None) -> None:
+        """Set the tolerances not given to multiples of the agent's own moves in
+        ``seen_states`` (:func:`move_tolerances`), so that they are in the units of this
+        model's value, whatever the env's coordinates. Without moves to measure (no
+        ``"next_achieved_goal"``) they fall back to :data:`UNCALIBRATED_TOLERANCES`, with a
+        warning."""
+        if self.tolerance is not None and self.reach is not None:
+            return
+        if seen_states is None or "next_achieved_goal" not in seen_states:
+            warnings.warn(
+                "TDMValue: no seen moves to scale the step counts' tolerances on (the model "
+                "has no filled replay buffer, or seen_states has no 'next_achieved_goal'), so "
+                f"they are {UNCALIBRATED_TOLERANCES}, in the pointmass's units: call "
+                "model.load_replay_buffer, give SubgoalSpace(seen_states=...) with "
+                "'next_achieved_goal', or TDMValue(model, tolerance=..., reach=...)",
+                stacklevel=3,
+            )
+            tolerance, reach = UNCALIBRATED_TOLERANCES
+        else:
+            tolerance, reach = move_tolerances(self, seen_states)
+        self.tolerance = tolerance if self.tolerance is None else self.tolerance
+        self.reach = reach if self.reach is None else self.reach
 
     def values(
         self,
@@ -469,9 +505,45 @@ class TDMValue(_TorchValue):
         return policy_obs
 
 
-#: :func:`calibrated_tolerances`: multiples of a TDM's error floor
+#: :func:`calibrated_tolerances`: multiples of a TDM's error floor (chosen on the tuning
+#: set, where the state TDM's floor of about 0.25 gives 0.2 and 1.0)
 TOLERANCE_PER_FLOOR = 0.8
 REACH_PER_FLOOR = 4.0
+#: ``(tolerance, reach)`` where there are no seen moves to calibrate on (with a warning)
+UNCALIBRATED_TOLERANCES = (0.2, 1.0)
+#: :func:`move_tolerances`: multiples of the agent's top speed, the 90th percentile of the
+#: length of its moves (chosen on the tuning set: the pointmass's 0.31 gives about the
+#: 0.2 and 1.0 its planners were tuned with)
+MOVE_QUANTILE = 90.0
+TOLERANCE_PER_MOVE = 0.65
+REACH_PER_MOVE = 3.2
+
+
+def move_tolerances(value: TDMValue, seen_states: dict[str, np.ndarray]) -> tuple[float, float]:
+    """``(tolerance, reach)`` of :func:`tdm_steps` in the agent's own moves.
+
+    The agent's top speed is the :data:`MOVE_QUANTILE` percentile of the length of the
+    moves ``achieved_goal -> next_achieved_goal`` in ``seen_states`` (those that moved),
+    measured as the value measures distance (summed per dimension for ``"sum"``, the
+    Euclidean norm for ``"norm"``) and in its units (times ``reward_scale``); the
+    tolerances are :data:`TOLERANCE_PER_MOVE` and :data:`REACH_PER_MOVE` times it. Scaling
+    an env's coordinates scales both, so the step counts do not change.
+
+    :param seen_states: dict with ``"achieved_goal"`` and ``"next_achieved_goal"`` arrays
+    :raises ValueError: if no seen state moved
+    """
+    moves = np.asarray(seen_states["next_achieved_goal"], float) - np.asarray(
+        seen_states["achieved_goal"], float
+    )
+    if value.reduction == "sum":
+        lengths = np.abs(moves).sum(axis=-1)
+    else:
+        lengths = np.linalg.norm(moves, axis=-1)
+    lengths = lengths[np.isfinite(lengths) & (lengths > 0)]
+    if len(lengths) == 0:
+        raise ValueError("move_tolerances needs seen states that moved (next_achieved_goal)")
+    top_speed = value._scale * float(np.percentile(lengths, MOVE_QUANTILE))
+    return TOLERANCE_PER_MOVE * top_speed, REACH_PER_MOVE * top_speed
 
 
 def calibrated_tolerances(
@@ -493,7 +565,7 @@ def calibrated_tolerances(
     goals = np.asarray(seen_states["achieved_goal"])[:max_states]
     if len(goals) == 0:
         raise ValueError("calibrated_tolerances needs at least one seen state")
-    value = TDMValue(model)
+    value = TDMValue(model, tolerance=0.0, reach=1.0)  # the values alone: no step counts
     floor = float(np.median(-value.values(observations, goals, goals, value.max_horizon)))
     floor = max(floor, 1e-6)
     return TOLERANCE_PER_FLOOR * floor, REACH_PER_FLOOR * floor

@@ -2,7 +2,7 @@
 
 from sb3_ptp.vae.data import VAEDataset, collect_dataset
 from sb3_ptp.vae.model import ConvVAE, VAEConfig, images_to_tensor, linear_dynamics_loss
-from sb3_ptp.vae.planning import latent_planner_kwargs
+from sb3_ptp.vae.planning import latent_planner_kwargs, latent_space
 from sb3_ptp.vae.train import TrainingHistory, train_vae
 
 __all__ = [
@@ -13,6 +13,7 @@ __all__ = [
     "collect_dataset",
     "images_to_tensor",
     "latent_planner_kwargs",
+    "latent_space",
     "linear_dynamics_loss",
     "train_vae",
 ]

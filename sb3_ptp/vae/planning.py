@@ -1,21 +1,39 @@
-"""The PlanningWrapper settings that plan in a VAE's latent space (PTP, paper Section 4)."""
+"""The planner's parts that plan in a VAE's latent space (PTP, paper Section 4)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
+from sb3_ptp.planning.planners import make_planner
+from sb3_ptp.planning.space import SubgoalSpace
+from sb3_ptp.planning.starts import PriorStart
 from sb3_ptp.vae.model import ConvVAE
 
 
-def latent_planner_kwargs(
-    vae: ConvVAE, projected: bool = True, cem_start: str = "gaussian"
-) -> dict[str, Any]:
-    """``PlanningWrapper`` keyword arguments for CEM over ``vae``'s latents.
+def latent_space(vae: ConvVAE, projected: bool = True) -> SubgoalSpace:
+    """The sub-goal space of ``vae``'s latents: every candidate projected (decode, then
+    encode; PTP), or, with ``projected=False``, neither projected nor checked (the paper's
+    ablation)."""
+    if projected:
+        return SubgoalSpace(project=vae.project)
+    return SubgoalSpace(keep_near_seen=False)
 
-    CEM's first population comes from ``cem_start`` with the VAE's latent prior as its
-    spread (``init_mean``, ``init_std``). ``projected``: every candidate and the chosen
-    sub-goal go through ``vae.project`` (decode, then encode; PTP); otherwise neither
-    projected nor checked (``keep_near_seen=False``), the paper's ablation.
+
+def latent_planner_kwargs(
+    vae: ConvVAE,
+    planner: str | Mapping[str, Any] = "paper",
+    start: type[PriorStart] = PriorStart,
+    projected: bool = True,
+) -> dict[str, Any]:
+    """``PlanningWrapper``'s ``planner`` and ``space`` for CEM over ``vae``'s latents.
+
+    :param planner: a CEM preset (``"paper"``: PTP, Eq. 3; ``"cem"``: by step counts) or a
+        config mapping ``{"name": preset, **arguments}``
+    :param start: where CEM's first population comes from, with the VAE's latent prior as
+        its centre and spread (:class:`PriorStart`, ``SeenStart`` or ``GraphStart``)
+    :param projected: project every candidate (:func:`latent_space`)
     """
-    checks: dict[str, Any] = {"project": vae.project} if projected else {"keep_near_seen": False}
-    return dict(init_mean=vae.prior_mean, init_std=vae.prior_std, cem_start=cem_start, **checks)
+    spec = {"name": planner} if isinstance(planner, str) else dict(planner)
+    spec["start"] = start(mean=vae.prior_mean, std=vae.prior_std)
+    return dict(planner=make_planner(spec), space=latent_space(vae, projected))

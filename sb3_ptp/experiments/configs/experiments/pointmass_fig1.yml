@@ -11,7 +11,7 @@ eval_steps: [10000, 20000, 30000, 40000]
 episodes: 20
 # Planning TDM as SPEC.md gives it: K = 4 segments of T = 25 steps (Eq. 3).
 planner:
-  objective: value
+  name: paper
   n_segments: 4
   segment_steps: 25
 learners:

@@ -12,7 +12,7 @@ budget: 40000
 eval_steps: [40000]
 episodes: 20
 planner:
-  objective: value
+  name: paper
   n_segments: 4
   segment_steps: 25
 learners:

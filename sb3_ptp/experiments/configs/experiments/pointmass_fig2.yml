@@ -17,11 +17,10 @@ episodes: 20
 # benchmarks/ptp_learning.py's PTP: the value objective's default 1000 x 15 would project
 # ~10x as many candidates. graph_latent plans by steps and ignores K and T.
 planner:
-  objective: value
+  name: paper
   n_segments: 4
   segment_steps: 25
-  population_size: 200
-  n_iterations: 8
+  cem_kwargs: {population_size: 200, n_iterations: 8}
 vae:
   samples: 50000
   epochs: 10

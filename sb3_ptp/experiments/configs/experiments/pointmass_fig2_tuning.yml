@@ -11,11 +11,10 @@ budget: 100000
 eval_steps: [50000, 100000]
 episodes: 20
 planner:
-  objective: value
+  name: paper
   n_segments: 4
   segment_steps: 25
-  population_size: 200
-  n_iterations: 8
+  cem_kwargs: {population_size: 200, n_iterations: 8}
 vae:
   samples: 50000
   epochs: 10

@@ -10,7 +10,7 @@ budget: 500000
 eval_steps: [100000, 200000, 300000, 400000, 500000]
 episodes: 50
 planner:
-  objective: value
+  name: paper
   n_segments: 4
   segment_steps: 25
 # Batch 128 on both sides, not SPEC.md's 2048 for this task: 2048 costs about 16x the

@@ -11,7 +11,7 @@ budget: 100000
 eval_steps: [100000]
 episodes: 50
 planner:
-  objective: value
+  name: paper
   n_segments: 4
   segment_steps: 25
 learners:

@@ -7,11 +7,10 @@ budget: 300
 eval_steps: [150, 300]
 episodes: 2
 planner:
-  objective: value
+  name: paper
   n_segments: 4
   segment_steps: 25
-  population_size: 32
-  n_iterations: 2
+  cem_kwargs: {population_size: 32, n_iterations: 2}
 vae:
   samples: 200
   epochs: 1
