@@ -1,10 +1,13 @@
 """The default planner around a small trained TDM: it must keep lifting the policy on the
 pointmass test task, and give the same success with the env's coordinates scaled by 4.
 
-The fixture (``tests/fixtures/planner_tdm.zip``, a TDM with ``max_tau=25`` and 64 x 64
-networks trained for 40k env steps, and 3000 states of its replay buffer) is made by
+The fixture (``tests/fixtures/planner_tdm.zip``, a TDM with ``max_tau=25`` and 128 x 128
+networks trained for 40k env steps, and 3000 states and moves of its replay buffer) is
+made by
 
-    .venv/bin/python scripts/make_planner_fixture.py --steps 40000
+    OMP_NUM_THREADS=1 .venv/bin/python scripts/make_planner_fixture.py
+
+When it was made: the TDM alone 0%, the default planner 100% (two planner seeds).
 """
 
 from pathlib import Path
@@ -18,7 +21,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
-from sb3_ptp.planning import SubgoalSpace, calibrated_tolerances
+from sb3_ptp.planning import SubgoalSpace
 
 FIXTURES = Path(__file__).parent / "fixtures"
 TEST_ID = "ptp/PointmassUWall-Test-v0"
@@ -26,8 +29,8 @@ EPISODES = 20
 SCALE = 4.0
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 #: the default planner's success floor, and the most the TDM alone may reach for it to be
-#: well above (the fixture: 0% alone)
-PLANNED_FLOOR = 0.7
+#: well above (the fixture: 100% planned, 0% alone)
+PLANNED_FLOOR = 0.8
 ALONE_CEILING = 0.2
 
 
@@ -61,7 +64,9 @@ def scale_tdm(model: TDM, scale: float, observation_space: spaces.Dict) -> TDM:
             critic.q_nets.weights[-1].mul_(scale)
             critic.q_nets.biases[-1].mul_(scale)
     model.observation_space = observation_space
-    model.policy.observation_space = observation_space
+    model.policy.observation_space = spaces.Dict(
+        {**observation_space.spaces, "tau": model.policy.observation_space["tau"]}
+    )
     return model
 
 
@@ -73,9 +78,14 @@ def load_fixture(env, scale: float = 1.0) -> tuple[TDM, dict[str, np.ndarray]]:
     return model, seen
 
 
+def default_planner(model: TDM, seen: dict) -> PlanningWrapper:
+    return PlanningWrapper(model, space=SubgoalSpace(seen_states=seen), seed=0)
+
+
 def planned_success(model: TDM, seen: dict, env) -> float:
-    planner = PlanningWrapper(model, space=SubgoalSpace(seen_states=seen), seed=0)
-    return evaluate_goal_policy(planner, env, EPISODES, seed=1000)["success_rate"]
+    return evaluate_goal_policy(default_planner(model, seen), env, EPISODES, seed=1000)[
+        "success_rate"
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +125,7 @@ def test_scaled_coordinates_change_no_outcome(test_env, scaled_env, planned) -> 
     model, seen = load_fixture(scaled_env, SCALE)
     original, original_seen = load_fixture(test_env)
     # the scaled model is the same policy: same actions, values times SCALE
-    obs = {key: value[:8] for key, value in original_seen.items()}
+    obs = {key: original_seen[key][:8] for key in ("observation", "achieved_goal")}
     obs["desired_goal"] = obs["achieved_goal"][::-1].copy()
     obs["tau"] = np.full((8, 1), 10.0)
     scaled_obs = {key: value * (SCALE if key != "tau" else 1.0) for key, value in obs.items()}
@@ -124,8 +134,14 @@ def test_scaled_coordinates_change_no_outcome(test_env, scaled_env, planned) -> 
         original.predict(obs, deterministic=True)[0],
         atol=1e-5,
     )
-    tolerances = np.array(calibrated_tolerances(model, seen))
+    # the tolerances derived from the seen moves scale with the coordinates
+    scaled_value, value = (
+        default_planner(model, seen).value,
+        default_planner(*load_fixture(test_env)).value,
+    )
     np.testing.assert_allclose(
-        tolerances, SCALE * np.array(calibrated_tolerances(original, original_seen)), rtol=1e-4
+        [scaled_value.tolerance, scaled_value.reach],
+        [SCALE * value.tolerance, SCALE * value.reach],
+        rtol=1e-4,
     )
     assert abs(planned_success(model, seen, scaled_env) - planned) <= 1 / EPISODES

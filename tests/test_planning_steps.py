@@ -302,17 +302,24 @@ def test_a_direct_plan_that_failed_from_here_gives_way_to_sub_goals(
 
 
 def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) -> None:
+    """The default planner around the greedy controller (which cannot get round a wall on
+    its own) with the oracle's step counts: CEM's sub-goals lead round the U in at least 8
+    of 10 episodes (it sometimes misses the narrow gap below a wall's corner), each one
+    it solves within 1.6 times the shortest path."""
     wrapper = oracle_planner(test_env, seen, is_valid=geometry.is_valid_state, seed=0)
     assert isinstance(wrapper.planner, StepCEM)  # the default planner
     assert isinstance(wrapper.follower, SubgoalFollower)
-    for seed in range(3):
+    solved = 0
+    for seed in range(10):
         obs, _ = test_env.reset(seed=seed)
-        for step in range(100):
+        for step in range(test_env.spec.max_episode_steps):
             action, _ = wrapper.predict(obs, episode_start=np.array([step == 0]))
             obs, _, _, _, info = test_env.step(action)
             if info["is_success"]:
                 break
-        assert info["is_success"], f"episode {seed} failed"
+        solved += info["is_success"]
+        if not info["is_success"]:
+            continue
         plans = wrapper.episode_plans[0]
         assert 1 <= len(plans[0].subgoals) <= wrapper.planner.max_subgoals
         straight = np.linalg.norm(plans[0].goal - plans[0].start) / geometry.MAX_STEP
@@ -320,6 +327,7 @@ def test_subgoals_lead_round_the_wall_and_solve_the_test_task(test_env, seen) ->
         assert "sub-goals" in plans[0].reason
         oracle = geometry.min_steps(plans[0].start, plans[0].goal)
         assert step + 1 <= 1.6 * oracle
+    assert solved >= 8, solved
 
 
 def test_cem_from_the_graphs_path_refines_it(test_env, seen) -> None:

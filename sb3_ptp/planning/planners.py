@@ -84,12 +84,29 @@ class Planner(ABC):
         """
 
 
+#: the CEM arguments a planner sets itself, from its problem
+_CEM_ARGS_FROM_PROBLEM = ("dim", "low", "high", "prior_mean", "prior_std", "seed")
+
+
+def checked_cem_kwargs(cem_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """``cem_kwargs`` once :class:`CEM` accepts them (names and values), so that a typo in
+    a config fails when the planner is built, not at the first plan."""
+    settings = [
+        name for name in inspect.signature(CEM).parameters if name not in _CEM_ARGS_FROM_PROBLEM
+    ]
+    unknown = sorted(set(cem_kwargs) - set(settings))
+    if unknown:
+        raise ValueError(f"unknown cem_kwargs {unknown}; CEM takes {settings}")
+    CEM(1, **cem_kwargs)  # raises ValueError for a bad value
+    return dict(cem_kwargs)
+
+
 class _CEMPlanner(Planner):
     """A planner that runs :class:`CEM` over flat vectors of sub-goals."""
 
     def __init__(self, start: PriorStart | None, cem_kwargs: dict[str, Any] | None) -> None:
         self.start = PriorStart() if start is None else start
-        self.cem_kwargs = dict(cem_kwargs or {})
+        self.cem_kwargs = checked_cem_kwargs(cem_kwargs or {})
 
     def bind(self, problem: PlanningProblem, rng: np.random.Generator) -> None:
         super().bind(problem, rng)
