@@ -1,0 +1,335 @@
+"""The planner's evaluation set (docs/planning.md, "How defaults are chosen"): models
+trained on Gymnasium-Robotics' PointMaze, then the policy alone and each preset on the
+far (start, goal) cell pairs written down in ``benchmarks/protocol/evaluation_set.json``
+before any run. Never used to choose a default.
+
+Every step resumes: a model trains in chunks, each saved with its replay buffer under
+``--work`` (an interrupted training goes on from its last chunk), and each evaluation
+cell (maze, model, seed, preset, task) is one JSON file under ``--out``, skipped once it
+exists. ``table`` pools the cells into the docs' table (95% Wilson intervals).
+
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/evaluation_set.py run \\
+        --maze PointMaze_Medium-v3 --model tdm_max_tau_25 --seed 0
+    .venv/bin/python benchmarks/evaluation_set.py table
+
+Needs the ``pointmaze`` extra (``pip install -e ".[pointmaze]"``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3 import SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.her import HerReplayBuffer
+
+from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.common.provenance import provenance
+from sb3_ptp.planning import SubgoalSpace, replay_buffer_states
+
+PROTOCOL = Path(__file__).parent / "protocol" / "evaluation_set.json"
+PRESETS = ("alone", "cem", "graph", "paper")
+#: training chunk between checkpoints (env steps)
+CHUNK = 25_000
+#: replay-buffer states kept with a trained model for the planners (graph nodes, bounds,
+#: the seen-state check, the tolerances' moves)
+SEEN_STATES = 20_000
+#: evaluation seeds are offset from training seeds
+EVAL_SEED_OFFSET = 10_000
+
+
+def load_protocol() -> dict[str, Any]:
+    return json.loads(PROTOCOL.read_text())
+
+
+class CellTask(gym.Wrapper):
+    """PointMaze with ``info["is_success"]`` (from its ``info["success"]``); with
+    ``pairs``, episode ``i`` starts in ``pairs[i % len(pairs)][0]``'s cell with the goal in
+    the other's (Gymnasium-Robotics' ``reset_cell`` / ``goal_cell`` options)."""
+
+    def __init__(self, env: gym.Env, pairs: list[tuple[list[int], list[int]]] | None = None):
+        super().__init__(env)
+        self.pairs = pairs
+        self.episode = 0
+
+    def reset(self, **kwargs: Any):
+        if self.pairs:
+            start, goal = self.pairs[self.episode % len(self.pairs)]
+            kwargs["options"] = {"reset_cell": np.array(start), "goal_cell": np.array(goal)}
+            self.episode += 1
+        obs, info = self.env.reset(**kwargs)
+        return obs, {**info, "is_success": bool(info.get("success", False))}
+
+    def step(self, action: np.ndarray):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {**info, "is_success": bool(info["success"])}
+
+
+def register_pointmaze() -> None:
+    try:
+        import gymnasium_robotics
+    except ModuleNotFoundError:
+        raise SystemExit(
+            'PointMaze comes with Gymnasium-Robotics: pip install -e ".[pointmaze]"'
+        ) from None
+    gym.register_envs(gymnasium_robotics)
+
+
+def make_env(maze: str, seed: int, pairs=None):
+    return make_vec_env(
+        maze, n_envs=1, seed=seed, wrapper_class=CellTask, wrapper_kwargs={"pairs": pairs}
+    )
+
+
+def path_cells(maze_map: np.ndarray, start: tuple[int, int]) -> dict[tuple[int, int], int]:
+    """Moves (4-neighbour) from ``start`` to every free cell of ``maze_map`` (breadth first)."""
+    steps, frontier = {start: 0}, collections.deque([start])
+    while frontier:
+        row, col = frontier.popleft()
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            cell = (row + dr, col + dc)
+            if maze_map[cell] != 1 and cell not in steps:
+                steps[cell] = steps[(row, col)] + 1
+                frontier.append(cell)
+    return steps
+
+
+def random_far_pairs(maze: str, settings: dict[str, Any]) -> list[tuple[list[int], list[int]]]:
+    """One (start, goal) pair of free cells per episode, at least ``min_path_cells`` moves
+    apart by path, drawn with the protocol's seed."""
+    env = gym.make(maze)
+    maze_map = np.array(env.unwrapped.maze.maze_map)
+    env.close()
+    free = [tuple(int(i) for i in cell) for cell in np.argwhere(maze_map != 1)]
+    far = [
+        (list(start), list(goal))
+        for start in free
+        for goal, moves in path_cells(maze_map, start).items()
+        if moves >= settings["min_path_cells"]
+    ]
+    rng = np.random.default_rng(settings["seed"])
+    return [far[i] for i in rng.choice(len(far), settings["episodes"], replace=True)]
+
+
+def tasks(maze: str, settings: dict[str, Any]) -> dict[str, tuple[list, int]]:
+    """Each task of the maze: its (start, goal) pairs and its episodes."""
+    named = {
+        f"pair{i}": ([(pair["start"], pair["goal"])], settings["episodes_per_far_pair"])
+        for i, pair in enumerate(settings["far_pairs"])
+    }
+    random = settings["random_far_pairs"]
+    named["random"] = (random_far_pairs(maze, random), random["episodes"])
+    return named
+
+
+def new_model(name: str, env, seed: int) -> BaseAlgorithm:
+    """A model of the protocol at its library's defaults (HER: the env's sparse reward)."""
+    if name.startswith("tdm_max_tau_"):
+        max_tau = int(name.rsplit("_", 1)[1])
+        return TDM("MultiInputPolicy", env, max_tau=max_tau, seed=seed)
+    algorithms = {"sac_her_sparse": SAC, "td3_her_sparse": TD3}
+    return algorithms[name]("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, seed=seed)
+
+
+def model_class(name: str) -> type[BaseAlgorithm]:
+    return TDM if name.startswith("tdm") else {"sac_her_sparse": SAC, "td3_her_sparse": TD3}[name]
+
+
+def train(maze: str, name: str, seed: int, steps: int, work: Path) -> Path:
+    """Train (or go on training) model ``name`` to ``steps`` env steps in chunks of
+    :data:`CHUNK`, each checkpointed with its replay buffer; then keep the final model
+    and :data:`SEEN_STATES` of its buffer's states. Returns the run's folder."""
+    folder = work / maze / name / f"seed{seed}"
+    final, seen_file = folder / "final.zip", folder / "seen.npz"
+    if final.exists() and seen_file.exists():
+        return folder
+    folder.mkdir(parents=True, exist_ok=True)
+    env = make_env(maze, seed)
+    checkpoint, buffer = folder / "checkpoint.zip", folder / "buffer.pkl"
+    if checkpoint.exists() and buffer.exists():
+        model = model_class(name).load(checkpoint, env=env)
+        model.load_replay_buffer(buffer)
+    else:
+        model = new_model(name, env, seed)
+    started = time.perf_counter()
+    while model.num_timesteps < steps:
+        chunk = min(CHUNK, steps - model.num_timesteps)
+        model.learn(chunk, reset_num_timesteps=False)
+        model.save(checkpoint)
+        model.save_replay_buffer(buffer)
+        print(f"{maze} {name} seed {seed}: {model.num_timesteps} env steps", flush=True)
+    seen = replay_buffer_states(model)
+    rows = np.random.default_rng(seed).choice(len(seen["achieved_goal"]), SEEN_STATES, False)
+    np.savez_compressed(seen_file, **{key: value[rows] for key, value in seen.items()})
+    model.save(final, exclude=["replay_buffer"])
+    (folder / "training.json").write_text(
+        json.dumps(
+            {"env_steps": model.num_timesteps, "chunk_s": time.perf_counter() - started}, indent=2
+        )
+    )
+    return folder
+
+
+def at_rest(subgoals: np.ndarray) -> np.ndarray:
+    """The observation of a resting point mass at each sub-goal: position, zero velocity."""
+    return np.concatenate([subgoals, np.zeros_like(subgoals)], axis=-1)
+
+
+def evaluate_cell(
+    maze: str,
+    name: str,
+    seed: int,
+    preset: str,
+    task: str,
+    folder: Path,
+    out: Path,
+    settings: dict[str, Any],
+    max_episodes: int | None = None,
+) -> dict[str, Any]:
+    """One cell: the policy alone or a preset at its defaults (told only how a sub-goal
+    becomes an observation, which the env does not say) on one task, on its first
+    ``max_episodes`` episodes where given (the table shows each cell's count)."""
+    path = out / maze / name / f"seed{seed}" / f"{preset}_{task}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    pairs, episodes = tasks(maze, settings)[task]
+    episodes = min(episodes, max_episodes or episodes)
+    model = model_class(name).load(folder / "final.zip", device="cpu")
+    env = make_env(maze, EVAL_SEED_OFFSET + seed, pairs)
+    started = time.perf_counter()
+    if preset == "alone":
+        policy = model
+        extra = dict(tau_mode="fixed", tau=model.max_tau) if isinstance(model, TDM) else {}
+    else:
+        seen = dict(np.load(folder / "seen.npz"))
+        policy = PlanningWrapper(
+            model,
+            planner=preset,
+            space=SubgoalSpace(to_observation=at_rest, seen_states=seen),
+            episode_steps=settings["episode_steps"],
+            seed=seed,
+        )
+        extra = {}
+    scores = evaluate_goal_policy(policy, env, episodes, seed=EVAL_SEED_OFFSET + seed, **extra)
+    row = {
+        "maze": maze,
+        "model": name,
+        "seed": seed,
+        "preset": preset,
+        "task": task,
+        "episodes": episodes,
+        "successes": int(round(scores["success_rate"] * episodes)),
+        "success_rate": scores["success_rate"],
+        "mean_steps_to_success": scores.get("mean_steps_to_success"),
+        "eval_wall_s": round(time.perf_counter() - started, 1),
+        "provenance": provenance(),
+    }
+    if preset != "alone":
+        stats = policy.stats
+        row["planner"] = type(policy.planner).__name__
+        row["plan_ms"] = 1000 * stats.seconds / max(stats.plans, 1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(row, indent=2))
+    print(json.dumps({k: v for k, v in row.items() if k != "provenance"}), flush=True)
+    return row
+
+
+def run(args: argparse.Namespace) -> None:
+    register_pointmaze()
+    protocol = load_protocol()
+    th.set_num_threads(args.threads)
+    for maze in args.maze or list(protocol["mazes"]):
+        settings = protocol["mazes"][maze]
+        for name in args.model or settings["models"]:
+            for seed in args.seed if args.seed is not None else protocol["seeds"]:
+                folder = train(maze, name, seed, settings["train_env_steps"], Path(args.work))
+                for task in tasks(maze, settings):
+                    for preset in args.preset or PRESETS:
+                        evaluate_cell(
+                            maze,
+                            name,
+                            seed,
+                            preset,
+                            task,
+                            folder,
+                            Path(args.out),
+                            settings,
+                            args.max_episodes,
+                        )
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95% Wilson score interval of a success rate."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def table(args: argparse.Namespace) -> None:
+    """The docs' table: per maze, model and preset, the far pairs and the random far
+    pairs pooled over seeds, with 95% Wilson intervals and the seeds measured."""
+    cells = collections.defaultdict(lambda: [0, 0, set()])
+    for path in sorted(Path(args.out).glob("*/*/seed*/*.json")):
+        row = json.loads(path.read_text())
+        group = "random" if row["task"] == "random" else "far pairs"
+        cell = cells[(row["maze"], row["model"], row["preset"], group)]
+        cell[0] += row["successes"]
+        cell[1] += row["episodes"]
+        cell[2].add(row["seed"])
+    lines = [
+        "| maze | model | preset | far pairs | random far pairs |",
+        "|---|---|---|---|---|",
+    ]
+    keys = sorted({key[:3] for key in cells}, key=lambda k: (k[0], k[1], PRESETS.index(k[2])))
+    for maze, name, preset in keys:
+        parts = []
+        for group in ("far pairs", "random"):
+            successes, n, seeds = cells.get((maze, name, preset, group), (0, 0, set()))
+            if not n:
+                parts.append("not run")
+                continue
+            low, high = wilson(successes, n)
+            parts.append(
+                f"{100 * successes / n:.0f}% [{100 * low:.0f}, {100 * high:.0f}] "
+                f"({len(seeds)} seed{'s' if len(seeds) > 1 else ''}, {n} ep.)"
+            )
+        lines.append(f"| {maze} | {name} | {preset} | {parts[0]} | {parts[1]} |")
+    print("\n".join(lines))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True)
+    run_parser = commands.add_parser("run", help="train and evaluate what is not done yet")
+    run_parser.add_argument("--maze", action="append", help="default: every maze")
+    run_parser.add_argument("--model", action="append", help="default: the maze's models")
+    run_parser.add_argument("--seed", type=int, action="append", help="default: 0 1 2")
+    run_parser.add_argument("--preset", action="append", choices=PRESETS)
+    run_parser.add_argument(
+        "--max-episodes", type=int, help="at most this many episodes per task (a slow preset)"
+    )
+    run_parser.add_argument("--threads", type=int, default=1)
+    run_parser.add_argument("--work", default="outputs/evaluation_set")
+    run_parser.add_argument("--out", default="benchmarks/results/evaluation_set")
+    table_parser = commands.add_parser("table", help="print the docs' table")
+    table_parser.add_argument("--out", default="benchmarks/results/evaluation_set")
+    args = parser.parse_args()
+    run(args) if args.command == "run" else table(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+"""Where a result comes from: the commit, the command, the package versions and the date,
+recorded in every result file so that a figure can be traced to what produced it."""
+
+from __future__ import annotations
+
+import datetime
+import importlib.metadata
+import platform
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+#: the distributions whose versions a result records (those not installed are left out)
+PACKAGES = (
+    "sb3-ptp",
+    "torch",
+    "numpy",
+    "gymnasium",
+    "stable-baselines3",
+    "mujoco",
+    "gymnasium-robotics",
+)
+
+
+def _git(*args: str) -> str | None:
+    """The output of a git command in this package's checkout (None outside one)."""
+    try:
+        done = subprocess.run(
+            ["git", *args],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip()
+
+
+def package_versions() -> dict[str, str]:
+    """Python's version and that of each installed distribution of :data:`PACKAGES`."""
+    versions = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+def provenance(command: list[str] | None = None) -> dict[str, Any]:
+    """The record a result file carries.
+
+    :param command: the command that produced the result (default: this process's
+        ``sys.argv``)
+    :return: ``commit`` (None outside a git checkout), ``dirty`` (uncommitted changes to
+        tracked files), ``command``, ``packages`` and ``date`` (UTC, ISO 8601)
+    """
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {
+        "commit": _git("rev-parse", "HEAD"),
+        "dirty": None if status is None else bool(status),
+        "command": " ".join(sys.argv if command is None else command),
+        "packages": package_versions(),
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
