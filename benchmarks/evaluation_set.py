@@ -36,10 +36,19 @@ from stable_baselines3.her import HerReplayBuffer
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.common.provenance import provenance
-from sb3_ptp.planning import SubgoalSpace, replay_buffer_states
+from sb3_ptp.planning import SubgoalFollower, SubgoalSpace, replay_buffer_states
 
 PROTOCOL = Path(__file__).parent / "protocol" / "evaluation_set.json"
 PRESETS = ("alone", "cem", "graph", "paper")
+#: each heuristic kept in a preset, switched off: ``name -> (preset, what changes)``
+ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
+    "cem_no_failure_memory": ("cem", {"failures": False}),
+    "cem_no_seen_check": ("cem", {"keep_near_seen": False}),
+    "graph_no_failure_memory": ("graph", {"failures": False}),
+    "graph_reach_by_value": ("graph", {"follower": dict(reach_rule="value")}),
+    "graph_no_lead": ("graph", {"follower": dict(reach_rule="stopped", lead=False)}),
+}
+EVALUATIONS = PRESETS + tuple(ABLATIONS)
 #: training chunk between checkpoints (env steps)
 CHUNK = 25_000
 #: replay-buffer states kept with a trained model for the planners (graph nodes, bounds,
@@ -186,6 +195,26 @@ def at_rest(subgoals: np.ndarray) -> np.ndarray:
     return np.concatenate([subgoals, np.zeros_like(subgoals)], axis=-1)
 
 
+def planned(
+    model: BaseAlgorithm, evaluation: str, seen: dict, settings: dict[str, Any], seed: int
+) -> PlanningWrapper:
+    """A preset at its defaults, or one with a heuristic switched off (:data:`ABLATIONS`),
+    told only how a sub-goal becomes an observation (which the env does not say)."""
+    preset, changes = ABLATIONS.get(evaluation, (evaluation, {}))
+    follower = changes.get("follower")
+    return PlanningWrapper(
+        model,
+        planner=preset,
+        space=SubgoalSpace(
+            to_observation=at_rest, seen_states=seen, keep_near_seen=changes.get("keep_near_seen")
+        ),
+        follower=None if follower is None else SubgoalFollower(**follower),
+        failures=changes.get("failures", True),
+        episode_steps=settings["episode_steps"],
+        seed=seed,
+    )
+
+
 def evaluate_cell(
     maze: str,
     name: str,
@@ -212,14 +241,7 @@ def evaluate_cell(
         policy = model
         extra = dict(tau_mode="fixed", tau=model.max_tau) if isinstance(model, TDM) else {}
     else:
-        seen = dict(np.load(folder / "seen.npz"))
-        policy = PlanningWrapper(
-            model,
-            planner=preset,
-            space=SubgoalSpace(to_observation=at_rest, seen_states=seen),
-            episode_steps=settings["episode_steps"],
-            seed=seed,
-        )
+        policy = planned(model, preset, dict(np.load(folder / "seen.npz")), settings, seed)
         extra = {}
     scores = evaluate_goal_policy(policy, env, episodes, seed=EVAL_SEED_OFFSET + seed, **extra)
     row = {
@@ -279,36 +301,49 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def table(args: argparse.Namespace) -> None:
+def table_rows(out: Path) -> list[str]:
     """The docs' table: per maze, model and preset, the far pairs and the random far
-    pairs pooled over seeds, with 95% Wilson intervals and the seeds measured."""
-    cells = collections.defaultdict(lambda: [0, 0, set()])
-    for path in sorted(Path(args.out).glob("*/*/seed*/*.json")):
+    pairs, each seed's success and the seeds' episodes pooled with a 95% Wilson
+    interval ("-" where a seed is not measured yet)."""
+    cells: dict[tuple, dict[int, list[int]]] = collections.defaultdict(dict)
+    for path in sorted(out.glob("*/*/seed*/*.json")):
         row = json.loads(path.read_text())
-        group = "random" if row["task"] == "random" else "far pairs"
-        cell = cells[(row["maze"], row["model"], row["preset"], group)]
-        cell[0] += row["successes"]
-        cell[1] += row["episodes"]
-        cell[2].add(row["seed"])
+        group = "random" if row["task"] == "random" else "far"
+        counts = cells[(row["maze"], row["model"], row["preset"], group)].setdefault(
+            row["seed"], [0, 0]
+        )
+        counts[0] += row["successes"]
+        counts[1] += row["episodes"]
     lines = [
-        "| maze | model | preset | far pairs | random far pairs |",
-        "|---|---|---|---|---|",
+        "| maze | model | preset | far pairs, seeds 0 / 1 / 2 | pooled [95%] "
+        "| random far pairs, seeds 0 / 1 / 2 | pooled [95%] |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    keys = sorted({key[:3] for key in cells}, key=lambda k: (k[0], k[1], PRESETS.index(k[2])))
+    keys = sorted({key[:3] for key in cells}, key=lambda k: (k[0], k[1], EVALUATIONS.index(k[2])))
     for maze, name, preset in keys:
         parts = []
-        for group in ("far pairs", "random"):
-            successes, n, seeds = cells.get((maze, name, preset, group), (0, 0, set()))
-            if not n:
-                parts.append("not run")
-                continue
-            low, high = wilson(successes, n)
-            parts.append(
-                f"{100 * successes / n:.0f}% [{100 * low:.0f}, {100 * high:.0f}] "
-                f"({len(seeds)} seed{'s' if len(seeds) > 1 else ''}, {n} ep.)"
+        for group in ("far", "random"):
+            seeds = cells.get((maze, name, preset, group), {})
+            per_seed = " / ".join(
+                f"{100 * seeds[seed][0] / seeds[seed][1]:.0f}" if seed in seeds else "-"
+                for seed in (0, 1, 2)
             )
-        lines.append(f"| {maze} | {name} | {preset} | {parts[0]} | {parts[1]} |")
-    print("\n".join(lines))
+            successes = sum(counts[0] for counts in seeds.values())
+            n = sum(counts[1] for counts in seeds.values())
+            if n:
+                low, high = wilson(successes, n)
+                pooled = f"{100 * successes / n:.0f}% [{100 * low:.0f}, {100 * high:.0f}] ({n} ep.)"
+            else:
+                pooled = "-"
+            parts += [f"{per_seed}%" if seeds else "-", pooled]
+        lines.append(
+            f"| {maze.removesuffix('-v3')} | {name} | {preset} | " + " | ".join(parts) + " |"
+        )
+    return lines
+
+
+def table(args: argparse.Namespace) -> None:
+    print("\n".join(table_rows(Path(args.out))))
 
 
 def main() -> None:
@@ -318,7 +353,9 @@ def main() -> None:
     run_parser.add_argument("--maze", action="append", help="default: every maze")
     run_parser.add_argument("--model", action="append", help="default: the maze's models")
     run_parser.add_argument("--seed", type=int, action="append", help="default: 0 1 2")
-    run_parser.add_argument("--preset", action="append", choices=PRESETS)
+    run_parser.add_argument(
+        "--preset", action="append", choices=EVALUATIONS, help="default: the presets"
+    )
     run_parser.add_argument(
         "--max-episodes", type=int, help="at most this many episodes per task (a slow preset)"
     )

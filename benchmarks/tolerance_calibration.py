@@ -1,0 +1,92 @@
+"""How the TDM's step-count tolerances are set, on the tuning set (the pointmass test
+task): from the agent's seen moves (the default, ``move_tolerances``), from the TDM's
+error floor (``calibrated_tolerances``) or the fixed pointmass figures (0.2, 1.0), around
+small TDMs made by ``scripts/make_planner_fixture.py``, for the ``"cem"`` and ``"graph"``
+presets.
+
+    OMP_NUM_THREADS=1 .venv/bin/python scripts/make_planner_fixture.py \\
+        --steps 20000 --net 64 --out outputs/fixtures/tdm_20k_64
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tolerance_calibration.py \\
+        --model tests/fixtures outputs/fixtures/tdm_20k_64 \\
+        --out benchmarks/results/tolerance_calibration.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.env_util import make_vec_env
+
+import gym_ptp  # noqa: F401  (registers the envs)
+from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.common.provenance import provenance
+from sb3_ptp.planning import SubgoalSpace, TDMValue, calibrated_tolerances, move_tolerances
+from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
+
+TEST_ID = "ptp/PointmassUWall-Test-v0"
+CALIBRATIONS = ("moves", "floor", "fixed_pointmass")
+
+
+def tolerances(name: str, model: TDM, seen: dict[str, np.ndarray]) -> tuple[float, float]:
+    if name == "moves":
+        return move_tolerances(TDMValue(model, *UNCALIBRATED_TOLERANCES), seen)
+    if name == "floor":
+        return calibrated_tolerances(model, seen)
+    return UNCALIBRATED_TOLERANCES
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", nargs="+", required=True, help="folders of fixtures")
+    parser.add_argument("--presets", nargs="+", default=["cem", "graph"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    rows = []
+    for folder in map(Path, args.model):
+        model = TDM.load(folder / "planner_tdm.zip", device="cpu")
+        seen = dict(np.load(folder / "planner_tdm_seen.npz"))
+        env = make_vec_env(TEST_ID, n_envs=1, seed=1000)
+        alone = evaluate_goal_policy(model, env, args.episodes, tau_mode="fixed", tau=25, seed=1000)
+        rows.append({"model": str(folder), "preset": "alone", "success": alone["success_rate"]})
+        for calibration in CALIBRATIONS:
+            tolerance, reach = tolerances(calibration, model, seen)
+            for preset in args.presets:
+                for seed in args.seeds:
+                    started = time.perf_counter()
+                    planner = PlanningWrapper(
+                        model,
+                        planner=preset,
+                        space=SubgoalSpace(seen_states=seen),
+                        value=TDMValue(model, tolerance=tolerance, reach=reach),
+                        seed=seed,
+                    )
+                    scores = evaluate_goal_policy(planner, env, args.episodes, seed=1000)
+                    row = {
+                        "model": str(folder),
+                        "calibration": calibration,
+                        "tolerance": tolerance,
+                        "reach": reach,
+                        "preset": preset,
+                        "seed": seed,
+                        "success": scores["success_rate"],
+                        "wall_s": round(time.perf_counter() - started, 1),
+                    }
+                    rows.append(row)
+                    print(json.dumps(row), flush=True)
+    result = {"episodes": args.episodes, "rows": rows, "provenance": provenance()}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

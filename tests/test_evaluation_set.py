@@ -1,0 +1,79 @@
+"""The evaluation set's script (benchmarks/evaluation_set.py): the maze's path lengths,
+the far pairs it draws, the intervals and the table the docs take from its files."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from evaluation_set import path_cells, table_rows, wilson  # noqa: E402
+
+#: a 3 x 3 free room with a wall stub: 1 is a wall
+MAZE = np.array(
+    [
+        [1, 1, 1, 1, 1],
+        [1, 0, 1, 0, 1],
+        [1, 0, 1, 0, 1],
+        [1, 0, 0, 0, 1],
+        [1, 1, 1, 1, 1],
+    ]
+)
+
+
+def test_path_cells_go_round_walls() -> None:
+    steps = path_cells(MAZE, (1, 1))
+    assert steps[(1, 1)] == 0
+    assert steps[(3, 1)] == 2
+    assert steps[(1, 3)] == 6  # two cells apart as the crow flies, six by path
+    assert set(steps) == {tuple(cell) for cell in np.argwhere(MAZE == 0)}
+
+
+@pytest.mark.parametrize(("successes", "n"), [(0, 20), (10, 20), (20, 20), (57, 300)])
+def test_wilson_interval_holds_the_rate_and_stays_in_0_1(successes: int, n: int) -> None:
+    low, high = wilson(successes, n)
+    assert 0.0 <= low <= successes / n <= high <= 1.0
+    assert high - low < 0.5 if n >= 20 else True
+    assert wilson(successes * 4, n * 4)[1] - wilson(successes * 4, n * 4)[0] < high - low
+
+
+def test_wilson_interval_of_known_values() -> None:
+    # 0 of 20: [0, 0.161]; 10 of 20: [0.299, 0.701] (Wilson, z = 1.96)
+    np.testing.assert_allclose(wilson(0, 20), (0.0, 0.1611), atol=1e-3)
+    np.testing.assert_allclose(wilson(10, 20), (0.2993, 0.7007), atol=1e-3)
+
+
+def test_table_pools_seeds_per_group(tmp_path: Path) -> None:
+    def cell(seed: int, preset: str, task: str, successes: int, episodes: int) -> None:
+        path = tmp_path / "PointMaze_Medium-v3" / "tdm_max_tau_25" / f"seed{seed}"
+        path.mkdir(parents=True, exist_ok=True)
+        row = dict(
+            maze="PointMaze_Medium-v3",
+            model="tdm_max_tau_25",
+            seed=seed,
+            preset=preset,
+            task=task,
+            successes=successes,
+            episodes=episodes,
+        )
+        (path / f"{preset}_{task}.json").write_text(json.dumps(row))
+
+    cell(0, "alone", "pair0", 5, 20)
+    cell(0, "alone", "pair1", 15, 20)
+    cell(1, "alone", "pair0", 20, 20)
+    cell(0, "cem", "random", 90, 100)
+    rows = table_rows(tmp_path)
+    # seed 0: 20 of 40 far-pair episodes, seed 1: 20 of 20; pooled 40 of 60, [0.54, 0.77]
+    assert rows[2] == (
+        "| PointMaze_Medium | tdm_max_tau_25 | alone "
+        "| 50 / 100 / -% | 67% [54, 77] (60 ep.) | - | - |"
+    )
+    assert rows[3] == (
+        "| PointMaze_Medium | tdm_max_tau_25 | cem | - | - | 90 / - / -% | 90% [83, 94] (100 ep.) |"
+    )
+    assert len(rows) == 4
