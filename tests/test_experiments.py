@@ -764,3 +764,18 @@ def test_resuming_another_experiments_or_configs_run_fails_before_running(
     ):
         run_experiment("smoke", root=tmp_path)
     assert not (tmp_path / "smoke" / "tdm").exists()  # no other run started either
+
+
+def test_list_names_every_packaged_experiment_with_its_grid(capsys: pytest.CaptureFixture) -> None:
+    from sb3_ptp.experiments.__main__ import main
+    from sb3_ptp.experiments.config import packaged_experiments
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    names = [line.split(":")[0] for line in out.splitlines() if not line.startswith(" ")]
+    assert names == packaged_experiments() and "smoke" in names
+    smoke = next(line for line in out.splitlines() if line.startswith("smoke:"))
+    # every learner's evaluations at the smoke grid's 2 points, 2 episodes each
+    n_evaluations = sum(len(learner["evaluations"]) for learner in SMOKE["learners"].values())
+    assert smoke.startswith("smoke: 3 learners x 1 envs x 1 seeds = 3 runs of 300 env steps")
+    assert f"{n_evaluations * 2 * 2:,} evaluation episodes" in smoke

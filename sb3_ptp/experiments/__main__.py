@@ -1,20 +1,37 @@
-"""``python -m sb3_ptp.experiments run NAME`` / ``plot NAME`` / ``table NAME``: see
-``docs/experiments.md``."""
+"""``python -m sb3_ptp.experiments list`` / ``run NAME`` / ``plot NAME`` / ``table NAME``:
+see ``docs/experiments.md``."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from sb3_ptp.experiments.config import ConfigError
+from sb3_ptp.experiments.config import ConfigError, load_experiment, packaged_experiments
 from sb3_ptp.experiments.experiment import BACKENDS, DEFAULT_ROOT, RunsFailed, run_experiment
 from sb3_ptp.experiments.plots import plot_experiment
 from sb3_ptp.experiments.tables import COLUMNS, experiment_tables
 
 
+def experiment_list() -> str:
+    """One line per packaged experiment: its name, grid, cost and description."""
+    lines = []
+    for name in packaged_experiments():
+        experiment = load_experiment(name)
+        lines.append(
+            f"{name}: {len(experiment.learners)} learners x {len(experiment.envs)} envs x "
+            f"{len(experiment.seeds)} seeds = {experiment.n_runs} runs of "
+            f"{experiment.budget:,} env steps ({experiment.n_runs * experiment.budget:,} in "
+            f"all, {experiment.n_evaluation_episodes:,} evaluation episodes)"
+            + ("; trains a VAE first" if experiment.vae is not None else "")
+            + f"\n    {experiment.description}"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sb3_ptp.experiments", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
+    commands.add_parser("list", help="the packaged experiments, their grids and costs")
     run = commands.add_parser("run", help="run (or resume) an experiment's grid")
     run.add_argument("name", help="a packaged experiment (e.g. pointmass_fig1) or a .yml path")
     run.add_argument("--backend", default="local", choices=BACKENDS)
@@ -36,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     try:
-        if args.command == "run":
+        if args.command == "list":
+            print(experiment_list())
+        elif args.command == "run":
             for result in run_experiment(
                 args.name,
                 args.root,

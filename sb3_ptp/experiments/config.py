@@ -184,6 +184,22 @@ class Experiment:
     planner: dict[str, Any]
     learners: dict[str, LearnerConfig]
     vae: VAESpec | None = None
+    description: str = ""
+
+    @property
+    def n_runs(self) -> int:
+        """Runs of the whole grid: learners x envs x seeds."""
+        return len(self.learners) * len(self.envs) * len(self.seeds)
+
+    @property
+    def n_evaluation_episodes(self) -> int:
+        """Evaluation episodes of the whole grid: every run's evaluations at every point."""
+        evaluations = (
+            sum(len(config.evaluations) for config in self.learners.values())
+            * len(self.envs)
+            * len(self.seeds)
+        )
+        return evaluations * len(self.eval_steps) * self.episodes
 
     def check_selection(
         self,
@@ -247,6 +263,11 @@ class Experiment:
         return specs
 
 
+def packaged_experiments() -> list[str]:
+    """The names of the experiments that come with the package."""
+    return sorted(path.stem for path in (CONFIG_DIR / "experiments").glob("*.yml"))
+
+
 def experiment_path(name: str | Path) -> Path:
     """A YAML file given by path, or the packaged ``configs/experiments/<name>.yml``."""
     path = Path(name)
@@ -254,8 +275,10 @@ def experiment_path(name: str | Path) -> Path:
         return path
     packaged = CONFIG_DIR / "experiments" / f"{name}.yml"
     if not packaged.exists():
-        known = sorted(p.stem for p in (CONFIG_DIR / "experiments").glob("*.yml"))
-        raise ConfigError(f"unknown experiment {str(name)!r}; choose from {known} or a .yml path")
+        raise ConfigError(
+            f"unknown experiment {str(name)!r}; choose from {packaged_experiments()} or a "
+            ".yml path (python -m sb3_ptp.experiments list)"
+        )
     return packaged
 
 
@@ -406,8 +429,12 @@ def load_experiment(name: str | Path) -> Experiment:
     learners = data.get("learners")
     if not isinstance(learners, dict) or not learners:
         raise ConfigError(f"{where}: learners must map learner names to their settings")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ConfigError(f"{where}: description must be a string, got {description!r}")
     return Experiment(
         name=path.stem,
+        description=" ".join(description.split()),
         envs=tuple(envs),
         seeds=seeds,
         budget=budget,
