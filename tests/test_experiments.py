@@ -779,3 +779,36 @@ def test_list_names_every_packaged_experiment_with_its_grid(capsys: pytest.Captu
     n_evaluations = sum(len(learner["evaluations"]) for learner in SMOKE["learners"].values())
     assert smoke.startswith("smoke: 3 learners x 1 envs x 1 seeds = 3 runs of 300 env steps")
     assert f"{n_evaluations * 2 * 2:,} evaluation episodes" in smoke
+
+
+def test_the_progress_bar_counts_checkpointed_env_steps(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Steps come from each run's ``state.json`` (both backends write it): resumed steps
+    count as done, and steps checkpointed while the bar runs show up in it."""
+    import io
+
+    from rich.console import Console
+
+    import sb3_ptp.experiments.progress as progress
+
+    monkeypatch.setattr(progress, "POLL_S", 0.05)
+    specs = load_experiment("smoke").runs(tmp_path)
+
+    def checkpoint(spec, env_steps: int) -> None:
+        spec.run_dir.mkdir(parents=True, exist_ok=True)
+        state = {"env_steps": env_steps, "train_wall_s": 1.0}
+        (spec.run_dir / "state.json").write_text(json.dumps(state))
+
+    checkpoint(specs[0], 150)  # resumed
+    assert progress.grid_env_steps(specs) == (150, 900)
+    out = io.StringIO()
+    with progress.GridProgress(specs, console=Console(file=out, width=200)):
+        checkpoint(specs[1], 300)  # finished while the bar runs
+        time.sleep(0.3)
+    final = out.getvalue()
+    assert "450/900" in final and "1/3 runs" in final, final
+    quiet = io.StringIO()
+    with progress.GridProgress(specs, enabled=False, console=Console(file=quiet)):
+        pass
+    assert quiet.getvalue() == ""

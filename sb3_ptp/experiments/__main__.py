@@ -41,6 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--learners", nargs="+", help="only these learners of the grid")
     run.add_argument("--envs", nargs="+", help="only these env ids of the grid")
     run.add_argument("--seeds", nargs="+", type=int, help="only these seeds of the grid")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
     plot = commands.add_parser("plot", help="plot an experiment's CSVs (and a planned GIF)")
     plot.add_argument("name", help="the experiment's name")
     plot.add_argument("--root", default=DEFAULT_ROOT, help="folder of the run directories")
@@ -65,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.learners,
                 args.envs,
                 args.seeds,
+                progress=not args.no_progress,
             ):
                 print(
                     f"{result.name}: {result.env_steps} env steps (from {result.resumed_from}), "

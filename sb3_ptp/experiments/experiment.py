@@ -12,6 +12,7 @@ from pathlib import Path
 from sb3_ptp.experiments.checks import check_grid
 from sb3_ptp.experiments.config import ConfigError, load_experiment
 from sb3_ptp.experiments.latent import experiment_vae, pending_vae
+from sb3_ptp.experiments.progress import GridProgress
 from sb3_ptp.experiments.runner import RunResult
 
 BACKENDS = ("local", "ray")
@@ -34,6 +35,7 @@ def run_experiment(
     learners: list[str] | None = None,
     envs: list[str] | None = None,
     seeds: list[int] | None = None,
+    progress: bool = False,
 ) -> list[RunResult]:
     """Run the grid of experiment ``name`` (or the chosen learners, envs and seeds of it)
     under ``<root>/<name>/``, resuming every run from its last checkpoint. An experiment
@@ -45,6 +47,8 @@ def run_experiment(
     :param workers: runs at a time (local processes, or the CPUs of a local Ray;
         default: one per CPU core, ``os.cpu_count()``)
     :param address: ``"ray"``: the address of a running Ray cluster to join
+    :param progress: show a progress bar over the grid's env steps with an ETA
+        (:class:`~sb3_ptp.experiments.progress.GridProgress`)
     :raises ConfigError: for bad input, before any run starts
     :raises RunsFailed: after the grid, if some runs failed
     """
@@ -72,14 +76,15 @@ def run_experiment(
     if pending is None:
         check_grid(specs)
     started, started_at = time.perf_counter(), datetime.now(UTC).isoformat()
-    if backend == "ray":
-        from sb3_ptp.experiments.ray_tune import run_ray
+    with GridProgress(specs, enabled=progress):
+        if backend == "ray":
+            from sb3_ptp.experiments.ray_tune import run_ray
 
-        results, errors = run_ray(specs, workers, address)
-    else:
-        from sb3_ptp.experiments.local import run_local
+            results, errors = run_ray(specs, workers, address)
+        else:
+            from sb3_ptp.experiments.local import run_local
 
-        results, errors = run_local(specs, workers)
+            results, errors = run_local(specs, workers)
     record = {
         "started": started_at,
         "wall_s": round(time.perf_counter() - started, 2),
