@@ -153,7 +153,9 @@ def test_smoke_grid_runs_locally_and_plots(tmp_path: Path) -> None:
         run_experiment("smoke", root=tmp_path, learners=["tdm"])
 
 
-def test_smoke_grid_on_a_local_ray(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_smoke_grid_on_a_local_ray(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture
+) -> None:
     restored = []
     restore = tune.Tuner.restore
 
@@ -175,8 +177,17 @@ def test_smoke_grid_on_a_local_ray(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     reported = list((tmp_path / "smoke" / "ray").rglob("checkpoint_*/state.json"))
     assert len(reported) == len(SMOKE["learners"])  # Tune keeps the latest of each trial
     assert [path.parent for path in restored] == [tmp_path.resolve() / "smoke" / "ray"]
-    assert again == results  # restored, not relaunched: each run's own report, unchanged
+    # restored, not relaunched: each run's own report, unchanged, resumed from its last
+    # checkpoint as the local backend says it
+    assert [(r.name, r.env_steps, r.wall_s) for r in again] == [
+        (r.name, r.env_steps, r.wall_s) for r in results
+    ]
+    assert [r.resumed_from for r in results] == [0, 0, 0]
+    assert [r.resumed_from for r in again] == [300, 300, 300]
+    local = run_experiment("smoke", root=tmp_path, backend="local", workers=3)
+    assert [(r.name, r.resumed_from) for r in local] == [(r.name, r.resumed_from) for r in again]
     assert {path: path.read_text() for path in csvs} == csvs
+    assert "Trial status" not in capfd.readouterr().out  # Tune's tables only when asked
 
 
 def test_the_local_backend_never_imports_ray(tmp_path: Path) -> None:

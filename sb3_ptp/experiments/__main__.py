@@ -42,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--envs", nargs="+", help="only these env ids of the grid")
     run.add_argument("--seeds", nargs="+", type=int, help="only these seeds of the grid")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--tune-tables", action="store_true", help="--backend ray: print Tune's status tables"
+    )
     plot = commands.add_parser("plot", help="plot an experiment's CSVs (and a planned GIF)")
     plot.add_argument("name", help="the experiment's name")
     plot.add_argument("--root", default=DEFAULT_ROOT, help="folder of the run directories")
@@ -67,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.envs,
                 args.seeds,
                 progress=not args.no_progress,
+                tune_tables=args.tune_tables,
             ):
                 print(
                     f"{result.name}: {result.env_steps} env steps (from {result.resumed_from}), "

@@ -36,6 +36,7 @@ def run_experiment(
     envs: list[str] | None = None,
     seeds: list[int] | None = None,
     progress: bool = False,
+    tune_tables: bool = False,
 ) -> list[RunResult]:
     """Run the grid of experiment ``name`` (or the chosen learners, envs and seeds of it)
     under ``<root>/<name>/``, resuming every run from its last checkpoint. An experiment
@@ -49,6 +50,8 @@ def run_experiment(
     :param address: ``"ray"``: the address of a running Ray cluster to join
     :param progress: show a progress bar over the grid's env steps with an ETA
         (:class:`~sb3_ptp.experiments.progress.GridProgress`)
+    :param tune_tables: ``"ray"``: print Tune's status tables and Ray's start-up log
+        (default: quiet)
     :raises ConfigError: for bad input, before any run starts
     :raises RunsFailed: after the grid, if some runs failed
     """
@@ -80,7 +83,7 @@ def run_experiment(
         if backend == "ray":
             from sb3_ptp.experiments.ray_tune import run_ray
 
-            results, errors = run_ray(specs, workers, address)
+            results, errors = run_ray(specs, workers, address, tune_tables)
         else:
             from sb3_ptp.experiments.local import run_local
 

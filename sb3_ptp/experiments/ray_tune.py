@@ -9,14 +9,24 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
+import os
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import torch as th
 
+from sb3_ptp.experiments.checkpoints import RunDirectory
 from sb3_ptp.experiments.config import RunSpec
 from sb3_ptp.experiments.runner import RunResult, run_one
+
+#: environment variables that keep Tune quiet (set only where not set already): the
+#: former output engine, silent at ``verbose=0``, and no warning about checkpoint syncs
+QUIET_TUNE = {
+    "RAY_AIR_NEW_OUTPUT": "0",
+    "TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S": "0",
+}
 
 
 def _trainable(config: dict[str, Any]) -> None:
@@ -51,20 +61,38 @@ def grid_name(specs: list[RunSpec]) -> str:
 
 
 def run_ray(
-    specs: list[RunSpec], workers: int, address: str | None
+    specs: list[RunSpec], workers: int, address: str | None, tune_tables: bool = False
 ) -> tuple[list[RunResult], dict[str, str]]:
     """Run ``specs`` through Ray Tune, on the cluster at ``address`` or on a local Ray
-    started with ``workers`` CPUs; returns the results and the errors by run name."""
+    started with ``workers`` CPUs; returns the results and the errors by run name.
+
+    Each result's ``resumed_from`` is its run's checkpoint before this call, as the local
+    backend reports it: a trial that Tune does not relaunch (it finished in an earlier
+    call) resumed from its last checkpoint, not from the 0 of its first report.
+
+    :param tune_tables: print Tune's status tables (default: quiet)
+    """
     import ray
+
+    checkpointed = {spec.name: RunDirectory(spec).state() for spec in specs}
+    logging_level = logging.INFO if tune_tables else logging.WARNING
+    if not tune_tables:  # Tune's banner and its warnings about frequent small checkpoints
+        for variable, quiet in QUIET_TUNE.items():
+            os.environ.setdefault(variable, quiet)
 
     started_here = not ray.is_initialized()
     if started_here:
         if address:
-            ray.init(address=address)
+            ray.init(address=address, logging_level=logging_level, log_to_driver=tune_tables)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False)
+            ray.init(
+                num_cpus=workers,
+                include_dashboard=False,
+                logging_level=logging_level,
+                log_to_driver=tune_tables,
+            )
     try:
-        grid = _tuner(specs, workers).fit()
+        grid = _tuner(specs, workers, tune_tables).fit()
     finally:
         if started_here:
             ray.shutdown()
@@ -75,10 +103,11 @@ def run_ray(
             errors[spec.name] = str(result.error)
         else:
             metrics = result.metrics or {}
+            before = checkpointed.get(spec.name)
             results.append(
                 RunResult(
                     spec.name,
-                    int(metrics.get("resumed_from", 0)),
+                    0 if before is None else before.env_steps,
                     int(metrics.get("env_steps", 0)),
                     float(metrics.get("wall_s", 0.0)),
                 )
@@ -86,7 +115,7 @@ def run_ray(
     return results, errors
 
 
-def _tuner(specs: list[RunSpec], workers: int) -> Any:
+def _tuner(specs: list[RunSpec], workers: int, tune_tables: bool) -> Any:
     """A new ``tune.Tuner`` of the grid, or the restored one of an interrupted run of it."""
     from ray import tune
 
@@ -107,6 +136,6 @@ def _tuner(specs: list[RunSpec], workers: int) -> Any:
             name=name,
             storage_path=str(storage),
             checkpoint_config=tune.CheckpointConfig(num_to_keep=1),
-            verbose=1,
+            verbose=1 if tune_tables else 0,
         ),
     )
