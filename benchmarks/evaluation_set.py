@@ -39,6 +39,9 @@ from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import SubgoalFollower, SubgoalSpace, replay_buffer_states
 
 PROTOCOL = Path(__file__).parent / "protocol" / "evaluation_set.json"
+RESULTS = Path(__file__).parent / "results" / "evaluation_set"
+#: the doc that holds the table
+DOC = str(Path(__file__).parents[1] / "docs" / "planning.md")
 PRESETS = ("alone", "cem", "graph", "paper")
 #: each heuristic kept in a preset, switched off: ``name -> (preset, what changes)``
 ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -342,8 +345,28 @@ def table_rows(out: Path) -> list[str]:
     return lines
 
 
+#: the lines around the generated table in a markdown file
+TABLE_BEGIN = "<!-- evaluation-set table: benchmarks/evaluation_set.py table --write -->"
+TABLE_END = "<!-- end of the evaluation-set table -->"
+
+
+def with_table(markdown: str, rows: list[str]) -> str:
+    """``markdown`` with the text between :data:`TABLE_BEGIN` and :data:`TABLE_END`
+    replaced by ``rows``."""
+    if TABLE_BEGIN not in markdown or TABLE_END not in markdown:
+        raise ValueError(f"no {TABLE_BEGIN!r} ... {TABLE_END!r} lines to put the table between")
+    head, rest = markdown.split(TABLE_BEGIN, 1)
+    _, tail = rest.split(TABLE_END, 1)
+    return head + TABLE_BEGIN + "\n" + "\n".join(rows) + "\n" + TABLE_END + tail
+
+
 def table(args: argparse.Namespace) -> None:
-    print("\n".join(table_rows(Path(args.out))))
+    rows = table_rows(Path(args.out))
+    if args.write is None:
+        print("\n".join(rows))
+        return
+    doc = Path(args.write)
+    doc.write_text(with_table(doc.read_text(), rows))
 
 
 def main() -> None:
@@ -361,9 +384,12 @@ def main() -> None:
     )
     run_parser.add_argument("--threads", type=int, default=1)
     run_parser.add_argument("--work", default="outputs/evaluation_set")
-    run_parser.add_argument("--out", default="benchmarks/results/evaluation_set")
+    run_parser.add_argument("--out", default=str(RESULTS))
     table_parser = commands.add_parser("table", help="print the docs' table")
-    table_parser.add_argument("--out", default="benchmarks/results/evaluation_set")
+    table_parser.add_argument("--out", default=str(RESULTS))
+    table_parser.add_argument(
+        "--write", nargs="?", const=DOC, help=f"put the table into this file (default {DOC})"
+    )
     args = parser.parse_args()
     run(args) if args.command == "run" else table(args)
 
