@@ -35,7 +35,7 @@ CALIBRATIONS = ("moves", "floor", "fixed_pointmass")
 
 def tolerances(name: str, model: TDM, seen: dict[str, np.ndarray]) -> tuple[float, float]:
     if name == "moves":
-        return move_tolerances(TDMValue(model, *UNCALIBRATED_TOLERANCES), seen)
+        return move_tolerances(TDMValue(model), seen)
     if name == "floor":
         return calibrated_tolerances(model, seen)
     return UNCALIBRATED_TOLERANCES

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Prepare everything the two README commands need, idempotently:
 # a virtual environment in .venv, the pinned CPU build of torch, this package with its
-# dev and ray extras (the tests run the experiment runner on a local Ray), and headless
+# dev, ray and docs extras (the tests run the experiment runner on a local Ray; the test
+# command builds the documentation site), and headless
 # GL (Mesa EGL) for MuJoCo's renderer.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -41,8 +42,8 @@ fi
 # Reinstall the package only when its metadata changed since the last install.
 STAMP="$VENV/.ptp-installed"
 if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
-    echo "[setup] installing gym_ptp / sb3_ptp (editable, with dev and ray extras)"
-    "$PY" -m pip install -q -e ".[dev,ray]"
+    echo "[setup] installing gym_ptp / sb3_ptp (editable, with dev, ray and docs extras)"
+    "$PY" -m pip install -q -e ".[dev,ray,docs]"
     touch "$STAMP"
 fi
 

@@ -72,9 +72,12 @@ class RunDirectory:
         return state is not None and state.env_steps >= self.spec.eval_steps[-1]
 
     def check_fingerprint(self) -> None:
-        """:raises ConfigError: if the directory holds a run of another experiment or config,
-        or an unfinished run whose last checkpoint (model, replay buffer or an image run's
-        latent states) is missing"""
+        """Check that the directory holds this run, or none yet.
+
+        :raises ConfigError: if the directory holds a run of another experiment or config,
+            or an unfinished run whose last checkpoint (model, replay buffer or an image
+            run's latent states) is missing
+        """
         if not self.fingerprint_path.exists():
             return
         found = json.loads(self.fingerprint_path.read_text())

@@ -11,7 +11,7 @@ AGGREGATES = ("sum", "min")
 def steps_needed(values: np.ndarray, tolerance: float) -> int:
     """Fewest steps ``h`` that do (almost) as well as all of them: the smallest ``h`` with
     ``V(s, g, h) >= V(s, g, n) - tolerance``, from ``values`` = ``V(s, g, h)`` for
-    ``h = 1 .. n``.
+    ``h`` in ``1, ..., n``.
 
     A TDM is trained to be at its goal when its horizon runs out, not before: told the
     ``n`` steps left of a segment, it takes all of them. Told ``steps_needed`` (recomputed
