@@ -9,7 +9,8 @@
    states in its replay buffer and checked for validity) and with graph search over the
    replay buffer (``planner="graph"``).
 3. Save a picture of a planned episode (the first success of up to five) with its
-   sub-goals and the oracle's shortest path.
+   sub-goals and the oracle's shortest path, and ``results.json``: every figure printed,
+   with the commit, command, package versions and date that produced it.
 
     python examples/main_job.py [--steps 20000] [--episodes 20] [--out outputs/main_job]
 """
@@ -17,6 +18,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -28,6 +30,7 @@ import gym_ptp  # noqa: F401  (registers the envs)
 from gym_ptp import geometry
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import PaperCEM, SubgoalSpace
 from sb3_ptp.planning.plotting import plot_pointmass_plan
 
@@ -140,6 +143,25 @@ def main() -> None:
             f"distance {scores['final_distance']:.2f}, "
             f"{1000 * wrapper.stats.seconds / wrapper.stats.plans:.0f} ms per plan"
         )
+    results = {
+        "settings": vars(args),
+        "train_s": round(train_seconds, 1),
+        "test_episodes": args.episodes,
+        "success": {
+            "mf_tdm_short": model_free["success_rate"],
+            **{
+                key: scores["success_rate"]
+                for key, (_, scores, _) in zip(("paper", "cem", "graph"), runs)
+            },
+        },
+        "plan_ms": {
+            key: 1000 * wrapper.stats.seconds / wrapper.stats.plans
+            for key, (_, _, wrapper) in zip(("paper", "cem", "graph"), runs)
+        },
+        "provenance": provenance(),
+    }
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    print(f"results:     {out / 'results.json'}")
     print(f"model:       {out / 'tdm_pointmass.zip'}")
     print(f"TensorBoard: {out / 'tensorboard'}")
     print(f"picture:     {picture}")

@@ -53,3 +53,32 @@ def test_ptp_pipeline_runs_end_to_end_and_writes_its_outputs(tmp_path: Path) -> 
         "the same CEM without projection",
     ):
         assert f"  {method}" in result.stdout
+
+
+@pytest.mark.slow  # about 35 s of CPU: four evaluations and up to five pictured episodes
+def test_main_job_writes_its_figures_with_provenance(tmp_path: Path) -> None:
+    """The README's first command on a tiny budget (a TDM of 300 steps, one episode per
+    evaluation): its results file holds every success it printed, with provenance."""
+    import json
+
+    out = tmp_path / "main_job"
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "examples" / "main_job.py"),
+            *("--steps", "300", "--episodes", "1", "--threads", "1", "--out", str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["success"]) == {"mf_tdm_short", "paper", "cem", "graph"}
+    for name in ("paper", "cem", "graph"):
+        assert results["plan_ms"][name] > 0
+    assert {"commit", "command", "packages", "date"} <= set(results["provenance"])
+    assert "torch" in results["provenance"]["packages"]
+    assert matplotlib.image.imread(out / "planned_episode.png").shape[-1] in (3, 4)
+    assert f"success {results['success']['cem']:.0%}" in result.stdout

@@ -426,7 +426,7 @@ def test_latent_rewards_are_latent_distances_under_her(
 
 
 @pytest.mark.parametrize("reward", ["state", "latent"])
-def test_sac_her_learns_on_the_wrapper(vae: ConvVAE, reward: str) -> None:
+def test_sac_her_trains_on_the_wrapper(vae: ConvVAE, reward: str) -> None:
     """SB3's SAC with its HerReplayBuffer trains on latents: gradient steps run, the
     networks change and stay finite."""
     env = VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=2, seed=0), vae, reward=reward)
@@ -450,7 +450,7 @@ def test_sac_her_learns_on_the_wrapper(vae: ConvVAE, reward: str) -> None:
 
 
 @pytest.mark.parametrize("reward", ["state", "latent"])
-def test_tdm_learns_on_the_vec_wrapper(vae: ConvVAE, reward: str) -> None:
+def test_tdm_trains_on_the_vec_wrapper(vae: ConvVAE, reward: str) -> None:
     """TDM (vectorized rewards of either kind) trains on the VecEnv wrapper the
     benchmarks use: gradient steps run once the first episodes end, the networks change
     and stay finite."""
