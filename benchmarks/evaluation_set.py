@@ -28,6 +28,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from doc_tables import write_table
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
@@ -345,19 +346,8 @@ def table_rows(out: Path) -> list[str]:
     return lines
 
 
-#: the lines around the generated table in a markdown file
-TABLE_BEGIN = "<!-- evaluation-set table: benchmarks/evaluation_set.py table --write -->"
-TABLE_END = "<!-- end of the evaluation-set table -->"
-
-
-def with_table(markdown: str, rows: list[str]) -> str:
-    """``markdown`` with the text between :data:`TABLE_BEGIN` and :data:`TABLE_END`
-    replaced by ``rows``."""
-    if TABLE_BEGIN not in markdown or TABLE_END not in markdown:
-        raise ValueError(f"no {TABLE_BEGIN!r} ... {TABLE_END!r} lines to put the table between")
-    head, rest = markdown.split(TABLE_BEGIN, 1)
-    _, tail = rest.split(TABLE_END, 1)
-    return head + TABLE_BEGIN + "\n" + "\n".join(rows) + "\n" + TABLE_END + tail
+#: the name of the table in :data:`DOC` (:mod:`doc_tables`)
+TABLE = "evaluation_set"
 
 
 def table(args: argparse.Namespace) -> None:
@@ -365,8 +355,7 @@ def table(args: argparse.Namespace) -> None:
     if args.write is None:
         print("\n".join(rows))
         return
-    doc = Path(args.write)
-    doc.write_text(with_table(doc.read_text(), rows))
+    write_table(Path(args.write), TABLE, rows)
 
 
 def main() -> None:

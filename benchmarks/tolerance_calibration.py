@@ -9,6 +9,7 @@ presets.
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tolerance_calibration.py \\
         --model tests/fixtures outputs/fixtures/tdm_20k_64 \\
         --out benchmarks/results/tolerance_calibration.json
+    .venv/bin/python benchmarks/tolerance_calibration.py --table   # docs/planning.md's table
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
+from doc_tables import DOCS, write_table
 from stable_baselines3.common.env_util import make_vec_env
 
 import gym_ptp  # noqa: F401  (registers the envs)
@@ -31,6 +33,9 @@ from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
 CALIBRATIONS = ("moves", "floor", "fixed_pointmass")
+RESULT = Path(__file__).parent / "results" / "tolerance_calibration.json"
+#: the table's name in docs/planning.md (:mod:`doc_tables`)
+TABLE = "tolerance_calibration"
 
 
 def tolerances(name: str, model: TDM, seen: dict[str, np.ndarray]) -> tuple[float, float]:
@@ -41,14 +46,63 @@ def tolerances(name: str, model: TDM, seen: dict[str, np.ndarray]) -> tuple[floa
     return UNCALIBRATED_TOLERANCES
 
 
+def table_rows(result: dict) -> list[str]:
+    """Per model and calibration: the tolerances, and each preset's success per seed."""
+    rows = result["rows"]
+    seeds = sorted({row["seed"] for row in rows if "seed" in row})
+    presets = sorted({row["preset"] for row in rows if row["preset"] != "alone"})
+    header = " | ".join(f"{p}, seeds {' / '.join(map(str, seeds))}" for p in presets)
+    lines = [
+        f"| model | tolerances | tolerance, reach | {header} |",
+        "| --- | --- | --- | " + " | ".join("---" for _ in presets) + " |",
+    ]
+    for model in dict.fromkeys(row["model"] for row in rows):
+        alone = next(r for r in rows if r["model"] == model and r["preset"] == "alone")
+        lines.append(
+            f"| {model} | the TDM alone: {100 * alone['success']:.0f}% | | "
+            + " | ".join("" for _ in presets)
+            + " |"
+        )
+        for calibration in CALIBRATIONS:
+            cells = [r for r in rows if r["model"] == model and r.get("calibration") == calibration]
+            if not cells:
+                continue
+            successes = [
+                " / ".join(
+                    f"{100 * r['success']:.0f}"
+                    for r in sorted(cells, key=lambda r: r["seed"])
+                    if r["preset"] == preset
+                )
+                + "%"
+                for preset in presets
+            ]
+            lines.append(
+                f"| {model} | {calibration} "
+                f"| {cells[0]['tolerance']:.3f}, {cells[0]['reach']:.3f} | "
+                + " | ".join(successes)
+                + " |"
+            )
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", nargs="+", required=True, help="folders of fixtures")
+    parser.add_argument("--model", nargs="+", help="folders of fixtures")
+    parser.add_argument(
+        "--table", action="store_true", help=f"rewrite the docs' table from {RESULT.name}"
+    )
     parser.add_argument("--presets", nargs="+", default=["cem", "graph"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--out", required=True)
+    parser.add_argument("--out", default=str(RESULT))
     args = parser.parse_args()
+    if args.table:
+        rows = table_rows(json.loads(RESULT.read_text()))
+        write_table(DOCS / "planning.md", TABLE, rows)
+        print("\n".join(rows))
+        return
+    if not args.model:
+        parser.error("give --model (or --table)")
     th.set_num_threads(1)
     rows = []
     for folder in map(Path, args.model):

@@ -12,16 +12,8 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-from evaluation_set import (  # noqa: E402
-    DOC,
-    RESULTS,
-    TABLE_BEGIN,
-    TABLE_END,
-    path_cells,
-    table_rows,
-    wilson,
-    with_table,
-)
+from doc_tables import markers, with_table  # noqa: E402
+from evaluation_set import DOC, RESULTS, TABLE, path_cells, table_rows, wilson  # noqa: E402
 
 #: a 3 x 3 free room with a wall stub: 1 is a wall
 MAZE = np.array(
@@ -92,13 +84,15 @@ def test_the_docs_table_is_the_one_the_result_files_give() -> None:
     """docs/planning.md's evaluation-set table equals what the JSON files give: regenerate
     it with ``benchmarks/evaluation_set.py table --write``."""
     doc = Path(DOC).read_text()
-    assert with_table(doc, table_rows(RESULTS)) == doc, "run evaluation_set.py table --write"
+    assert with_table(doc, TABLE, table_rows(RESULTS)) == doc, "run evaluation_set.py table --write"
 
 
-def test_with_table_replaces_only_between_the_markers() -> None:
-    doc = f"intro\n{TABLE_BEGIN}\nold\n{TABLE_END}\noutro\n"
-    assert with_table(doc, ["| a |", "| b |"]) == (
-        f"intro\n{TABLE_BEGIN}\n| a |\n| b |\n{TABLE_END}\noutro\n"
+def test_with_table_replaces_only_between_its_markers() -> None:
+    begin, end = markers("x")
+    other_begin, other_end = markers("y")
+    doc = f"intro\n{begin}\nold\n{end}\n{other_begin}\nkept\n{other_end}\n"
+    assert with_table(doc, "x", ["| a |", "| b |"]) == (
+        f"intro\n{begin}\n| a |\n| b |\n{end}\n{other_begin}\nkept\n{other_end}\n"
     )
-    with pytest.raises(ValueError, match="lines to put the table between"):
-        with_table("no markers", ["| a |"])
+    with pytest.raises(ValueError, match="lines to put table 'z' between"):
+        with_table(doc, "z", ["| a |"])
