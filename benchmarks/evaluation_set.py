@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -271,6 +273,36 @@ def evaluate_cell(
     return row
 
 
+@contextlib.contextmanager
+def claimed(folder: Path):
+    """Hold ``folder`` for this process (yields False where a live process holds it), so
+    that several ``run`` processes can share one grid: each trains and evaluates the
+    (maze, model, seed) runs no other one holds. A holder that died leaves a stale claim,
+    which the next process takes over."""
+    folder.mkdir(parents=True, exist_ok=True)
+    claim = folder / "claim.pid"
+    try:
+        descriptor = os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        holder = int(claim.read_text() or 0)
+        try:
+            os.kill(holder, 0)
+            alive = holder != os.getpid()
+        except (OSError, ValueError):
+            alive = False
+        if alive:
+            yield False
+            return
+        claim.write_text(str(os.getpid()))
+    else:
+        os.write(descriptor, str(os.getpid()).encode())
+        os.close(descriptor)
+    try:
+        yield True
+    finally:
+        claim.unlink(missing_ok=True)
+
+
 def run(args: argparse.Namespace) -> None:
     register_pointmaze()
     protocol = load_protocol()
@@ -279,20 +311,24 @@ def run(args: argparse.Namespace) -> None:
         settings = protocol["mazes"][maze]
         for name in args.model or settings["models"]:
             for seed in args.seed if args.seed is not None else protocol["seeds"]:
-                folder = train(maze, name, seed, settings["train_env_steps"], Path(args.work))
-                for task in tasks(maze, settings):
-                    for preset in args.preset or PRESETS:
-                        evaluate_cell(
-                            maze,
-                            name,
-                            seed,
-                            preset,
-                            task,
-                            folder,
-                            Path(args.out),
-                            settings,
-                            args.max_episodes,
-                        )
+                with claimed(Path(args.work) / maze / name / f"seed{seed}") as ours:
+                    if not ours:
+                        print(f"{maze} {name} seed {seed}: another process holds it", flush=True)
+                        continue
+                    folder = train(maze, name, seed, settings["train_env_steps"], Path(args.work))
+                    for task in tasks(maze, settings):
+                        for preset in args.preset or PRESETS:
+                            evaluate_cell(
+                                maze,
+                                name,
+                                seed,
+                                preset,
+                                task,
+                                folder,
+                                Path(args.out),
+                                settings,
+                                args.max_episodes,
+                            )
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:

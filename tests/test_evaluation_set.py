@@ -13,7 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from doc_tables import markers, with_table  # noqa: E402
-from evaluation_set import DOC, RESULTS, TABLE, path_cells, table_rows, wilson  # noqa: E402
+from evaluation_set import DOC, RESULTS, TABLE, claimed, path_cells, table_rows, wilson  # noqa: E402
 
 #: a 3 x 3 free room with a wall stub: 1 is a wall
 MAZE = np.array(
@@ -96,3 +96,21 @@ def test_with_table_replaces_only_between_its_markers() -> None:
     )
     with pytest.raises(ValueError, match="lines to put table 'z' between"):
         with_table(doc, "z", ["| a |"])
+
+
+def test_a_run_held_by_a_live_process_is_skipped_and_a_dead_ones_taken_over(
+    tmp_path: Path,
+) -> None:
+    import os
+
+    folder = tmp_path / "run"
+    with claimed(folder) as ours:
+        assert ours and (folder / "claim.pid").read_text() == str(os.getpid())
+    assert not (folder / "claim.pid").exists()  # released
+    (folder / "claim.pid").write_text(str(os.getppid()))  # a live process holds it
+    with claimed(folder) as ours:
+        assert not ours
+    assert (folder / "claim.pid").read_text() == str(os.getppid())  # left alone
+    (folder / "claim.pid").write_text("999999999")  # no such process
+    with claimed(folder) as ours:
+        assert ours
