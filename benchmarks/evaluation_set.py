@@ -148,20 +148,29 @@ def tasks(maze: str, settings: dict[str, Any]) -> dict[str, tuple[list, int]]:
     return named
 
 
-def new_model(name: str, env, seed: int) -> BaseAlgorithm:
-    """A model of the protocol at its library's defaults (HER: the env's sparse reward)."""
+def new_model(name: str, env, seed: int, episode_steps: int) -> BaseAlgorithm:
+    """A model of the protocol at its library's defaults (HER: the env's sparse reward),
+    but for HER's ``learning_starts``: SB3's ``HerReplayBuffer`` cannot sample before an
+    episode has ended, so its learners start learning after the first episode (SB3's own
+    advice when its default of 100 steps is shorter)."""
     if name.startswith("tdm_max_tau_"):
         max_tau = int(name.rsplit("_", 1)[1])
         return TDM("MultiInputPolicy", env, max_tau=max_tau, seed=seed)
     algorithms = {"sac_her_sparse": SAC, "td3_her_sparse": TD3}
-    return algorithms[name]("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, seed=seed)
+    return algorithms[name](
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        learning_starts=episode_steps + 1,
+        seed=seed,
+    )
 
 
 def model_class(name: str) -> type[BaseAlgorithm]:
     return TDM if name.startswith("tdm") else {"sac_her_sparse": SAC, "td3_her_sparse": TD3}[name]
 
 
-def train(maze: str, name: str, seed: int, steps: int, work: Path) -> Path:
+def train(maze: str, name: str, seed: int, steps: int, episode_steps: int, work: Path) -> Path:
     """Train (or go on training) model ``name`` to ``steps`` env steps in chunks of
     :data:`CHUNK`, each checkpointed with its replay buffer; then keep the final model
     and :data:`SEEN_STATES` of its buffer's states. Returns the run's folder."""
@@ -176,7 +185,7 @@ def train(maze: str, name: str, seed: int, steps: int, work: Path) -> Path:
         model = model_class(name).load(checkpoint, env=env)
         model.load_replay_buffer(buffer)
     else:
-        model = new_model(name, env, seed)
+        model = new_model(name, env, seed, episode_steps)
     started = time.perf_counter()
     while model.num_timesteps < steps:
         chunk = min(CHUNK, steps - model.num_timesteps)
@@ -315,7 +324,14 @@ def run(args: argparse.Namespace) -> None:
                     if not ours:
                         print(f"{maze} {name} seed {seed}: another process holds it", flush=True)
                         continue
-                    folder = train(maze, name, seed, settings["train_env_steps"], Path(args.work))
+                    folder = train(
+                        maze,
+                        name,
+                        seed,
+                        settings["train_env_steps"],
+                        settings["episode_steps"],
+                        Path(args.work),
+                    )
                     for task in tasks(maze, settings):
                         for preset in args.preset or PRESETS:
                             evaluate_cell(
