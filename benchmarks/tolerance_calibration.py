@@ -1,6 +1,7 @@
 """How the TDM's step-count tolerances are set, on the tuning set (the pointmass test
-task): from the agent's seen moves (the default, ``move_tolerances``), from the TDM's
-error floor (``calibrated_tolerances``) or the fixed pointmass figures (0.2, 1.0), around
+task): from the seen states' spread (the default, ``spread_tolerances``), from the
+agent's seen moves (``move_tolerances``), from the TDM's error floor
+(``calibrated_tolerances``) or the fixed pointmass figures (0.2, 1.0), around
 small TDMs made by ``scripts/make_planner_fixture.py``, for the ``"cem"`` and ``"graph"``
 presets.
 
@@ -28,17 +29,25 @@ import gym_ptp  # noqa: F401  (registers the envs)
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.common.provenance import provenance
-from sb3_ptp.planning import SubgoalSpace, TDMValue, calibrated_tolerances, move_tolerances
+from sb3_ptp.planning import (
+    SubgoalSpace,
+    TDMValue,
+    calibrated_tolerances,
+    move_tolerances,
+    spread_tolerances,
+)
 from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
-CALIBRATIONS = ("moves", "floor", "fixed_pointmass")
+CALIBRATIONS = ("spread", "moves", "floor", "fixed_pointmass")
 RESULT = Path(__file__).parent / "results" / "tolerance_calibration.json"
 #: the table's name in docs/planning.md (:mod:`doc_tables`)
 TABLE = "tolerance_calibration"
 
 
 def tolerances(name: str, model: TDM, seen: dict[str, np.ndarray]) -> tuple[float, float]:
+    if name == "spread":
+        return spread_tolerances(TDMValue(model), seen)
     if name == "moves":
         return move_tolerances(TDMValue(model), seen)
     if name == "floor":

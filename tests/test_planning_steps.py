@@ -1191,3 +1191,34 @@ def test_the_defaults_evaluate_a_tdm(reward_type: str, vectorized: bool) -> None
     check_the_planner(wrapper, caught, has_steps=vectorized)
     if vectorized:  # calibrated on the replay buffer's states
         assert wrapper.value.tolerance > 0 and wrapper.value.reach > 0
+
+
+def test_spread_tolerances_scale_with_the_coordinates_and_the_reward() -> None:
+    """The default tolerances are fractions of the mean distance between seen states,
+    in the value's units: coordinates times 4 give tolerances times 4, and so does a
+    reward scale of 4; fewer than two distinct places are refused."""
+    from sb3_ptp.planning import spread_tolerances
+    from sb3_ptp.planning.values import REACH_PER_SPREAD, TOLERANCE_PER_SPREAD
+
+    env = make_vec_env(TRAIN_ID, n_envs=1, seed=0)
+    model = TDM("MultiInputPolicy", env, max_tau=5, policy_kwargs=dict(net_arch=[8]))
+    rng = np.random.default_rng(0)
+    seen = {"achieved_goal": rng.uniform(-3, 3, (500, 2))}
+    tolerance, reach = spread_tolerances(TDMValue(model), seen)
+    assert reach / tolerance == pytest.approx(REACH_PER_SPREAD / TOLERANCE_PER_SPREAD)
+    # uniform on a square of side 6: the mean L1 distance of two points is 2 x 6 / 3 = 4
+    assert reach == pytest.approx(REACH_PER_SPREAD * 4.0, rel=0.05)
+    scaled = spread_tolerances(TDMValue(model), {"achieved_goal": 4 * seen["achieved_goal"]})
+    np.testing.assert_allclose(scaled, (4 * tolerance, 4 * reach))
+    rewarded = TDM(
+        "MultiInputPolicy",
+        env,
+        max_tau=5,
+        policy_kwargs=dict(net_arch=[8]),
+        reward_scale=4.0,
+    )
+    np.testing.assert_allclose(spread_tolerances(TDMValue(rewarded), seen), scaled)
+    euclidean = spread_tolerances(TDMValue(model, reduction="norm"), seen)
+    assert euclidean[1] < reach  # the Euclidean distance is the shorter
+    with pytest.raises(ValueError, match="more than one place"):
+        spread_tolerances(TDMValue(model), {"achieved_goal": np.ones((10, 2))})

@@ -30,6 +30,7 @@ from sb3_ptp.planning.values import (
     make_value_adapter,
     move_tolerances,
     sparse_reward_steps,
+    spread_tolerances,
     tdm_steps,
 )
 from sb3_ptp.planning.wrapper import PlanningWrapper
@@ -68,6 +69,7 @@ __all__ = [
     "make_planner",
     "make_value_adapter",
     "move_tolerances",
+    "spread_tolerances",
     "plan_steps",
     "planning_objective",
     "repeats_failure",

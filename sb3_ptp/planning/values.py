@@ -459,25 +459,23 @@ class TDMValue(_TorchValue):
         return tdm_steps(self.horizons, values, -self._scale * distance, self.tolerance, self.reach)
 
     def calibrate(self, seen_states: dict[str, np.ndarray] | None) -> None:
-        """Set the tolerances not given to multiples of the agent's own moves in
-        ``seen_states`` (:func:`move_tolerances`), so that they are in the units of this
-        model's value, whatever the env's coordinates. Without moves to measure (no
-        ``"next_achieved_goal"``) they fall back to :data:`UNCALIBRATED_TOLERANCES`, with a
-        warning."""
+        """Set the tolerances not given to fractions of the distances between the states
+        the agent has seen (:func:`spread_tolerances`), so that they are in the units of
+        this model's value, whatever the env's coordinates. Without seen states they fall
+        back to :data:`UNCALIBRATED_TOLERANCES`, with a warning."""
         if self.tolerance is not None and self.reach is not None:
             return
-        if seen_states is None or "next_achieved_goal" not in seen_states:
+        if seen_states is None or len(seen_states.get("achieved_goal", ())) < 2:
             warnings.warn(
-                "TDMValue: no seen moves to scale the step counts' tolerances on (the model "
-                "has no filled replay buffer, or seen_states has no 'next_achieved_goal'), so "
-                f"they are {UNCALIBRATED_TOLERANCES}, in the pointmass's units: call "
-                "model.load_replay_buffer, give SubgoalSpace(seen_states=...) with "
-                "'next_achieved_goal', or TDMValue(model, tolerance=..., reach=...)",
+                "TDMValue: no seen states to scale the step counts' tolerances on (the model "
+                f"has no filled replay buffer), so they are {UNCALIBRATED_TOLERANCES}, in the "
+                "pointmass's units: call model.load_replay_buffer, give "
+                "SubgoalSpace(seen_states=...), or TDMValue(model, tolerance=..., reach=...)",
                 stacklevel=3,
             )
             tolerance, reach = UNCALIBRATED_TOLERANCES
         else:
-            tolerance, reach = move_tolerances(self, seen_states)
+            tolerance, reach = spread_tolerances(self, seen_states)
         self.tolerance = tolerance if self.tolerance is None else self.tolerance
         self.reach = reach if self.reach is None else self.reach
 
@@ -511,6 +509,14 @@ TOLERANCE_PER_FLOOR = 0.8
 REACH_PER_FLOOR = 4.0
 #: ``(tolerance, reach)`` where there are no seen moves to calibrate on (with a warning)
 UNCALIBRATED_TOLERANCES = (0.2, 1.0)
+#: :func:`spread_tolerances`, the default: fractions of the mean distance between two seen
+#: states (chosen on the tuning set: the pointmass's 4.8 gives its 0.2 and 1.0, and the
+#: U-maze's 2.0 gives 0.08 and 0.41, where its graph search needs at least about 0.05 and
+#: 0.25 and the move-based ones, 0.023 and 0.115, leave it at 0%)
+TOLERANCE_PER_SPREAD = 0.04
+REACH_PER_SPREAD = 0.2
+#: seen-state pairs :func:`spread_tolerances` measures
+SPREAD_PAIRS = 4000
 #: :func:`move_tolerances`: multiples of the agent's top speed, the 90th percentile of the
 #: length of its moves (chosen on the tuning set: the pointmass's 0.31 gives about the
 #: 0.2 and 1.0 its planners were tuned with)
@@ -519,8 +525,42 @@ TOLERANCE_PER_MOVE = 0.65
 REACH_PER_MOVE = 3.2
 
 
+def _distances(value: TDMValue, offsets: np.ndarray) -> np.ndarray:
+    """Lengths of ``offsets`` as the value measures distance, in its units."""
+    if value.reduction == "sum":
+        lengths = np.abs(offsets).sum(axis=-1)
+    else:
+        lengths = np.linalg.norm(offsets, axis=-1)
+    return value._scale * lengths[np.isfinite(lengths)]
+
+
+def spread_tolerances(
+    value: TDMValue, seen_states: dict[str, np.ndarray], seed: int = 0
+) -> tuple[float, float]:
+    """``(tolerance, reach)`` of :func:`tdm_steps` as fractions of the seen states' spread.
+
+    The spread is the mean distance between two seen achieved goals drawn at random
+    (:data:`SPREAD_PAIRS` pairs, measured as the value measures distance, summed per
+    dimension for ``"sum"``, Euclidean for ``"norm"``, in its units); the tolerances are
+    :data:`TOLERANCE_PER_SPREAD` and :data:`REACH_PER_SPREAD` times it. Scaling an env's
+    coordinates scales both, so the step counts do not change; the task's size, not the
+    agent's speed or the TDM's precision at its own state, sets them (both of those were
+    measured too small on the tuning set's PointMaze: docs/planning.md).
+
+    :param seen_states: dict with an ``"achieved_goal"`` array of at least two states
+    :raises ValueError: if the seen states do not spread
+    """
+    goals = np.asarray(seen_states["achieved_goal"], float)
+    pairs = np.random.default_rng(seed).integers(len(goals), size=(2, SPREAD_PAIRS))
+    spread = float(np.mean(_distances(value, goals[pairs[0]] - goals[pairs[1]])))
+    if not spread > 0:
+        raise ValueError("spread_tolerances needs seen states at more than one place")
+    return TOLERANCE_PER_SPREAD * spread, REACH_PER_SPREAD * spread
+
+
 def move_tolerances(value: TDMValue, seen_states: dict[str, np.ndarray]) -> tuple[float, float]:
-    """``(tolerance, reach)`` of :func:`tdm_steps` in the agent's own moves.
+    """``(tolerance, reach)`` of :func:`tdm_steps` in the agent's own moves (an alternative
+    to :func:`spread_tolerances`, too small where the agent moves little per step).
 
     The agent's top speed is the :data:`MOVE_QUANTILE` percentile of the length of the
     moves ``achieved_goal -> next_achieved_goal`` in ``seen_states`` (those that moved),
@@ -535,14 +575,11 @@ def move_tolerances(value: TDMValue, seen_states: dict[str, np.ndarray]) -> tupl
     moves = np.asarray(seen_states["next_achieved_goal"], float) - np.asarray(
         seen_states["achieved_goal"], float
     )
-    if value.reduction == "sum":
-        lengths = np.abs(moves).sum(axis=-1)
-    else:
-        lengths = np.linalg.norm(moves, axis=-1)
-    lengths = lengths[np.isfinite(lengths) & (lengths > 0)]
+    lengths = _distances(value, moves)
+    lengths = lengths[lengths > 0]
     if len(lengths) == 0:
         raise ValueError("move_tolerances needs seen states that moved (next_achieved_goal)")
-    top_speed = value._scale * float(np.percentile(lengths, MOVE_QUANTILE))
+    top_speed = float(np.percentile(lengths, MOVE_QUANTILE))
     return TOLERANCE_PER_MOVE * top_speed, REACH_PER_MOVE * top_speed
 
 
