@@ -76,15 +76,11 @@ def table_rows(result: dict) -> list[str]:
             cells = [r for r in rows if r["model"] == model and r.get("calibration") == calibration]
             if not cells:
                 continue
-            successes = [
-                " / ".join(
-                    f"{100 * r['success']:.0f}"
-                    for r in sorted(cells, key=lambda r: r["seed"])
-                    if r["preset"] == preset
-                )
-                + "%"
-                for preset in presets
-            ]
+            successes = []
+            for preset in presets:
+                runs = sorted((r for r in cells if r["preset"] == preset), key=lambda r: r["seed"])
+                measured = " / ".join(f"{100 * r['success']:.0f}" for r in runs)
+                successes.append(f"{measured}%" if runs else "not run")
             lines.append(
                 f"| {model} | {calibration} "
                 f"| {cells[0]['tolerance']:.3f}, {cells[0]['reach']:.3f} | "

@@ -396,7 +396,7 @@ class TDMValue(_TorchValue):
     :param reduction: how vectorized values become scalars: ``"sum"`` (minus the L1
         distance the policy expects to remain) or ``"norm"`` (minus its Euclidean norm)
     :param tolerance: the value a shorter horizon may lose in ``steps``, in the value's
-        units (default: :func:`move_tolerances` on the seen states, see :meth:`calibrate`)
+        units (default: :func:`spread_tolerances` on the seen states, see :meth:`calibrate`)
     :param reach: the value left at the largest horizon that still counts as reaching
         the goal in ``steps`` (minus the summed distance expected to remain, times
         ``reward_scale``; :func:`tdm_steps`; default: calibrated as ``tolerance``)
@@ -507,7 +507,7 @@ class TDMValue(_TorchValue):
 #: set, where the state TDM's floor of about 0.25 gives 0.2 and 1.0)
 TOLERANCE_PER_FLOOR = 0.8
 REACH_PER_FLOOR = 4.0
-#: ``(tolerance, reach)`` where there are no seen moves to calibrate on (with a warning)
+#: ``(tolerance, reach)`` where there are no seen states to calibrate on (with a warning)
 UNCALIBRATED_TOLERANCES = (0.2, 1.0)
 #: :func:`spread_tolerances`, the default: fractions of the mean distance between two seen
 #: states (chosen on the tuning set: the pointmass's 4.8 gives its 0.2 and 1.0, and the
