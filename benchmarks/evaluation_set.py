@@ -31,6 +31,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from doc_tables import write_table
+from pointmaze_planning import register_pointmaze, subgoal_to_observation
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
@@ -89,16 +90,6 @@ class CellTask(gym.Wrapper):
     def step(self, action: np.ndarray):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return obs, reward, terminated, truncated, {**info, "is_success": bool(info["success"])}
-
-
-def register_pointmaze() -> None:
-    try:
-        import gymnasium_robotics
-    except ModuleNotFoundError:
-        raise SystemExit(
-            'PointMaze comes with Gymnasium-Robotics: pip install -e ".[pointmaze]"'
-        ) from None
-    gym.register_envs(gymnasium_robotics)
 
 
 def make_env(maze: str, seed: int, pairs=None):
@@ -205,11 +196,6 @@ def train(maze: str, name: str, seed: int, steps: int, episode_steps: int, work:
     return folder
 
 
-def at_rest(subgoals: np.ndarray) -> np.ndarray:
-    """The observation of a resting point mass at each sub-goal: position, zero velocity."""
-    return np.concatenate([subgoals, np.zeros_like(subgoals)], axis=-1)
-
-
 def planned(
     model: BaseAlgorithm, evaluation: str, seen: dict, settings: dict[str, Any], seed: int
 ) -> PlanningWrapper:
@@ -221,7 +207,9 @@ def planned(
         model,
         planner=preset,
         space=SubgoalSpace(
-            to_observation=at_rest, seen_states=seen, keep_near_seen=changes.get("keep_near_seen")
+            to_observation=subgoal_to_observation,
+            seen_states=seen,
+            keep_near_seen=changes.get("keep_near_seen"),
         ),
         follower=None if follower is None else SubgoalFollower(**follower),
         failures=changes.get("failures", True),

@@ -55,15 +55,19 @@ class MazeTask(gym.Wrapper):
         return obs, reward, terminated, truncated, {**info, "is_success": bool(info["success"])}
 
 
-def make_env(long: bool, seed: int):
+def register_pointmaze() -> None:
+    """Register Gymnasium-Robotics' envs, or exit naming the extra that installs them."""
     try:
         import gymnasium_robotics
     except ModuleNotFoundError:
         raise SystemExit(
             'PointMaze comes with Gymnasium-Robotics: pip install -e ".[pointmaze]"'
         ) from None
-
     gym.register_envs(gymnasium_robotics)
+
+
+def make_env(long: bool, seed: int):
+    register_pointmaze()
     return make_vec_env(
         ENV_ID, n_envs=1, seed=seed, wrapper_class=MazeTask, wrapper_kwargs={"long": long}
     )

@@ -16,18 +16,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import torch as th
 from doc_tables import DOCS, write_table
 from pointmaze_planning import SHORT_TAU, evaluation_parts, make_env
-from tolerance_calibration import CALIBRATIONS, table_rows, tolerances
+from tolerance_calibration import CALIBRATIONS, planned_row, table_rows, tolerances
 
-from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp import TDM
 from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.common.provenance import provenance
-from sb3_ptp.planning import TDMValue, replay_buffer_states
+from sb3_ptp.planning import replay_buffer_states
 
 RESULT = Path(__file__).parent / "results" / "pointmaze_tolerances.json"
 #: the table's name in docs/planning.md (:mod:`doc_tables`)
@@ -76,26 +75,17 @@ def main() -> None:
             if preset == "cem" and calibration not in args.cem_calibrations:
                 continue
             for seed in args.planner_seeds:
-                started = time.perf_counter()
-                planner = PlanningWrapper(
+                row = planned_row(
                     model,
-                    value=TDMValue(model, tolerance=tolerance, reach=reach),
-                    seed=seed,
-                    **evaluation_parts(preset),
+                    preset,
+                    evaluation_parts(preset),
+                    long_env,
+                    args.episodes,
+                    eval_seed,
+                    (tolerance, reach),
+                    seed,
                 )
-                scores = evaluate_goal_policy(planner, long_env, args.episodes, seed=eval_seed)
-                row = {
-                    "model": name,
-                    "calibration": calibration,
-                    "tolerance": tolerance,
-                    "reach": reach,
-                    "preset": preset,
-                    "seed": seed,
-                    "success": scores["success_rate"],
-                    "wall_s": round(time.perf_counter() - started, 1),
-                }
-                rows.append(row)
-                print(json.dumps(row), flush=True)
+                rows.append({"model": name, "calibration": calibration, **row})
     RESULT.write_text(
         json.dumps({"episodes": args.episodes, "rows": rows, "provenance": provenance()}, indent=2)
     )

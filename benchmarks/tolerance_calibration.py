@@ -55,6 +55,37 @@ def tolerances(name: str, model: TDM, seen: dict[str, np.ndarray]) -> tuple[floa
     return UNCALIBRATED_TOLERANCES
 
 
+def planned_row(
+    model: TDM,
+    preset: str,
+    parts: dict,
+    env,
+    episodes: int,
+    eval_seed: int,
+    tolerances: tuple[float, float],
+    seed: int,
+) -> dict:
+    """One cell: ``PlanningWrapper(model, **parts)`` (the parts of ``preset``) with the
+    given ``(tolerance, reach)`` on ``episodes`` episodes of ``env``, as a row of the
+    result file (printed too)."""
+    started = time.perf_counter()
+    tolerance, reach = tolerances
+    planner = PlanningWrapper(
+        model, value=TDMValue(model, tolerance=tolerance, reach=reach), seed=seed, **parts
+    )
+    scores = evaluate_goal_policy(planner, env, episodes, seed=eval_seed)
+    row = {
+        "tolerance": tolerance,
+        "reach": reach,
+        "preset": preset,
+        "seed": seed,
+        "success": scores["success_rate"],
+        "wall_s": round(time.perf_counter() - started, 1),
+    }
+    print(json.dumps(row), flush=True)
+    return row
+
+
 def table_rows(result: dict) -> list[str]:
     """Per model and calibration: the tolerances, and each preset's success per seed."""
     rows = result["rows"]
@@ -120,27 +151,11 @@ def main() -> None:
             tolerance, reach = tolerances(calibration, model, seen)
             for preset in args.presets:
                 for seed in args.seeds:
-                    started = time.perf_counter()
-                    planner = PlanningWrapper(
-                        model,
-                        planner=preset,
-                        space=SubgoalSpace(seen_states=seen),
-                        value=TDMValue(model, tolerance=tolerance, reach=reach),
-                        seed=seed,
+                    parts = dict(planner=preset, space=SubgoalSpace(seen_states=seen))
+                    row = planned_row(
+                        model, preset, parts, env, args.episodes, 1000, (tolerance, reach), seed
                     )
-                    scores = evaluate_goal_policy(planner, env, args.episodes, seed=1000)
-                    row = {
-                        "model": str(folder),
-                        "calibration": calibration,
-                        "tolerance": tolerance,
-                        "reach": reach,
-                        "preset": preset,
-                        "seed": seed,
-                        "success": scores["success_rate"],
-                        "wall_s": round(time.perf_counter() - started, 1),
-                    }
-                    rows.append(row)
-                    print(json.dumps(row), flush=True)
+                    rows.append({"model": str(folder), "calibration": calibration, **row})
     result = {"episodes": args.episodes, "rows": rows, "provenance": provenance()}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
