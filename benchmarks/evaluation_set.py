@@ -30,7 +30,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from doc_tables import write_table
+from doc_tables import DocTable
 from pointmaze_planning import register_pointmaze, subgoal_to_observation
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -44,8 +44,6 @@ from sb3_ptp.planning import SubgoalFollower, SubgoalSpace, replay_buffer_states
 
 PROTOCOL = Path(__file__).parent / "protocol" / "evaluation_set.json"
 RESULTS = Path(__file__).parent / "results" / "evaluation_set"
-#: the doc that holds the table
-DOC = str(Path(__file__).parents[1] / "docs" / "planning.md")
 PRESETS = ("alone", "cem", "graph", "paper")
 #: each heuristic kept in a preset, switched off: ``name -> (preset, what changes)``
 ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -386,16 +384,13 @@ def table_rows(out: Path) -> list[str]:
     return lines
 
 
-#: the name of the table in :data:`DOC` (:mod:`doc_tables`)
+#: the name of its table in docs/planning.md (:mod:`doc_tables`)
 TABLE = "evaluation_set"
+DOC_TABLES = [DocTable(TABLE, "docs/planning.md", lambda: table_rows(RESULTS))]
 
 
 def table(args: argparse.Namespace) -> None:
-    rows = table_rows(Path(args.out))
-    if args.write is None:
-        print("\n".join(rows))
-        return
-    write_table(Path(args.write), TABLE, rows)
+    print("\n".join(table_rows(Path(args.out))))
 
 
 def main() -> None:
@@ -414,11 +409,10 @@ def main() -> None:
     run_parser.add_argument("--threads", type=int, default=1)
     run_parser.add_argument("--work", default="outputs/evaluation_set")
     run_parser.add_argument("--out", default=str(RESULTS))
-    table_parser = commands.add_parser("table", help="print the docs' table")
-    table_parser.add_argument("--out", default=str(RESULTS))
-    table_parser.add_argument(
-        "--write", nargs="?", const=DOC, help=f"put the table into this file (default {DOC})"
+    table_parser = commands.add_parser(
+        "table", help="print the table (benchmarks/doc_tables.py puts it in the docs)"
     )
+    table_parser.add_argument("--out", default=str(RESULTS))
     args = parser.parse_args()
     run(args) if args.command == "run" else table(args)
 

@@ -9,7 +9,7 @@ moves; from the TDM's error floor; the fixed pointmass figures), around the TDM 
         --out benchmarks/results/pointmaze_planning_moves_seed0.json
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/pointmaze_tolerances.py --seed 0 \\
         --cem-calibrations spread moves
-    .venv/bin/python benchmarks/pointmaze_tolerances.py --table   # docs/planning.md's table
+    .venv/bin/python benchmarks/doc_tables.py   # docs/planning.md's table
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 import torch as th
-from doc_tables import DOCS, write_table
+from doc_tables import DocTable
 from pointmaze_planning import SHORT_TAU, evaluation_parts, make_env
 from tolerance_calibration import CALIBRATIONS, planned_row, table_rows, tolerances
 
@@ -31,6 +31,9 @@ from sb3_ptp.planning import replay_buffer_states
 RESULT = Path(__file__).parent / "results" / "pointmaze_tolerances.json"
 #: the table's name in docs/planning.md (:mod:`doc_tables`)
 TABLE = "pointmaze_tolerances"
+DOC_TABLES = [
+    DocTable(TABLE, "docs/planning.md", lambda: table_rows(json.loads(RESULT.read_text())))
+]
 
 
 def main() -> None:
@@ -47,15 +50,7 @@ def main() -> None:
         default=list(CALIBRATIONS),
         help="the calibrations CEM runs with (about 7 minutes each here)",
     )
-    parser.add_argument(
-        "--table", action="store_true", help=f"rewrite the docs' table from {RESULT.name}"
-    )
     args = parser.parse_args()
-    if args.table:
-        rows = table_rows(json.loads(RESULT.read_text()))
-        write_table(DOCS / "planning.md", TABLE, rows)
-        print("\n".join(rows))
-        return
     th.set_num_threads(1)
     save = Path(args.save_dir)
     env = make_env(long=False, seed=args.seed)

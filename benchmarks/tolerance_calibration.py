@@ -10,7 +10,7 @@ presets.
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tolerance_calibration.py \\
         --model tests/fixtures outputs/fixtures/tdm_20k_64 \\
         --out benchmarks/results/tolerance_calibration.json
-    .venv/bin/python benchmarks/tolerance_calibration.py --table   # docs/planning.md's table
+    .venv/bin/python benchmarks/doc_tables.py   # docs/planning.md's table
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-from doc_tables import DOCS, write_table
+from doc_tables import DocTable
 from stable_baselines3.common.env_util import make_vec_env
 
 import gym_ptp  # noqa: F401  (registers the envs)
@@ -121,24 +121,20 @@ def table_rows(result: dict) -> list[str]:
     return lines
 
 
+#: its table in docs/planning.md (:mod:`doc_tables`)
+DOC_TABLES = [
+    DocTable(TABLE, "docs/planning.md", lambda: table_rows(json.loads(RESULT.read_text())))
+]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", nargs="+", help="folders of fixtures")
-    parser.add_argument(
-        "--table", action="store_true", help=f"rewrite the docs' table from {RESULT.name}"
-    )
+    parser.add_argument("--model", nargs="+", required=True, help="folders of fixtures")
     parser.add_argument("--presets", nargs="+", default=["cem", "graph"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--out", default=str(RESULT))
     args = parser.parse_args()
-    if args.table:
-        rows = table_rows(json.loads(RESULT.read_text()))
-        write_table(DOCS / "planning.md", TABLE, rows)
-        print("\n".join(rows))
-        return
-    if not args.model:
-        parser.error("give --model (or --table)")
     th.set_num_threads(1)
     rows = []
     for folder in map(Path, args.model):

@@ -13,7 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from doc_tables import markers, with_table  # noqa: E402
-from evaluation_set import DOC, RESULTS, TABLE, claimed, path_cells, table_rows, wilson  # noqa: E402
+from evaluation_set import claimed, path_cells, table_rows, wilson  # noqa: E402
 
 #: a 3 x 3 free room with a wall stub: 1 is a wall
 MAZE = np.array(
@@ -78,13 +78,6 @@ def test_table_pools_seeds_per_group(tmp_path: Path) -> None:
         "| PointMaze_Medium | tdm_max_tau_25 | cem | - | - | 90 / - / -% | 90% [83, 94] (100 ep.) |"
     )
     assert len(rows) == 4
-
-
-def test_the_docs_table_is_the_one_the_result_files_give() -> None:
-    """docs/planning.md's evaluation-set table equals what the JSON files give: regenerate
-    it with ``benchmarks/evaluation_set.py table --write``."""
-    doc = Path(DOC).read_text()
-    assert with_table(doc, TABLE, table_rows(RESULTS)) == doc, "run evaluation_set.py table --write"
 
 
 def test_with_table_replaces_only_between_its_markers() -> None:
