@@ -21,7 +21,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 #: the modules (in ``benchmarks/``) whose ``DOC_TABLES`` make the docs' tables
-TABLE_MODULES = ("tolerance_calibration", "pointmaze_tolerances", "evaluation_set")
+TABLE_MODULES = (
+    "tolerance_calibration",
+    "pointmaze_tolerances",
+    "evaluation_set",
+    "benchmark_tables",
+    "results_tables",
+)
 
 
 @dataclass(frozen=True)
