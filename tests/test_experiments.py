@@ -286,6 +286,13 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     )
     buffer = load_from_pkl(spec.run_dir / f"replay_buffer_{budget}.pkl")
     assert buffer.pos == budget and not buffer.full  # each step's transition once: none lost
+    # one provenance record per session that trained it: the killed one and this one
+    sessions = json.loads((spec.run_dir / "provenance.json").read_text())
+    assert [record["from_env_steps"] for record in sessions] == [0, killed_at]
+    assert "sb3_ptp.experiments run" in sessions[0]["command"]
+    assert all(record["packages"]["torch"] and record["date"] for record in sessions)
+    run_one(spec)  # a finished run trains nothing and records no session
+    assert len(json.loads((spec.run_dir / "provenance.json").read_text())) == 2
 
 
 @pytest.mark.parametrize("backend", ["local", "ray"])

@@ -50,11 +50,25 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
+def this_command() -> list[str]:
+    """This process's command line; ``python -m package ...`` where it was run as a module
+    (``sys.argv[0]`` is then the path of the package's ``__main__.py``, in the workers it
+    spawns too)."""
+    script = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
+    if script is None or script.name != "__main__.py":
+        return list(sys.argv)
+    package, folder = [], script.resolve().parent
+    while (folder / "__init__.py").exists():
+        package.insert(0, folder.name)
+        folder = folder.parent
+    return ["python", "-m", ".".join(package), *sys.argv[1:]]
+
+
 def provenance(command: list[str] | None = None) -> dict[str, Any]:
     """The record a result file carries.
 
     :param command: the command that produced the result (default: this process's
-        ``sys.argv``)
+        :func:`this_command`)
     :return: ``commit`` (None outside a git checkout), ``dirty`` (uncommitted changes to
         tracked files), ``command``, ``packages`` and ``date`` (UTC, ISO 8601)
     """
@@ -62,7 +76,7 @@ def provenance(command: list[str] | None = None) -> dict[str, Any]:
     return {
         "commit": _git("rev-parse", "HEAD"),
         "dirty": None if status is None else bool(status),
-        "command": " ".join(sys.argv if command is None else command),
+        "command": " ".join(this_command() if command is None else command),
         "packages": package_versions(),
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
     }

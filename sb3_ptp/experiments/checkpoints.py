@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.experiments.config import ConfigError, RunSpec
 from sb3_ptp.experiments.metrics import METRICS
 from sb3_ptp.experiments.registry import METHODS
@@ -26,7 +27,7 @@ class RunState:
     train_wall_s: float
 
 
-def write_json(path: Path, data: dict[str, Any]) -> None:
+def write_json(path: Path, data: dict[str, Any] | list[Any]) -> None:
     """Write atomically (a killed process leaves the old file or the new one)."""
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True))
@@ -43,6 +44,8 @@ class RunDirectory:
     - ``latent_states_<env steps>.npz``: image runs with the true-state reward, the true
       states of that buffer's latents (the last checkpoint's only)
     - ``state.json``: the last complete checkpoint, written last
+    - ``provenance.json``: one record per session that trained the run (commit, command,
+      package versions, date and the env steps it went on from)
     - ``tensorboard/``: SB3's training logs and the evaluations
 
     :param spec: the run
@@ -55,6 +58,7 @@ class RunDirectory:
         self.csv_path = self.path / "evaluations.csv"
         self.state_path = self.path / "state.json"
         self.fingerprint_path = self.path / "fingerprint.json"
+        self.provenance_path = self.path / "provenance.json"
         self.tensorboard_dir = self.path / "tensorboard"
 
     # ---------------------------------------------------------------------- reading
@@ -144,7 +148,17 @@ class RunDirectory:
         if len(kept) != len(rows) or not self.csv_path.exists():
             self._write_rows(kept)
         self._remove_buffers(keep=done)
+        if not self.finished(state):
+            self._record_session(done)
         return state
+
+    def _record_session(self, from_env_steps: int) -> None:
+        """Add this session's provenance, so a run resumed under another commit says so."""
+        records = (
+            json.loads(self.provenance_path.read_text()) if self.provenance_path.exists() else []
+        )
+        records.append({**provenance(), "from_env_steps": from_env_steps})
+        write_json(self.provenance_path, records)
 
     def commit(self, model: Any, rows: list[dict[str, Any]], train_wall_s: float) -> Path:
         """Save a checkpoint at ``model.num_timesteps``: model, buffer, CSV rows and, last,
