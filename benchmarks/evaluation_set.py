@@ -1,7 +1,9 @@
 """The planner's evaluation set (docs/planning.md, "How defaults are chosen"): models
 trained on Gymnasium-Robotics' PointMaze, then the policy alone and each preset on the
 far (start, goal) cell pairs written down in ``benchmarks/protocol/evaluation_set.json``
-before any run. Never used to choose a default.
+before any run. Never used to choose a default. ``--set tuning_set`` runs the same on
+the tuning set's maze layouts (``benchmarks/protocol/tuning_set.json``), on which
+defaults are chosen.
 
 Every step resumes: a model trains in chunks, each saved with its replay buffer under
 ``--work`` (an interrupted training goes on from its last chunk), and each evaluation
@@ -42,8 +44,10 @@ from sb3_ptp.common.evaluation import evaluate_goal_policy
 from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import SubgoalFollower, SubgoalSpace, replay_buffer_states
 
-PROTOCOL = Path(__file__).parent / "protocol" / "evaluation_set.json"
-RESULTS = Path(__file__).parent / "results" / "evaluation_set"
+#: the sets, each a protocol ``protocol/<set>.json`` with its cells in ``results/<set>/``
+SETS = ("evaluation_set", "tuning_set")
+PROTOCOLS = Path(__file__).parent / "protocol"
+RESULTS = Path(__file__).parent / "results"
 PRESETS = ("alone", "cem", "graph", "paper")
 #: each heuristic kept in a preset, switched off: ``name -> (preset, what changes)``
 ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -63,8 +67,16 @@ SEEN_STATES = 20_000
 EVAL_SEED_OFFSET = 10_000
 
 
-def load_protocol() -> dict[str, Any]:
-    return json.loads(PROTOCOL.read_text())
+def load_protocol(name: str = "evaluation_set") -> dict[str, Any]:
+    return json.loads((PROTOCOLS / f"{name}.json").read_text())
+
+
+def maze_env(maze: str, settings: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The env id and ``gym.make`` arguments of a maze: a Gymnasium-Robotics maze by its
+    id, or a layout of the protocol's own (``env`` with its ``maze_map``)."""
+    if "maze_map" in settings:
+        return settings["env"], {"maze_map": settings["maze_map"]}
+    return maze, {}
 
 
 class CellTask(gym.Wrapper):
@@ -90,9 +102,15 @@ class CellTask(gym.Wrapper):
         return obs, reward, terminated, truncated, {**info, "is_success": bool(info["success"])}
 
 
-def make_env(maze: str, seed: int, pairs=None):
+def make_env(maze: str, settings: dict[str, Any], seed: int, pairs=None):
+    env_id, env_kwargs = maze_env(maze, settings)
     return make_vec_env(
-        maze, n_envs=1, seed=seed, wrapper_class=CellTask, wrapper_kwargs={"pairs": pairs}
+        env_id,
+        n_envs=1,
+        seed=seed,
+        env_kwargs=env_kwargs,
+        wrapper_class=CellTask,
+        wrapper_kwargs={"pairs": pairs},
     )
 
 
@@ -111,8 +129,10 @@ def path_cells(maze_map: np.ndarray, start: tuple[int, int]) -> dict[tuple[int, 
 
 def random_far_pairs(maze: str, settings: dict[str, Any]) -> list[tuple[list[int], list[int]]]:
     """One (start, goal) pair of free cells per episode, at least ``min_path_cells`` moves
-    apart by path, drawn with the protocol's seed."""
-    env = gym.make(maze)
+    apart by path, drawn with the protocol's seed (the maze's ``random_far_pairs``)."""
+    env_id, env_kwargs = maze_env(maze, settings)
+    env = gym.make(env_id, **env_kwargs)
+    drawn = settings["random_far_pairs"]
     maze_map = np.array(env.unwrapped.maze.maze_map)
     env.close()
     free = [tuple(int(i) for i in cell) for cell in np.argwhere(maze_map != 1)]
@@ -120,10 +140,10 @@ def random_far_pairs(maze: str, settings: dict[str, Any]) -> list[tuple[list[int
         (list(start), list(goal))
         for start in free
         for goal, moves in path_cells(maze_map, start).items()
-        if moves >= settings["min_path_cells"]
+        if moves >= drawn["min_path_cells"]
     ]
-    rng = np.random.default_rng(settings["seed"])
-    return [far[i] for i in rng.choice(len(far), settings["episodes"], replace=True)]
+    rng = np.random.default_rng(drawn["seed"])
+    return [far[i] for i in rng.choice(len(far), drawn["episodes"], replace=True)]
 
 
 def tasks(maze: str, settings: dict[str, Any]) -> dict[str, tuple[list, int]]:
@@ -132,8 +152,7 @@ def tasks(maze: str, settings: dict[str, Any]) -> dict[str, tuple[list, int]]:
         f"pair{i}": ([(pair["start"], pair["goal"])], settings["episodes_per_far_pair"])
         for i, pair in enumerate(settings["far_pairs"])
     }
-    random = settings["random_far_pairs"]
-    named["random"] = (random_far_pairs(maze, random), random["episodes"])
+    named["random"] = (random_far_pairs(maze, settings), settings["random_far_pairs"]["episodes"])
     return named
 
 
@@ -159,8 +178,8 @@ def model_class(name: str) -> type[BaseAlgorithm]:
     return TDM if name.startswith("tdm") else {"sac_her_sparse": SAC, "td3_her_sparse": TD3}[name]
 
 
-def train(maze: str, name: str, seed: int, steps: int, episode_steps: int, work: Path) -> Path:
-    """Train (or go on training) model ``name`` to ``steps`` env steps in chunks of
+def train(maze: str, name: str, seed: int, settings: dict[str, Any], work: Path) -> Path:
+    """Train (or go on training) model ``name`` to the maze's env steps in chunks of
     :data:`CHUNK`, each checkpointed with its replay buffer; then keep the final model
     and :data:`SEEN_STATES` of its buffer's states. Returns the run's folder."""
     folder = work / maze / name / f"seed{seed}"
@@ -168,13 +187,14 @@ def train(maze: str, name: str, seed: int, steps: int, episode_steps: int, work:
     if final.exists() and seen_file.exists():
         return folder
     folder.mkdir(parents=True, exist_ok=True)
-    env = make_env(maze, seed)
+    steps = settings["train_env_steps"]
+    env = make_env(maze, settings, seed)
     checkpoint, buffer = folder / "checkpoint.zip", folder / "buffer.pkl"
     if checkpoint.exists() and buffer.exists():
         model = model_class(name).load(checkpoint, env=env)
         model.load_replay_buffer(buffer)
     else:
-        model = new_model(name, env, seed, episode_steps)
+        model = new_model(name, env, seed, settings["episode_steps"])
     started = time.perf_counter()
     while model.num_timesteps < steps:
         chunk = min(CHUNK, steps - model.num_timesteps)
@@ -236,7 +256,7 @@ def evaluate_cell(
     pairs, episodes = tasks(maze, settings)[task]
     episodes = min(episodes, max_episodes or episodes)
     model = model_class(name).load(folder / "final.zip", device="cpu")
-    env = make_env(maze, EVAL_SEED_OFFSET + seed, pairs)
+    env = make_env(maze, settings, EVAL_SEED_OFFSET + seed, pairs)
     started = time.perf_counter()
     if preset == "alone":
         policy = model
@@ -300,24 +320,18 @@ def claimed(folder: Path):
 
 def run(args: argparse.Namespace) -> None:
     register_pointmaze()
-    protocol = load_protocol()
+    protocol = load_protocol(args.set)
+    work, out = Path(args.work or f"outputs/{args.set}"), Path(args.out or RESULTS / args.set)
     th.set_num_threads(args.threads)
     for maze in args.maze or list(protocol["mazes"]):
         settings = protocol["mazes"][maze]
         for name in args.model or settings["models"]:
             for seed in args.seed if args.seed is not None else protocol["seeds"]:
-                with claimed(Path(args.work) / maze / name / f"seed{seed}") as ours:
+                with claimed(work / maze / name / f"seed{seed}") as ours:
                     if not ours:
                         print(f"{maze} {name} seed {seed}: another process holds it", flush=True)
                         continue
-                    folder = train(
-                        maze,
-                        name,
-                        seed,
-                        settings["train_env_steps"],
-                        settings["episode_steps"],
-                        Path(args.work),
-                    )
+                    folder = train(maze, name, seed, settings, work)
                     for task in tasks(maze, settings):
                         for preset in args.preset or PRESETS:
                             evaluate_cell(
@@ -327,7 +341,7 @@ def run(args: argparse.Namespace) -> None:
                                 preset,
                                 task,
                                 folder,
-                                Path(args.out),
+                                out,
                                 settings,
                                 args.max_episodes,
                             )
@@ -384,13 +398,15 @@ def table_rows(out: Path) -> list[str]:
     return lines
 
 
-#: the name of its table in docs/planning.md (:mod:`doc_tables`)
-TABLE = "evaluation_set"
-DOC_TABLES = [DocTable(TABLE, "docs/planning.md", lambda: table_rows(RESULTS))]
+#: each set's table in docs/planning.md (:mod:`doc_tables`), named as the set
+DOC_TABLES = [
+    DocTable(name, "docs/planning.md", lambda name=name: table_rows(RESULTS / name))
+    for name in SETS
+]
 
 
 def table(args: argparse.Namespace) -> None:
-    print("\n".join(table_rows(Path(args.out))))
+    print("\n".join(table_rows(Path(args.out or RESULTS / args.set))))
 
 
 def main() -> None:
@@ -407,12 +423,19 @@ def main() -> None:
         "--max-episodes", type=int, help="at most this many episodes per task (a slow preset)"
     )
     run_parser.add_argument("--threads", type=int, default=1)
-    run_parser.add_argument("--work", default="outputs/evaluation_set")
-    run_parser.add_argument("--out", default=str(RESULTS))
+    run_parser.add_argument("--work", help="models (default: outputs/<set>)")
+    run_parser.add_argument("--out", help="cells (default: benchmarks/results/<set>)")
     table_parser = commands.add_parser(
         "table", help="print the table (benchmarks/doc_tables.py puts it in the docs)"
     )
-    table_parser.add_argument("--out", default=str(RESULTS))
+    table_parser.add_argument("--out", help="cells (default: benchmarks/results/<set>)")
+    for command in (run_parser, table_parser):
+        command.add_argument(
+            "--set",
+            choices=SETS,
+            default="evaluation_set",
+            help="the protocol (default: %(default)s)",
+        )
     args = parser.parse_args()
     run(args) if args.command == "run" else table(args)
 
