@@ -1,8 +1,480 @@
-"""Tables of docs/benchmarks.md made from their result files (:mod:`doc_tables`)."""
+"""Tables of docs/benchmarks.md made from their result files (:mod:`doc_tables`).
+
+Each ``*_rows`` function reads the JSON files it is given and returns its table's
+markdown lines; :data:`DOC_TABLES` gives each the files in ``benchmarks/results/`` that
+the docs cite. The learning files (``pointmass_learning.py``, ``sawyer_learning.py``,
+``evaluate_checkpoints.py``, ``planner_comparison.py``, ``ptp_learning.py``) share one
+layout: ``runs``, each with its ``learner``, ``seed`` and ``checkpoints``, each checkpoint
+with its ``env_steps`` and one dict of scores per evaluation.
+
+    .venv/bin/python benchmarks/doc_tables.py   # rewrites these tables (and every other)
+"""
 
 from __future__ import annotations
 
-from doc_tables import DocTable
+import json
+import statistics
+from collections.abc import Sequence
+from pathlib import Path
+
+from doc_tables import ROOT, DocTable
+
+#: where the result files are, and the doc these tables are in
+RESULTS = ROOT / "benchmarks" / "results"
+DOC = "docs/benchmarks.md"
+
+#: (learner, evaluation, env steps) -> seed -> that evaluation's scores
+Scores = dict[tuple[str, str, int], dict[int, dict]]
+
+
+def load(path: Path) -> dict:
+    """The JSON object in ``path``."""
+    return json.loads(Path(path).read_text())
+
+
+def checkpoint_scores(paths: Sequence[Path]) -> Scores:
+    """Every evaluation's scores in the learning files ``paths``, by learner, evaluation,
+    env steps and seed; each score dict also gets its checkpoint's ``train_wall_s``.
+
+    :raises ValueError: if two files (or runs) hold the same cell
+    """
+    found: Scores = {}
+    for path in paths:
+        for run in load(path)["runs"]:
+            for point in run["checkpoints"]:
+                for name, scores in point.items():
+                    if not isinstance(scores, dict) or "success_rate" not in scores:
+                        continue
+                    cell = found.setdefault((run["learner"], name, point["env_steps"]), {})
+                    if run["seed"] in cell:
+                        raise ValueError(
+                            f"{path}: {run['learner']} {name} at {point['env_steps']} seed "
+                            f"{run['seed']} is in another file too"
+                        )
+                    cell[run["seed"]] = {**scores, "train_wall_s": point.get("train_wall_s")}
+    return found
+
+
+def per_seed(values: dict[int, float | None], seeds: Sequence[int], digits: int = 0) -> str:
+    """``values`` of ``seeds`` joined by " / " ("-": a seed not measured, "n/a": none)."""
+
+    def cell(seed: int) -> str:
+        if seed not in values:
+            return "-"
+        value = values[seed]
+        return "n/a" if value is None else f"{value:.{digits}f}"
+
+    return " / ".join(cell(seed) for seed in seeds)
+
+
+def with_mean(values: dict[int, float | None], seeds: Sequence[int], digits: int = 0) -> str:
+    """The mean of ``values`` then, with more than one seed, each seed's in brackets."""
+    known = [v for v in values.values() if v is not None]
+    if not known:
+        return "n/a" if values else "-"
+    mean = f"{statistics.mean(known):.{digits}f}"
+    return mean if len(seeds) == 1 else f"{mean} ({per_seed(values, seeds, digits)})"
+
+
+def metric_values(
+    cell: dict[int, dict], metric: str, scale: float = 1.0
+) -> dict[int, float | None]:
+    """Seed -> ``metric`` (times ``scale``) of one cell of :func:`checkpoint_scores`."""
+    return {
+        seed: None if scores.get(metric) is None else scale * scores[metric]
+        for seed, scores in cell.items()
+    }
+
+
+def kilo(steps: int) -> str:
+    """Env steps as the tables write them: 40000 -> "40k"."""
+    return f"{steps // 1000}k"
+
+
+def env_throughput_rows(paths: Sequence[Path]) -> list[str]:
+    """Per run of ``env_throughput.py`` and env id: env steps/s, renderer frames/s and, for
+    MuJoCo envs, the physics limit and the fraction of it reached."""
+
+    def order(env_id: str) -> tuple[bool, bool, bool]:
+        return ("Sawyer" in env_id, "Image" in env_id, "Test" in env_id)
+
+    lines = [
+        "| id | env steps/s | 48x48 renderer frames/s | physics limit (env steps/s) "
+        "| fraction of limit | file |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for path in paths:
+        envs = load(path)["envs"]
+        for env_id in sorted(envs, key=order):
+            env = envs[env_id]
+            limit = env.get("env_steps_per_s_limit")
+            physics = f"{limit:,.0f} | {env['fraction_of_physics_limit']:.2f}" if limit else " | "
+            lines.append(
+                f"| `{env_id}` | {env['env_steps_per_s']:,.0f} "
+                f"| {env['renderer_48x48_frames_per_s']:,.0f} | {physics} | `{Path(path).name}` |"
+            )
+    return lines
+
+
+def tdm_throughput_rows(paths: Sequence[Path]) -> list[str]:
+    """Per run of ``tdm_throughput.py``: median env steps/s of each method and the median
+    of the rounds' speedups (its range); then, per number of envs with several runs, the
+    median over all their rounds."""
+    lines = [
+        "| envs | steps x rounds | TDM | TDM (autograd) | TD3+HER | TDM / TD3+HER (rounds' range) "
+        "| autograd / TD3+HER | file |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    runs_by_envs: dict[int, list[dict[str, list[float]]]] = {}
+    for path in paths:
+        run = load(path)
+        settings, rates, rounds = run["settings"], run["median_steps_per_s"], run["round_speedups"]
+        lines.append(
+            f"| {settings['n_envs']} | {settings['steps']} x {settings['rounds']} "
+            f"| {rates['TDM']:.0f} | {rates['TDM (autograd)']:.0f} | {rates['TD3+HER']:.0f} "
+            f"| **{run['speedup']:.2f}x** ({min(rounds['TDM']):.2f}-{max(rounds['TDM']):.2f}) "
+            f"| {run['autograd_speedup']:.2f}x | `{Path(path).name}` |"
+        )
+        runs_by_envs.setdefault(settings["n_envs"], []).append(rounds)
+    for n_envs, runs in runs_by_envs.items():
+        if len(runs) < 2:
+            continue
+        tdm = [ratio for rounds in runs for ratio in rounds["TDM"]]
+        autograd = [ratio for rounds in runs for ratio in rounds["TDM (autograd)"]]
+        share = sum(ratio >= 1.5 for ratio in tdm) / len(tdm)
+        lines.append(
+            f"| {n_envs} | the {len(runs)} runs' {len(tdm)} rounds | | | "
+            f"| **{statistics.median(tdm):.2f}x** ({100 * share:.0f}% of rounds >= 1.5x) "
+            f"| {statistics.median(autograd):.2f}x | |"
+        )
+    return lines
+
+
+def envs_rows(sides: dict[int, tuple[Path, Path]], steps: int = 40000) -> list[str]:
+    """Per number of envs (its learning file, its planner file): the TDM alone, CEM with
+    the validity check and graph search on the test task per seed with their means, and
+    each seed's training seconds."""
+    lines = [
+        "| envs | MF TDM alone | CEM + validity, seeds 0 / 1 / 2 | mean | graph, seeds 0 / 1 / 2 "
+        "| mean | training s per seed |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for n_envs, (learning, planners) in sides.items():
+        trained = checkpoint_scores([learning])[("tdm_short", "mf_tdm_short", steps)]
+        planned = checkpoint_scores([planners])
+        seeds = sorted(trained)
+        cells = [per_seed(metric_values(trained, "success_rate", 100), seeds) + "%"]
+        for name in ("test/cem_valid", "test/graph"):
+            success = metric_values(planned[("tdm_short", name, steps)], "success_rate", 100)
+            cells += [per_seed(success, seeds) + "%", f"{statistics.mean(success.values()):.0f}%"]
+        seconds = {seed: scores["train_wall_s"] for seed, scores in trained.items()}
+        cells.append(per_seed(seconds, seeds))
+        lines.append(f"| {n_envs} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def grid_rows(
+    paths: Sequence[Path],
+    rows: Sequence[tuple[str, str, str]],
+    steps: Sequence[int],
+    metric: str = "success_rate",
+) -> list[str]:
+    """One row per (learner, evaluation, label) of ``rows``, one column per env steps:
+    ``metric``'s mean over seeds and each seed's in brackets (a success in %)."""
+    scores = checkpoint_scores(paths)
+    seeds = sorted({seed for cell in scores.values() for seed in cell})
+    scale, digits, unit = (100, 0, " (%)") if metric == "success_rate" else (1, 2, "")
+    lines = [
+        f"| {metric}{unit} | " + " | ".join(kilo(s) for s in steps) + " |",
+        "| --- |" + " --- |" * len(steps),
+    ]
+    for learner, evaluation, label in rows:
+        cells = [
+            with_mean(
+                metric_values(scores.get((learner, evaluation, s), {}), metric, scale),
+                seeds,
+                digits,
+            )
+            for s in steps
+        ]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def final_rows(paths: Sequence[Path], rows: Sequence[tuple[str, str, int, str]]) -> list[str]:
+    """One row per (learner, evaluation, env steps, label) of a single-seed Sawyer
+    evaluation: success, the hand's and puck's final distances to their goals, the share
+    ending within 0.12 m, the mean steps to success and the training seconds."""
+    scores = checkpoint_scores(paths)
+    lines = [
+        "| evaluation | env steps | episodes | success | hand distance (m) | puck distance (m) "
+        "| within 0.12 m | steps to success | training s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for learner, evaluation, steps, label in rows:
+        (run,) = scores[(learner, evaluation, steps)].values()
+        to_success = run["mean_steps_to_success"]
+        to_success = "n/a" if to_success is None else f"{to_success:.0f}"
+        lines.append(
+            f"| {label} | {kilo(steps)} | {run['n_episodes']} | {100 * run['success_rate']:.0f}% "
+            f"| {run['final_hand_distance']:.2f} | {run['final_puck_distance']:.2f} "
+            f"| {100 * run['final_is_success_0.12']:.0f}% "
+            f"| {to_success} | {run['train_wall_s']:,.0f} |"
+        )
+    return lines
+
+
+def series_rows(paths: Sequence[Path], rows: Sequence[tuple[str, str, str]]) -> list[str]:
+    """One row per (learner, evaluation, label) of a single-seed run: its success at every
+    checkpoint, its best checkpoint and the puck's final distance at the last."""
+    scores = checkpoint_scores(paths)
+    lines = [
+        "| learner | checkpoints | success at each (%) | best | puck distance at the last (m) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for learner, evaluation, label in rows:
+        points = {  # env steps -> the one seed's scores
+            at: next(iter(cell.values()))
+            for (of, name, at), cell in sorted(scores.items())
+            if (of, name) == (learner, evaluation)
+        }
+        steps = sorted(points)
+        success = {s: 100 * points[s]["success_rate"] for s in steps}
+        best = max(steps, key=success.get)
+        peak = f"{success[best]:.0f}% at {kilo(best)}" if success[best] else "none"
+        lines.append(
+            f"| {label} | {kilo(steps[0])} to {kilo(steps[-1])}, every {kilo(steps[1] - steps[0])} "
+            f"| {' '.join(f'{success[s]:.0f}' for s in steps)} "
+            f"| {peak} "
+            f"| {points[steps[-1]]['final_puck_distance']:.2f} |"
+        )
+    return lines
+
+
+#: the image pointmass's evaluations (``ptp_learning.py``) and their columns
+PIXEL_COLUMNS = (
+    ("graph_calibrated", "graph search"),
+    ("ptp_graph_calibrated", "PTP from the graph's path"),
+    ("graph_start_no_projection_calibrated", "the same, no projection"),
+    ("ptp_calibrated", "PTP from the prior"),
+    ("no_projection_calibrated", "CEM from the prior, no projection"),
+    ("mf_tdm_short", "MF TDM short"),
+)
+
+
+def pixel_rows(rows: Sequence[tuple[str, Sequence[Path]]], steps: int = 100000) -> list[str]:
+    """One row per (label, files) of latent TDMs: each evaluation's success per seed."""
+    lines = [
+        "| VAE, reward | " + " | ".join(label for _, label in PIXEL_COLUMNS) + " |",
+        "| --- |" + " --- |" * len(PIXEL_COLUMNS),
+    ]
+    for label, paths in rows:
+        scores = checkpoint_scores(paths)
+        seeds = sorted({seed for cell in scores.values() for seed in cell})
+        cells = []
+        for evaluation, _ in PIXEL_COLUMNS:
+            cell = scores.get(("tdm_short", evaluation, steps))
+            cells.append(
+                per_seed(metric_values(cell, "success_rate", 100), seeds) + "%" if cell else "-"
+            )
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def latent_costs_rows(path: Path) -> list[str]:
+    """The image pipeline's costs against their floors (``latent_costs.py``)."""
+    costs = load(path)
+    step, vec, plan = costs["step"], costs["vec_step"], costs["planning"]
+
+    def ratio(part: dict) -> str:
+        low, high = part["wrapper_over_floor_range"]
+        return f"**{part['wrapper_over_floor']:.2f}x** ({low:.2f}-{high:.2f})"
+
+    floor = plan["project_s"] + plan["value_s"]
+    return [
+        "| cost | measured | floor | ratio (rounds' range) |",
+        "| --- | --- | --- | --- |",
+        f"| `LatentGoalWrapper`'s env step (1 env) | {1e3 * step['wrapper_s']:.2f} ms "
+        f"| {1e3 * step['bare_plus_encode_s']:.2f} ms (bare step {1e3 * step['bare_s']:.2f} ms "
+        f"+ one encoder forward) | {ratio(step)} |",
+        f"| `VecLatentGoalWrapper`'s step ({vec['n_envs']} envs) | {1e3 * vec['wrapper_s']:.2f} ms "
+        f"| {1e3 * vec['bare_plus_encode_s']:.2f} ms (bare step {1e3 * vec['bare_s']:.2f} ms "
+        f"+ one batched forward) | {ratio(vec)} |",
+        f"| PTP replanning ({plan['projected_candidates_per_plan']:,.0f} projected candidates) "
+        f"| {plan['plan_s']:.2f} s | {floor:.2f} s (projections {plan['project_s']:.2f} s "
+        f"+ value calls {plan['value_s']:.2f} s) | **{plan['plan_over_floor']:.2f}x** |",
+        f"| VAE training (48x48) | {costs['vae_images_per_s']:,.0f} images/s | | |",
+    ]
+
+
+def planning_latency_rows(path: Path) -> list[str]:
+    """One replanning against its network floor (``planning_latency.py``)."""
+    latency = load(path)
+    return [
+        "| replanning (median) | network floor (median) | ratio | target |",
+        "| --- | --- | --- | --- |",
+        f"| {latency['median_replanning_ms']:.0f} ms | {latency['median_floor_ms']:.0f} ms "
+        f"| {latency['median_ratio']:.2f}x | <= {latency['target_ratio']}x |",
+    ]
+
+
+def results(*names: str) -> list[Path]:
+    """The result files ``names`` (in ``benchmarks/results/``)."""
+    return [RESULTS / name for name in names]
+
+
+#: the pointmass learning benchmark's files and rows (learner, evaluation, label)
+POINTMASS_FILES = results(
+    *(f"pointmass_learning_100k_{name}.json" for name in ("tdm_short", "tdm_short_seed2")),
+    *(f"pointmass_learning_100k_{name}.json" for name in ("tdm_long", "tdm_long_seed2")),
+    *(
+        f"pointmass_learning_100k_{name}.json"
+        for name in ("td3_her", "td3_her_seed1", "td3_her_seed2")
+    ),
+    *(f"pointmass_planning_{name}.json" for name in ("20k_seed0", "20k_seed1", "40k_seed0")),
+    *(f"pointmass_planning_{name}.json" for name in ("40k_seed1", "40k_seed2", "60k", "80k_100k")),
+)
+POINTMASS_ROWS = (
+    ("tdm_short", "mf_tdm_short", "MF TDM short (`max_tau=25`)"),
+    ("tdm_long", "mf_tdm_long", "MF TDM long (`max_tau=99`)"),
+    ("td3_her", "td3_her", "TD3+HER"),
+    ("tdm_short", "planning_tdm_valid", "Planning TDM, paper's schedule + validity check"),
+    ("tdm_short", "planning_tdm_valid_adaptive", "the same, adaptive horizon"),
+)
+POINTMASS_STEPS = (20000, 40000, 60000, 80000, 100000)
+
+#: the Sawyer benchmark's files
+SAWYER_FILES = results(
+    "sawyer_learning_long_tdm_short.json",
+    "sawyer_learning_long_td3_her.json",
+    "sawyer_planning_adaptive.json",
+)
+SAWYER_ROWS = (
+    ("tdm_short", "mf_tdm_short", "MF TDM short"),
+    ("tdm_short", "planning_tdm", "Planning TDM, paper's schedule"),
+    ("tdm_short", "planning_tdm_adaptive", "the same, adaptive horizon"),
+    ("td3_her", "td3_her", "TD3+HER"),
+)
+
+#: the image pointmass rows: each VAE and reward with the files of its three TDMs
+PIXEL_ROWS = (
+    (
+        "Eq. 5 weight 1, true-state reward",
+        results(
+            "ptp35_dyn1_state_tdm_short_s0.json",
+            "ptp35_dyn1_state_tdm_short_s0_ptp_graph.json",
+            "ptp35_dyn1_state_tdm_short_s0_ptp_prior.json",
+            "ptp33_state_tdm_short_s1.json",
+            "ptp35_dyn1_s2_same_tdm.json",
+            "ptp34_state_tdm_short_s2_ptp_graph.json",
+            "ptp35_dyn1_s2_same_tdm_ptp_prior.json",
+            *(f"ptp36_dyn1_s{seed}_no_projection.json" for seed in range(3)),
+        ),
+    ),
+    (
+        "Eq. 5 weight 0, true-state reward",
+        results(
+            *(
+                f"ptp35_state_tdm_short_s{seed}{part}.json"
+                for seed in range(3)
+                for part in ("", "_ptp_graph", "_ptp_prior")
+            ),
+            *(f"ptp36_dyn0_s{seed}_no_projection.json" for seed in range(3)),
+        ),
+    ),
+    (
+        "Eq. 5 weight 1, latent reward",
+        results(
+            "ptp32_latent_tdm_short_s0.json",
+            "ptp33_latent_tdm_short_s1.json",
+            "ptp31_latent_tdm_short_s2.json",
+            "ptp31_latent_tdm_short_s2_ptp_graph.json",
+            "ptp31_latent_tdm_short_s2_no_projection.json",
+        ),
+    ),
+)
 
 #: the tables this module makes
-DOC_TABLES: list[DocTable] = []
+DOC_TABLES: list[DocTable] = [
+    DocTable(
+        "env_throughput",
+        DOC,
+        lambda: env_throughput_rows(
+            results("env_throughput.json", "env_throughput_sawyer_state.json")
+        ),
+    ),
+    DocTable(
+        "tdm_throughput",
+        DOC,
+        lambda: tdm_throughput_rows(
+            results(
+                *(f"tdm_throughput_34_1env{run}.json" for run in ("", "_run2", "_run3", "_run4")),
+                "tdm_throughput_34_8envs.json",
+            )
+        ),
+    ),
+    DocTable(
+        "tdm_envs",
+        DOC,
+        lambda: envs_rows(
+            {
+                n: (
+                    RESULTS / f"pointmass34_tdm_envs{n}.json",
+                    RESULTS / f"planner_comparison_34_tdm_envs{n}_40k.json",
+                )
+                for n in (1, 8)
+            }
+        ),
+    ),
+    DocTable(
+        "planning_latency",
+        DOC,
+        lambda: planning_latency_rows(RESULTS / "planning_latency.json"),
+    ),
+    DocTable(
+        "pointmass_learning_success",
+        DOC,
+        lambda: grid_rows(POINTMASS_FILES, POINTMASS_ROWS, POINTMASS_STEPS),
+    ),
+    DocTable(
+        "pointmass_her_sparse",
+        DOC,
+        lambda: grid_rows(
+            results("pointmass21_td3_her.json", "pointmass21_sac_her.json"),
+            [("td3_her", "td3_her", "TD3+HER"), ("sac_her", "td3_her", "SAC+HER")],
+            (40000, 100000),
+        ),
+    ),
+    DocTable(
+        "sawyer_learning",
+        DOC,
+        lambda: grid_rows(
+            SAWYER_FILES,
+            SAWYER_ROWS,
+            (50000, 100000, 150000, 200000, 250000, 300000, 400000, 500000),
+        ),
+    ),
+    DocTable(
+        "sawyer_final",
+        DOC,
+        lambda: final_rows(
+            results("sawyer_final_500k_tdm_short.json", "sawyer_final_250k_td3_her.json"),
+            [
+                ("tdm_short", "mf_tdm_short", 500000, "MF TDM short"),
+                ("tdm_short", "planning_tdm", 500000, "Planning TDM, paper's schedule"),
+                ("tdm_short", "planning_tdm_adaptive", 500000, "the same, adaptive horizon"),
+                ("td3_her", "td3_her", 250000, "TD3+HER"),
+            ],
+        ),
+    ),
+    DocTable(
+        "sawyer_her_sparse",
+        DOC,
+        lambda: series_rows(
+            results("sawyer23_td3_her.json", "sawyer23_sac_her.json"),
+            [("td3_her", "td3_her", "TD3+HER"), ("sac_her", "td3_her", "SAC+HER")],
+        ),
+    ),
+    DocTable("pixels", DOC, lambda: pixel_rows(PIXEL_ROWS)),
+    DocTable("latent_costs", DOC, lambda: latent_costs_rows(RESULTS / "latent_costs_35.json")),
+]
