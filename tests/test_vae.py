@@ -83,6 +83,35 @@ def test_collect_refuses_an_env_without_images() -> None:
         collect_dataset(gym.make("ptp/PointmassUWall-v0"), 10, progress_bar=False)
 
 
+#: the VAE the Figure 2 grid trained (Eq. 5, 48 x 48 pointmass images)
+TRAINED_VAE = Path(__file__).resolve().parents[1] / (
+    "benchmarks/results/runs_fig2/pointmass_fig2/vae/vae.pt"
+)
+
+
+def test_project_keeps_data_and_pulls_far_points_toward_it() -> None:
+    """``project`` (paper Section 4) on a trained VAE: the latent of an image it was
+    trained on moves little (measured: 6% of the mean distance between two data
+    latents), and a latent four prior deviations out comes more than twice as close to
+    the data (measured: from 10.4 to 4.3 from the nearest data latent, one projection)."""
+    vae = ConvVAE.load(TRAINED_VAE)
+    env = gym.make("ptp/PointmassUWall-Image-v0")
+    data = vae.embed(collect_dataset(env, 200, seed=1, progress_bar=False).samples["image"])
+    env.close()
+    pairwise = np.linalg.norm(data[:, None] - data[None], axis=-1)
+    spread = pairwise[np.triu_indices(len(data), 1)].mean()
+    moved = np.linalg.norm(vae.project(data) - data, axis=1)
+    assert moved.mean() < 0.15 * spread
+
+    signs = np.random.default_rng(0).choice([-1.0, 1.0], size=(50, vae.config.latent_dim))
+    far = vae.prior_mean + 4 * vae.prior_std * signs
+
+    def to_data(latents: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(latents[:, None] - data[None], axis=-1).min(axis=1)
+
+    assert to_data(vae.project(far)).mean() < 0.5 * to_data(far).mean()
+
+
 def test_shapes_dtypes_encode_decode_project() -> None:
     model = ConvVAE(latent_dim=16)
     images = np.random.default_rng(0).integers(0, 256, (5, 48, 48, 3), dtype=np.uint8)
