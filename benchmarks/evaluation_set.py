@@ -56,6 +56,8 @@ ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "graph_no_failure_memory": ("graph", {"failures": False}),
     "graph_reach_by_value": ("graph", {"follower": dict(reach_rule="value")}),
     "graph_no_lead": ("graph", {"follower": dict(reach_rule="stopped", lead=False)}),
+    "graph_uniform_nodes": ("graph", {"planner": dict(nodes="uniform")}),
+    "graph_free_waypoints": ("graph", {"planner": dict(waypoint_steps=0.0)}),
 }
 EVALUATIONS = PRESETS + tuple(ABLATIONS)
 #: training chunk between checkpoints (env steps)
@@ -223,7 +225,7 @@ def planned(
     follower = changes.get("follower")
     return PlanningWrapper(
         model,
-        planner=preset,
+        planner={"name": preset, **changes.get("planner", {})},
         space=SubgoalSpace(
             to_observation=subgoal_to_observation,
             seen_states=seen,
@@ -357,19 +359,40 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+Counts = dict[tuple[str, str, str, str], dict[int, list[int]]]
+
+
+def counts(out: Path) -> Counts:
+    """Successes and episodes per (maze, model, preset, "far" or "random") and seed."""
+    cells: Counts = collections.defaultdict(dict)
+    for path in sorted(out.glob("*/*/seed*/*.json")):
+        row = json.loads(path.read_text())
+        group = "random" if row["task"] == "random" else "far"
+        seed = cells[(row["maze"], row["model"], row["preset"], group)].setdefault(
+            row["seed"], [0, 0]
+        )
+        seed[0] += row["successes"]
+        seed[1] += row["episodes"]
+    return cells
+
+
+def pooled(seeds: dict[int, list[int]], interval: bool = True) -> str:
+    """The seeds' episodes pooled: the rate, its 95% Wilson interval and the episodes."""
+    successes = sum(seed[0] for seed in seeds.values())
+    n = sum(seed[1] for seed in seeds.values())
+    if not n:
+        return "-"
+    if not interval:
+        return f"{100 * successes / n:.0f}%"
+    low, high = wilson(successes, n)
+    return f"{100 * successes / n:.0f}% [{100 * low:.0f}, {100 * high:.0f}] ({n} ep.)"
+
+
 def table_rows(out: Path) -> list[str]:
     """The docs' table: per maze, model and preset, the far pairs and the random far
     pairs, each seed's success and the seeds' episodes pooled with a 95% Wilson
     interval ("-" where a seed is not measured yet)."""
-    cells: dict[tuple, dict[int, list[int]]] = collections.defaultdict(dict)
-    for path in sorted(out.glob("*/*/seed*/*.json")):
-        row = json.loads(path.read_text())
-        group = "random" if row["task"] == "random" else "far"
-        counts = cells[(row["maze"], row["model"], row["preset"], group)].setdefault(
-            row["seed"], [0, 0]
-        )
-        counts[0] += row["successes"]
-        counts[1] += row["episodes"]
+    cells = counts(out)
     lines = [
         "| maze | model | preset | far pairs, seeds 0 / 1 / 2 | pooled [95%] "
         "| random far pairs, seeds 0 / 1 / 2 | pooled [95%] |",
@@ -384,17 +407,32 @@ def table_rows(out: Path) -> list[str]:
                 f"{100 * seeds[seed][0] / seeds[seed][1]:.0f}" if seed in seeds else "-"
                 for seed in (0, 1, 2)
             )
-            successes = sum(counts[0] for counts in seeds.values())
-            n = sum(counts[1] for counts in seeds.values())
-            if n:
-                low, high = wilson(successes, n)
-                pooled = f"{100 * successes / n:.0f}% [{100 * low:.0f}, {100 * high:.0f}] ({n} ep.)"
-            else:
-                pooled = "-"
-            parts += [f"{per_seed}%" if seeds else "-", pooled]
+            parts += [f"{per_seed}%" if seeds else "-", pooled(seeds)]
         lines.append(
             f"| {maze.removesuffix('-v3')} | {name} | {preset} | " + " | ".join(parts) + " |"
         )
+    return lines
+
+
+def summary_rows(out: Path) -> list[str]:
+    """The README's table: per maze and model, the policy alone and each preset on the far
+    pairs and on the random far pairs, seeds pooled, with how many seeds each has."""
+    cells = counts(out)
+    lines = [
+        "| maze | model | " + " | ".join(PRESETS) + " |",
+        "| --- | --- | " + " | ".join("---" for _ in PRESETS) + " |",
+    ]
+    for maze, name in sorted({key[:2] for key in cells}):
+        results = []
+        for preset in PRESETS:
+            far, random = (
+                cells.get((maze, name, preset, group), {}) for group in ("far", "random")
+            )
+            seeds = len(set(far) | set(random))
+            results.append(
+                f"{pooled(far, False)} / {pooled(random, False)} ({seeds})" if seeds else "-"
+            )
+        lines.append(f"| {maze.removesuffix('-v3')} | {name} | " + " | ".join(results) + " |")
     return lines
 
 
@@ -402,7 +440,7 @@ def table_rows(out: Path) -> list[str]:
 DOC_TABLES = [
     DocTable(name, "docs/planning.md", lambda name=name: table_rows(RESULTS / name))
     for name in SETS
-]
+] + [DocTable("readme-evaluation-set", "README.md", lambda: summary_rows(RESULTS / SETS[0]))]
 
 
 def table(args: argparse.Namespace) -> None:

@@ -21,11 +21,10 @@ from pathlib import Path
 import torch as th
 from doc_tables import DocTable
 from pointmaze_planning import SHORT_TAU, evaluation_parts, make_env
-from tolerance_calibration import CALIBRATIONS, planned_row, table_rows, tolerances
+from tolerance_calibration import CALIBRATIONS, merged, planned_row, table_rows, tolerances
 
 from sb3_ptp import TDM
 from sb3_ptp.common.evaluation import evaluate_goal_policy
-from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import replay_buffer_states
 
 RESULT = Path(__file__).parent / "results" / "pointmaze_tolerances.json"
@@ -81,9 +80,7 @@ def main() -> None:
                     seed,
                 )
                 rows.append({"model": name, "calibration": calibration, **row})
-    RESULT.write_text(
-        json.dumps({"episodes": args.episodes, "rows": rows, "provenance": provenance()}, indent=2)
-    )
+    RESULT.write_text(json.dumps(merged(RESULT, rows, args.episodes), indent=2))
 
 
 if __name__ == "__main__":

@@ -86,9 +86,33 @@ def planned_row(
     return row
 
 
+def row_key(row: dict) -> tuple:
+    return (row["model"], row.get("calibration"), row["preset"], row.get("seed"))
+
+
+def merged(path: Path, rows: list[dict], episodes: int) -> dict:
+    """The result file at ``path`` with ``rows`` in place of its rows of the same model,
+    calibration, preset and seed (a rerun of some cells keeps the others); each row
+    records the commit it was measured at."""
+    result = provenance()
+    for row in rows:
+        row["commit"] = result["commit"]
+    kept = []
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old["episodes"] != episodes:
+            raise SystemExit(f"{path} holds {old['episodes']}-episode rows: rerun them all")
+        new = {row_key(row) for row in rows}
+        for row in old["rows"]:
+            if row_key(row) not in new:
+                kept.append({"commit": old["provenance"]["commit"], **row})
+    return {"episodes": episodes, "rows": kept + rows, "provenance": result}
+
+
 def table_rows(result: dict) -> list[str]:
-    """Per model and calibration: the tolerances, and each preset's success per seed."""
-    rows = result["rows"]
+    """Per model and calibration: the tolerances, and each preset's success per seed with
+    the commit it was measured at."""
+    rows, file_commit = result["rows"], result["provenance"]["commit"]
     seeds = sorted({row["seed"] for row in rows if "seed" in row})
     presets = sorted({row["preset"] for row in rows if row["preset"] != "alone"})
     header = " | ".join(f"{p}, seeds {' / '.join(map(str, seeds))}" for p in presets)
@@ -111,7 +135,8 @@ def table_rows(result: dict) -> list[str]:
             for preset in presets:
                 runs = sorted((r for r in cells if r["preset"] == preset), key=lambda r: r["seed"])
                 measured = " / ".join(f"{100 * r['success']:.0f}" for r in runs)
-                successes.append(f"{measured}%" if runs else "not run")
+                commits = sorted({r.get("commit", file_commit)[:7] for r in runs})
+                successes.append(f"{measured}% ({', '.join(commits)})" if runs else "not run")
             lines.append(
                 f"| {model} | {calibration} "
                 f"| {cells[0]['tolerance']:.3f}, {cells[0]['reach']:.3f} | "
@@ -131,6 +156,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", nargs="+", required=True, help="folders of fixtures")
     parser.add_argument("--presets", nargs="+", default=["cem", "graph"])
+    parser.add_argument("--calibrations", nargs="+", default=list(CALIBRATIONS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--out", default=str(RESULT))
@@ -143,7 +169,7 @@ def main() -> None:
         env = make_vec_env(TEST_ID, n_envs=1, seed=1000)
         alone = evaluate_goal_policy(model, env, args.episodes, tau_mode="fixed", tau=25, seed=1000)
         rows.append({"model": str(folder), "preset": "alone", "success": alone["success_rate"]})
-        for calibration in CALIBRATIONS:
+        for calibration in args.calibrations:
             tolerance, reach = tolerances(calibration, model, seen)
             for preset in args.presets:
                 for seed in args.seeds:
@@ -152,10 +178,9 @@ def main() -> None:
                         model, preset, parts, env, args.episodes, 1000, (tolerance, reach), seed
                     )
                     rows.append({"model": str(folder), "calibration": calibration, **row})
-    result = {"episodes": args.episodes, "rows": rows, "provenance": provenance()}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2))
+    out.write_text(json.dumps(merged(out, rows, args.episodes), indent=2))
 
 
 if __name__ == "__main__":

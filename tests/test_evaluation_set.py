@@ -13,7 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from doc_tables import markers, with_table  # noqa: E402
-from evaluation_set import claimed, path_cells, table_rows, wilson  # noqa: E402
+from evaluation_set import claimed, path_cells, summary_rows, table_rows, wilson  # noqa: E402
 
 #: a 3 x 3 free room with a wall stub: 1 is a wall
 MAZE = np.array(
@@ -107,3 +107,29 @@ def test_a_run_held_by_a_live_process_is_skipped_and_a_dead_ones_taken_over(
     (folder / "claim.pid").write_text("999999999")  # no such process
     with claimed(folder) as ours:
         assert ours
+
+
+def test_summary_pools_far_and_random_pairs_per_preset(tmp_path: Path) -> None:
+    def cell(seed: int, preset: str, task: str, successes: int, episodes: int) -> None:
+        path = tmp_path / "PointMaze_Large-v3" / "sac_her_sparse" / f"seed{seed}"
+        path.mkdir(parents=True, exist_ok=True)
+        row = dict(
+            maze="PointMaze_Large-v3",
+            model="sac_her_sparse",
+            seed=seed,
+            preset=preset,
+            task=task,
+            successes=successes,
+            episodes=episodes,
+        )
+        (path / f"{preset}_{task}.json").write_text(json.dumps(row))
+
+    cell(0, "alone", "pair0", 2, 20)
+    cell(1, "alone", "pair0", 6, 20)
+    cell(0, "alone", "random", 25, 100)
+    cell(0, "graph", "pair0", 20, 20)
+    assert summary_rows(tmp_path) == [
+        "| maze | model | alone | cem | graph | paper |",
+        "| --- | --- | --- | --- | --- | --- |",
+        "| PointMaze_Large | sac_her_sparse | 20% / 25% (2) | - | 100% / - (1) | - |",
+    ]

@@ -6,6 +6,7 @@ import pytest
 
 from gym_ptp import geometry
 from sb3_ptp.planning import GraphSearch, all_pairs_shortest_paths, shortest_paths_from
+from sb3_ptp.planning.graph import farthest_points
 
 
 def free_segment_steps(observation, achieved_goal, desired_goal):
@@ -69,6 +70,39 @@ def test_single_source_search_agrees_with_floyd_warshall(seed: int) -> None:
 def test_single_source_search_refuses_bad_input(first, steps, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         shortest_paths_from(first, steps)
+
+
+def test_spread_nodes_cover_what_was_seen_where_uniform_ones_follow_the_crowd() -> None:
+    """A buffer with most of its states where episodes ended (here 95% in one corner) and
+    a few along the way: farthest-point nodes cover the whole stretch, so every part of
+    it has a node near; uniformly drawn ones sit in the crowd."""
+    rng = np.random.default_rng(0)
+    crowd = rng.normal([0.0, 0.0], 0.05, (1900, 2))
+    stretch = np.column_stack([np.linspace(0.0, 10.0, 100), np.zeros(100)])
+    points = np.concatenate([crowd, stretch])
+    spread = points[farthest_points(points, 30, np.random.default_rng(1))]
+    uniform = points[np.random.default_rng(1).choice(len(points), 30, replace=False)]
+
+    def farthest_gap(nodes: np.ndarray) -> float:
+        """The distance from the worst-covered point of the stretch to its nearest node."""
+        return float(np.linalg.norm(stretch[:, None] - nodes[None], axis=-1).min(1).max())
+
+    assert farthest_gap(spread) < 0.6 < 3.0 < farthest_gap(uniform)
+    assert len(np.unique(farthest_points(points, 30, rng), axis=0)) == 30
+    assert len(farthest_points(points[:5], 30, rng)) == 5  # no more nodes than points
+
+
+@pytest.mark.parametrize("nodes", ["spread", "uniform"])
+def test_either_node_draw_finds_the_way_round_the_wall(states, nodes: str) -> None:
+    graph = GraphSearch(
+        free_segment_steps, states, n_nodes=400, nodes=nodes, max_edge_steps=12, seed=0
+    )
+    start, goal = np.array([-3.0, -3.0]), np.array([3.0, -3.0])
+    observation = {"observation": start, "achieved_goal": start, "desired_goal": goal}
+    waypoints, steps, _ = graph.search(observation, direct_steps=np.inf)
+    assert len(waypoints) and np.isfinite(steps)
+    chain = np.concatenate([start[None], waypoints, goal[None]])
+    assert geometry.segments_free(chain[:-1], chain[1:]).all()
 
 
 def test_shortest_path_goes_round_the_wall(states) -> None:
@@ -217,6 +251,7 @@ def test_projection_applies_to_every_node(states) -> None:
         (dict(n_nodes=1), "n_nodes"),
         (dict(n_nodes=float("nan")), "n_nodes"),
         (dict(n_nodes="300"), "n_nodes"),
+        (dict(nodes="random"), "nodes"),
         (dict(waypoint_steps=-1.0), "waypoint_steps"),
         (dict(waypoint_steps=np.inf), "waypoint_steps"),
     ],

@@ -110,8 +110,8 @@ def planned(test_env) -> float:
 
 
 def test_default_planner_lifts_the_trained_tdm_on_the_test_task(test_env, planned) -> None:
-    """The regression guard of the default planner (``PlanningWrapper(model)``, CEM by
-    the TDM's step counts): 20 test episodes, far above the TDM alone."""
+    """The regression guard of the default planner (``PlanningWrapper(model)``, graph
+    search by the TDM's step counts): 20 test episodes, far above the TDM alone."""
     model, _ = load_fixture(test_env)
     alone = evaluate_goal_policy(model, test_env, EPISODES, tau_mode="fixed", tau=25, seed=1000)
     assert alone["success_rate"] <= ALONE_CEILING, alone["success_rate"]

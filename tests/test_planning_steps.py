@@ -768,7 +768,9 @@ def test_no_seen_states_warns(test_env) -> None:
         wrapper = PlanningWrapper(model, planner=StepCEM(cem_kwargs=SMALL_CEM))
     assert wrapper.space.support is None
     with pytest.warns(UserWarning), pytest.raises(ValueError, match="replay buffer"):
-        PlanningWrapper(model, planner="graph")
+        PlanningWrapper(model, planner=GraphPlanner())
+    with pytest.warns(UserWarning, match="planning with planner='cem' instead"):
+        assert isinstance(PlanningWrapper(model, planner="graph").planner, StepCEM)
 
 
 def test_projecting_onto_seen_states_puts_cem_sub_goals_on_them(test_env, seen) -> None:
@@ -1103,10 +1105,17 @@ def test_nan_steps_raise(test_env, seen) -> None:
         test_env.observation_space,
         steps_fn=lambda o, a, d: np.full(len(o), np.nan),
     )
+    with pytest.raises(FloatingPointError, match="NaN"):  # the graph's edges, when built
+        PlanningWrapper(
+            GreedyController(test_env), space=SubgoalSpace(seen_states=seen), value=broken
+        )
     wrapper = PlanningWrapper(
-        GreedyController(test_env), space=SubgoalSpace(seen_states=seen), value=broken
+        GreedyController(test_env),
+        planner=StepCEM(cem_kwargs=SMALL_CEM),
+        space=SubgoalSpace(seen_states=seen),
+        value=broken,
     )
-    with pytest.raises(FloatingPointError, match="NaN"):
+    with pytest.raises(FloatingPointError, match="NaN"):  # CEM's first plan
         wrapper.predict(test_env.reset(seed=0)[0])
 
 
@@ -1116,8 +1125,15 @@ def test_steps_of_wrong_shape_raise(test_env, seen) -> None:
         test_env.observation_space,
         steps_fn=lambda o, a, d: np.ones(3),
     )
+    with pytest.raises(ValueError, match="steps have shape"):  # the graph's edges
+        PlanningWrapper(
+            GreedyController(test_env), space=SubgoalSpace(seen_states=seen), value=broken
+        )
     wrapper = PlanningWrapper(
-        GreedyController(test_env), space=SubgoalSpace(seen_states=seen), value=broken
+        GreedyController(test_env),
+        planner=StepCEM(cem_kwargs=SMALL_CEM),
+        space=SubgoalSpace(seen_states=seen),
+        value=broken,
     )
     with pytest.raises(ValueError, match="steps have shape"):
         wrapper.predict(test_env.reset(seed=0)[0])
@@ -1157,11 +1173,11 @@ def evaluate_at_the_defaults(model, reward_type: str):
 
 
 def check_the_planner(wrapper: PlanningWrapper, caught: list, has_steps: bool) -> None:
-    """By step counts where the value has them; else the paper's planner, with exactly one
-    warning that says so."""
+    """Graph search by step counts where the value has them; else the paper's planner,
+    with exactly one warning that says so."""
     if has_steps:
         assert [str(w.message) for w in caught] == []
-        assert isinstance(wrapper.planner, StepCEM)
+        assert isinstance(wrapper.planner, GraphPlanner)
         assert isinstance(wrapper.follower, SubgoalFollower)
     else:
         assert len(caught) == 1, [str(w.message) for w in caught]
@@ -1191,6 +1207,51 @@ def test_the_defaults_evaluate_a_tdm(reward_type: str, vectorized: bool) -> None
     check_the_planner(wrapper, caught, has_steps=vectorized)
     if vectorized:  # calibrated on the replay buffer's states
         assert wrapper.value.tolerance > 0 and wrapper.value.reach > 0
+
+
+def test_the_default_graph_without_seen_states_plans_with_cem(tmp_path) -> None:
+    """A model loaded without its replay buffer has no seen states to build a graph on:
+    the default preset becomes ``"cem"``, with one warning naming the fix; a
+    ``GraphPlanner`` passed in still refuses, naming it too."""
+    trained(TDM, "dense").save(tmp_path / "tdm.zip")
+    model = TDM.load(tmp_path / "tdm.zip", device="cpu")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        wrapper = PlanningWrapper(model, episode_steps=100)
+    messages = [str(w.message) for w in caught if "planner=" in str(w.message)]
+    assert len(messages) == 1 and "load_replay_buffer" in messages[0], messages
+    assert isinstance(wrapper.planner, StepCEM)
+    with pytest.raises(ValueError, match="load_replay_buffer"):
+        PlanningWrapper(model, planner=GraphPlanner(), episode_steps=100)
+
+
+def test_arrival_steps_are_the_tolerance_at_top_speed_and_scale_free() -> None:
+    """A TDM's count stops ``tolerance`` short of arriving: that stretch at the agent's top
+    speed (the 90th percentile of its seen moves) is what a graph charges each waypoint.
+    Coordinates times 4 or a reward scale of 4 leave it unchanged; without seen moves it
+    is 0."""
+    from sb3_ptp.planning.values import arrival_steps
+
+    env = make_vec_env(TRAIN_ID, n_envs=1, seed=0)
+    rng = np.random.default_rng(0)
+    goals = rng.uniform(-3, 3, (500, 2))
+    moves = np.column_stack([rng.uniform(0.0, 0.5, 500), np.zeros(500)])  # 90%: 0.45
+    seen = {"achieved_goal": goals, "next_achieved_goal": goals + moves}
+    for scale, reward_scale in ((1.0, 1.0), (4.0, 1.0), (1.0, 4.0)):
+        model = TDM(
+            "MultiInputPolicy",
+            env,
+            max_tau=5,
+            policy_kwargs=dict(net_arch=[8]),
+            reward_scale=reward_scale,
+        )
+        value = TDMValue(model)
+        value.calibrate({key: scale * points for key, points in seen.items()})
+        speed = reward_scale * scale * np.percentile(moves[:, 0], 90)
+        assert value.arrival_steps == pytest.approx(value.tolerance / speed)
+        assert value.arrival_steps == pytest.approx(0.04 * 4.0 / 0.45, rel=0.05)
+    assert arrival_steps(value, {"achieved_goal": goals}) == 0.0
+    assert arrival_steps(value, None) == 0.0
 
 
 def test_spread_tolerances_scale_with_the_coordinates_and_the_reward() -> None:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sb3_ptp.common.validation import is_whole_number
+from sb3_ptp.planning.follow import REACH_STEPS
 from sb3_ptp.planning.values import StepsFunction
 
 if TYPE_CHECKING:
@@ -29,6 +30,22 @@ PointFunction = Callable[[np.ndarray], np.ndarray]
 SegmentCut = Callable[[np.ndarray, np.ndarray], np.ndarray]
 #: value rows per batched call while the pairwise steps are computed
 CHUNK_ROWS = 32_768
+
+
+#: how a graph draws its nodes from the seen states: spread over them, or uniformly
+NODE_DRAWS = ("spread", "uniform")
+
+
+def farthest_points(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices of ``n`` of ``points`` spread over them (farthest-point sampling: from a
+    random first one, each next point is the one farthest from those chosen)."""
+    chosen = np.empty(min(n, len(points)), dtype=int)
+    chosen[0] = rng.integers(len(points))
+    nearest = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for k in range(1, len(chosen)):
+        chosen[k] = int(np.argmax(nearest))
+        nearest = np.minimum(nearest, np.linalg.norm(points - points[chosen[k]], axis=1))
+    return chosen
 
 
 def all_pairs_shortest_paths(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +107,11 @@ class GraphSearch:
         -> (n,)`` (``ValueAdapter.steps``)
     :param states: dict with ``"observation"`` ``(m, *obs_shape)`` and ``"achieved_goal"``
         ``(m, goal_dim)`` arrays of seen states
-    :param n_nodes: nodes drawn (uniformly, without replacement) from ``states``
+    :param n_nodes: nodes drawn from ``states``
+    :param nodes: how they are drawn: ``"spread"`` over the states' goals
+        (:func:`farthest_points`), so that every stretch the agent passed gets nodes and
+        not only the places it lingered (a replay buffer holds far more states where
+        episodes end than along the way), or ``"uniform"`` (without replacement, SoRB's)
     :param max_edge_steps: edges (and the links of start and goal to the graph) longer
         than this are cut
     :param waypoint_steps: steps added for every waypoint a path passes (on each edge and
@@ -113,6 +134,7 @@ class GraphSearch:
         steps: StepsFunction,
         states: dict[str, np.ndarray],
         n_nodes: int = 300,
+        nodes: str = "spread",
         max_edge_steps: float = 25.0,
         waypoint_steps: float = 0.0,
         is_valid: PointFunction | None = None,
@@ -126,6 +148,8 @@ class GraphSearch:
             raise ValueError(f"waypoint_steps must be finite and >= 0, got {waypoint_steps}")
         if not (is_whole_number(n_nodes) and n_nodes >= 2):
             raise ValueError(f"n_nodes must be an integer >= 2, got {n_nodes}")
+        if nodes not in NODE_DRAWS:
+            raise ValueError(f"nodes must be one of {NODE_DRAWS}, got {nodes!r}")
         if not isinstance(states, dict) or not {"observation", "achieved_goal"} <= set(states):
             raise ValueError("graph states must be a dict with 'observation' and 'achieved_goal'")
         observations = np.asarray(states["observation"])
@@ -144,7 +168,10 @@ class GraphSearch:
                 f"the graph needs at least 2 usable states, got {len(goals)} (of {len(keep)} given)"
             )
         rng = np.random.default_rng(seed)
-        chosen = rng.choice(len(goals), size=min(int(n_nodes), len(goals)), replace=False)
+        if nodes == "spread":
+            chosen = farthest_points(goals, int(n_nodes), rng)
+        else:
+            chosen = rng.choice(len(goals), size=min(int(n_nodes), len(goals)), replace=False)
         self.goals = goals[chosen]
         self.observations = observations[chosen]
         if project is not None:
@@ -275,8 +302,14 @@ class GraphSearch:
         )
 
 
+def default_waypoint_steps(problem: PlanningProblem) -> float:
+    """What a graph charges each waypoint by default: the value's ``arrival_steps``, or
+    for a value without a horizon :data:`~sb3_ptp.planning.follow.REACH_STEPS`."""
+    return problem.value.arrival_steps if problem.value.has_horizon else REACH_STEPS
+
+
 def graph_over_seen_states(
-    problem: PlanningProblem, n_nodes: int, waypoint_steps: float, seed: int
+    problem: PlanningProblem, n_nodes: int, nodes: str, waypoint_steps: float, seed: int
 ) -> GraphSearch:
     """A :class:`GraphSearch` over the sub-goal space's seen states, by the problem's step
     counts, edges cut at its ``max_segment_steps``, nodes checked and projected as the
@@ -295,6 +328,7 @@ def graph_over_seen_states(
         problem.steps,
         space.seen_states,
         n_nodes=n_nodes,
+        nodes=nodes,
         max_edge_steps=problem.max_segment_steps,
         waypoint_steps=waypoint_steps,
         is_valid=space.is_valid,

@@ -25,12 +25,11 @@ from sb3_ptp.planning.cem import CEM
 from sb3_ptp.planning.failures import Failures
 from sb3_ptp.planning.follow import (
     PAPER_SEGMENT_STEPS,
-    REACH_STEPS,
     Follower,
     ScheduleFollower,
     SubgoalFollower,
 )
-from sb3_ptp.planning.graph import GraphSearch, graph_over_seen_states
+from sb3_ptp.planning.graph import GraphSearch, default_waypoint_steps, graph_over_seen_states
 from sb3_ptp.planning.objective import AGGREGATES, planning_objective
 from sb3_ptp.planning.plans import Plan
 from sb3_ptp.planning.problem import UNREACHABLE_STEPS, PlanningProblem
@@ -451,26 +450,32 @@ class GraphPlanner(_StepPlanner):
     segment; the waypoints are the sub-goals.
 
     :param n_nodes: nodes drawn from the seen states
-    :param waypoint_steps: steps every waypoint costs on top of the value's count. Default:
-        the follower's reach steps for a value without a horizon, whose step counts read
-        about one step to every point within its reward's threshold and so count chains
-        of short hops as almost free, while the policy held to each waypoint walks all of
-        it; else 0
+    :param nodes: how: ``"spread"`` over them or ``"uniform"``
+        (:class:`~sb3_ptp.planning.graph.GraphSearch`)
+    :param waypoint_steps: steps every waypoint costs on top of the value's count, since
+        the policy must arrive at it before it is passed. Default: the value's
+        ``arrival_steps`` (a TDM's count stops ``tolerance`` short of arriving:
+        :func:`~sb3_ptp.planning.values.arrival_steps`); for a value without a horizon,
+        whose step counts read about one step to every point within its reward's
+        threshold, :data:`~sb3_ptp.planning.follow.REACH_STEPS`
     """
 
     keeps_near_seen = False  # the nodes are seen states
 
-    def __init__(self, n_nodes: int = 300, waypoint_steps: float | None = None) -> None:
+    def __init__(
+        self, n_nodes: int = 300, nodes: str = "spread", waypoint_steps: float | None = None
+    ) -> None:
         self.n_nodes = n_nodes
+        self.nodes = nodes
         self.waypoint_steps = waypoint_steps
         self.graph: GraphSearch | None = None
 
     def bind(self, problem: PlanningProblem, rng: np.random.Generator) -> None:
         super().bind(problem, rng)
         if self.waypoint_steps is None:
-            self.waypoint_steps = 0.0 if problem.value.has_horizon else REACH_STEPS
+            self.waypoint_steps = default_waypoint_steps(problem)
         self.graph = graph_over_seen_states(
-            problem, self.n_nodes, self.waypoint_steps, int(rng.integers(2**63))
+            problem, self.n_nodes, self.nodes, self.waypoint_steps, int(rng.integers(2**63))
         )
 
     def default_follower(self, problem: PlanningProblem) -> Follower:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sb3_ptp.planning.failures import Failures
-from sb3_ptp.planning.graph import GraphSearch, graph_over_seen_states
+from sb3_ptp.planning.graph import GraphSearch, default_waypoint_steps, graph_over_seen_states
 
 if TYPE_CHECKING:
     from sb3_ptp.planning.problem import PlanningProblem
@@ -136,8 +136,9 @@ class GraphStart(PriorStart):
     objective scores worse than the graph's.
 
     :param n_nodes: nodes drawn from the seen states
+    :param nodes: how: ``"spread"`` over them or ``"uniform"``
     :param waypoint_steps: steps every waypoint costs on top of the value's count
-        (:class:`~sb3_ptp.planning.graph.GraphSearch`)
+        (default: :func:`~sb3_ptp.planning.graph.default_waypoint_steps`)
     """
 
     needs_steps = True
@@ -145,18 +146,24 @@ class GraphStart(PriorStart):
     def __init__(
         self,
         n_nodes: int = 300,
-        waypoint_steps: float = 0.0,
+        nodes: str = "spread",
+        waypoint_steps: float | None = None,
         mean: float | np.ndarray = 0.0,
         std: float | np.ndarray | None = None,
     ) -> None:
         super().__init__(mean, std)
         self.n_nodes = n_nodes
+        self.nodes = nodes
         self.waypoint_steps = waypoint_steps
         self.graph: GraphSearch | None = None
 
     def bind(self, problem: PlanningProblem, seed: int) -> None:
         super().bind(problem, seed)
-        self.graph = graph_over_seen_states(problem, self.n_nodes, self.waypoint_steps, seed)
+        if self.waypoint_steps is None:
+            self.waypoint_steps = default_waypoint_steps(problem)
+        self.graph = graph_over_seen_states(
+            problem, self.n_nodes, self.nodes, self.waypoint_steps, seed
+        )
         self.spacing = self.graph.node_spacing()
 
     def start(

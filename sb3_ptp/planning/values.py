@@ -136,6 +136,9 @@ class ValueAdapter(ABC):
     success_radius: float | None = None
     #: the value a shorter horizon may lose and still do as well (None: unknown)
     tolerance: float | None = None
+    #: steps the policy takes past its step count to arrive at a point (0: the counts are
+    #: arrival times; :func:`arrival_steps`)
+    arrival_steps: float = 0.0
 
     def __init__(self, observation_space: spaces.Space) -> None:
         self.observation_space = check_goal_conditioned(observation_space)
@@ -463,8 +466,11 @@ class TDMValue(_TorchValue):
         the agent has seen (:func:`spread_tolerances`), so that they are in the units of
         this model's value, whatever the env's coordinates. Without seen states they fall
         back to :data:`UNCALIBRATED_TOLERANCES`, with a warning."""
-        if self.tolerance is not None and self.reach is not None:
-            return
+        if self.tolerance is None or self.reach is None:
+            self._calibrate_tolerances(seen_states)
+        self.arrival_steps = arrival_steps(self, seen_states)
+
+    def _calibrate_tolerances(self, seen_states: dict[str, np.ndarray] | None) -> None:
         if seen_states is None or len(seen_states.get("achieved_goal", ())) < 2:
             warnings.warn(
                 "TDMValue: no seen states to scale the step counts' tolerances on (the model "
@@ -558,29 +564,49 @@ def spread_tolerances(
     return TOLERANCE_PER_SPREAD * spread, REACH_PER_SPREAD * spread
 
 
-def move_tolerances(value: TDMValue, seen_states: dict[str, np.ndarray]) -> tuple[float, float]:
-    """``(tolerance, reach)`` of :func:`tdm_steps` in the agent's own moves (an alternative
-    to :func:`spread_tolerances`, too small where the agent moves little per step).
-
-    The agent's top speed is the :data:`MOVE_QUANTILE` percentile of the length of the
+def top_speed(value: TDMValue, seen_states: dict[str, np.ndarray]) -> float | None:
+    """The agent's top speed: the :data:`MOVE_QUANTILE` percentile of the length of the
     moves ``achieved_goal -> next_achieved_goal`` in ``seen_states`` (those that moved),
     measured as the value measures distance (summed per dimension for ``"sum"``, the
-    Euclidean norm for ``"norm"``) and in its units (times ``reward_scale``); the
-    tolerances are :data:`TOLERANCE_PER_MOVE` and :data:`REACH_PER_MOVE` times it. Scaling
-    an env's coordinates scales both, so the step counts do not change.
-
-    :param seen_states: dict with ``"achieved_goal"`` and ``"next_achieved_goal"`` arrays
-    :raises ValueError: if no seen state moved
-    """
+    Euclidean norm for ``"norm"``) and in its units (times ``reward_scale``); None where
+    no seen state moved or the states have no ``next_achieved_goal``."""
+    if "next_achieved_goal" not in seen_states:
+        return None
     moves = np.asarray(seen_states["next_achieved_goal"], float) - np.asarray(
         seen_states["achieved_goal"], float
     )
     lengths = _distances(value, moves)
     lengths = lengths[lengths > 0]
-    if len(lengths) == 0:
+    return float(np.percentile(lengths, MOVE_QUANTILE)) if len(lengths) else None
+
+
+def arrival_steps(value: TDMValue, seen_states: dict[str, np.ndarray] | None) -> float:
+    """Steps a TDM's count leaves out of arriving at a point: :func:`tdm_steps` stops
+    where the value comes within ``tolerance`` of its last, a stretch the agent covers
+    in ``tolerance / top_speed`` steps (:func:`top_speed`). A chain of sub-goals pays it
+    once per sub-goal, which the policy must reach before it is passed; scaling an env's
+    coordinates scales both, so it does not change. 0 without seen moves."""
+    speed = (
+        None if seen_states is None or value.tolerance is None else top_speed(value, seen_states)
+    )
+    return value.tolerance / speed if speed else 0.0
+
+
+def move_tolerances(value: TDMValue, seen_states: dict[str, np.ndarray]) -> tuple[float, float]:
+    """``(tolerance, reach)`` of :func:`tdm_steps` in the agent's own moves (an alternative
+    to :func:`spread_tolerances`, too small where the agent moves little per step).
+
+    The tolerances are :data:`TOLERANCE_PER_MOVE` and :data:`REACH_PER_MOVE` times the
+    agent's top speed (:func:`top_speed`). Scaling an env's coordinates scales both, so
+    the step counts do not change.
+
+    :param seen_states: dict with ``"achieved_goal"`` and ``"next_achieved_goal"`` arrays
+    :raises ValueError: if no seen state moved
+    """
+    speed = top_speed(value, seen_states)
+    if speed is None:
         raise ValueError("move_tolerances needs seen states that moved (next_achieved_goal)")
-    top_speed = float(np.percentile(lengths, MOVE_QUANTILE))
-    return TOLERANCE_PER_MOVE * top_speed, REACH_PER_MOVE * top_speed
+    return TOLERANCE_PER_MOVE * speed, REACH_PER_MOVE * speed
 
 
 def calibrated_tolerances(

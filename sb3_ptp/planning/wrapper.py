@@ -27,7 +27,7 @@ from gymnasium import spaces
 
 from sb3_ptp.planning.failures import FailureMemory
 from sb3_ptp.planning.follow import EpisodeState, Follower
-from sb3_ptp.planning.planners import PaperCEM, Planner, make_planner
+from sb3_ptp.planning.planners import GraphPlanner, PaperCEM, Planner, StepCEM, make_planner
 from sb3_ptp.planning.plans import Plan, PlanStats
 from sb3_ptp.planning.problem import PlanningProblem
 from sb3_ptp.planning.space import SubgoalSpace
@@ -59,11 +59,12 @@ class PlanningWrapper:
     :param model: the trained goal-conditioned model (``sb3_ptp.TDM``, or TD3, DDPG or SAC
         trained with HER); only its ``predict`` and ``observation_space`` are used when
         ``value`` is given
-    :param planner: a preset name, ``"cem"`` (default: :class:`StepCEM`), ``"graph"``
-        (:class:`GraphPlanner`) or ``"paper"`` (:class:`PaperCEM`, the paper's K x T
+    :param planner: a preset name, ``"graph"`` (default: :class:`GraphPlanner`), ``"cem"``
+        (:class:`StepCEM`) or ``"paper"`` (:class:`PaperCEM`, the paper's K x T
         schedule), a mapping ``{"name": preset, **arguments}`` (:func:`make_planner`), or
-        a :class:`Planner`. A preset that needs step counts around a value
-        that has none (a dense-reward HER model) becomes ``"paper"``, with a warning
+        a :class:`Planner`. A preset that needs step counts around a value that has none
+        (a dense-reward HER model) becomes ``"paper"``, and ``"graph"`` without seen states
+        (no replay buffer) becomes ``"cem"``, each with a warning
     :param space: where sub-goals may lie (default: ``SubgoalSpace()``, everything taken
         from the model)
     :param follower: how the policy pursues each sub-goal (default: the planner's
@@ -82,7 +83,7 @@ class PlanningWrapper:
     def __init__(
         self,
         model: Any,
-        planner: str | Mapping[str, Any] | Planner = "cem",
+        planner: str | Mapping[str, Any] | Planner = "graph",
         space: SubgoalSpace | None = None,
         follower: Follower | None = None,
         value: ValueAdapter | ValueFunction | None = None,
@@ -102,6 +103,8 @@ class PlanningWrapper:
         self._rng = np.random.default_rng(seed)
         self.space = SubgoalSpace() if space is None else space
         self.space.bind(model, self.observation_space, self.planner.keeps_near_seen, self._seed())
+        if isinstance(self.planner, GraphPlanner) and self.space.seen_states is None:
+            self.planner = self._without_seen_states(planner)
         self.problem = PlanningProblem(self.value, self.space, int(episode_steps))
         self.follower = (
             self.planner.default_follower(self.problem) if follower is None else follower
@@ -144,6 +147,20 @@ class PlanningWrapper:
             )
             return PaperCEM()
         return made
+
+    @staticmethod
+    def _without_seen_states(planner: str | Mapping[str, Any] | Planner) -> Planner:
+        """CEM over the steps for a graph preset where there are no seen states to build
+        the graph from (a model loaded without its replay buffer)."""
+        if isinstance(planner, Planner):
+            return planner  # binding it raises, naming the fix
+        warnings.warn(
+            f"planner={planner!r} builds its graph from seen states and the model has no "
+            "filled replay buffer: planning with planner='cem' instead (load the buffer with "
+            "model.load_replay_buffer, or give SubgoalSpace(seen_states=...), for the graph)",
+            stacklevel=3,
+        )
+        return StepCEM()
 
     @property
     def goal_dim(self) -> int:
