@@ -394,6 +394,22 @@ PIXEL_ROWS = (
     ),
 )
 
+
+def runner_scaling_rows(path: Path) -> list[str]:
+    """The experiment runner on a reduced grid: per configuration, its runs, the grid's
+    wall-clock, the runs' own seconds summed and how many ran at a time."""
+    lines = [
+        "| configuration | runs | wall-clock | runs' own seconds, summed | runs at a time |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for row in json.loads(path.read_text())["configurations"]:
+        lines.append(
+            f"| {row['configuration']} | {row['runs']} | {row['wall_s']:.0f} s "
+            f"| {row['runs_own_s']:.0f} s | {row['runs_at_a_time']:.2f} |"
+        )
+    return lines
+
+
 #: the tables this module makes
 DOC_TABLES: list[DocTable] = [
     DocTable(
@@ -477,4 +493,16 @@ DOC_TABLES: list[DocTable] = [
     ),
     DocTable("pixels", DOC, lambda: pixel_rows(PIXEL_ROWS)),
     DocTable("latent_costs", DOC, lambda: latent_costs_rows(RESULTS / "latent_costs_35.json")),
+    # the same tables where the guides show them
+    DocTable(
+        "tdm-pointmass-learning",
+        "docs/tdm.md",
+        lambda: grid_rows(POINTMASS_FILES, POINTMASS_ROWS, POINTMASS_STEPS),
+    ),
+    DocTable("guide-pixels", "docs/guide.md", lambda: pixel_rows(PIXEL_ROWS)),
+    DocTable(
+        "runner-scaling",
+        "docs/experiments.md",
+        lambda: runner_scaling_rows(RESULTS / "runner_scaling_33.json"),
+    ),
 ]
