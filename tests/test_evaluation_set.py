@@ -49,20 +49,43 @@ def test_wilson_interval_of_known_values() -> None:
     np.testing.assert_allclose(wilson(10, 20), (0.2993, 0.7007), atol=1e-3)
 
 
+def write_cell(
+    root: Path,
+    maze: str,
+    model: str,
+    seed: int,
+    preset: str,
+    task: str,
+    successes: int,
+    episodes: int,
+) -> None:
+    """One evaluation cell's file, as ``evaluation_set.py run`` writes it."""
+    path = root / maze / model / f"seed{seed}"
+    path.mkdir(parents=True, exist_ok=True)
+    row = dict(
+        maze=maze,
+        model=model,
+        seed=seed,
+        preset=preset,
+        task=task,
+        successes=successes,
+        episodes=episodes,
+    )
+    (path / f"{preset}_{task}.json").write_text(json.dumps(row))
+
+
 def test_table_pools_seeds_per_group(tmp_path: Path) -> None:
     def cell(seed: int, preset: str, task: str, successes: int, episodes: int) -> None:
-        path = tmp_path / "PointMaze_Medium-v3" / "tdm_max_tau_25" / f"seed{seed}"
-        path.mkdir(parents=True, exist_ok=True)
-        row = dict(
-            maze="PointMaze_Medium-v3",
-            model="tdm_max_tau_25",
-            seed=seed,
-            preset=preset,
-            task=task,
-            successes=successes,
-            episodes=episodes,
+        write_cell(
+            tmp_path,
+            "PointMaze_Medium-v3",
+            "tdm_max_tau_25",
+            seed,
+            preset,
+            task,
+            successes,
+            episodes,
         )
-        (path / f"{preset}_{task}.json").write_text(json.dumps(row))
 
     cell(0, "alone", "pair0", 5, 20)
     cell(0, "alone", "pair1", 15, 20)
@@ -111,18 +134,16 @@ def test_a_run_held_by_a_live_process_is_skipped_and_a_dead_ones_taken_over(
 
 def test_summary_pools_far_and_random_pairs_per_preset(tmp_path: Path) -> None:
     def cell(seed: int, preset: str, task: str, successes: int, episodes: int) -> None:
-        path = tmp_path / "PointMaze_Large-v3" / "sac_her_sparse" / f"seed{seed}"
-        path.mkdir(parents=True, exist_ok=True)
-        row = dict(
-            maze="PointMaze_Large-v3",
-            model="sac_her_sparse",
-            seed=seed,
-            preset=preset,
-            task=task,
-            successes=successes,
-            episodes=episodes,
+        write_cell(
+            tmp_path,
+            "PointMaze_Large-v3",
+            "sac_her_sparse",
+            seed,
+            preset,
+            task,
+            successes,
+            episodes,
         )
-        (path / f"{preset}_{task}.json").write_text(json.dumps(row))
 
     cell(0, "alone", "pair0", 2, 20)
     cell(1, "alone", "pair0", 6, 20)
