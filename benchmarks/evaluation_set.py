@@ -49,6 +49,8 @@ SETS = ("evaluation_set", "tuning_set")
 PROTOCOLS = Path(__file__).parent / "protocol"
 RESULTS = Path(__file__).parent / "results"
 PRESETS = ("alone", "cem", "graph", "paper")
+#: the preset ``PlanningWrapper(model)`` builds (the second target is on it)
+DEFAULT_PRESET = "graph"
 #: each heuristic kept in a preset, switched off: ``name -> (preset, what changes)``
 ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "cem_no_failure_memory": ("cem", {"failures": False}),
@@ -414,6 +416,50 @@ def table_rows(out: Path) -> list[str]:
     return lines
 
 
+def against_alone(preset: list[int], alone: list[int]) -> str:
+    """A preset's pooled success against the policy alone's: "above" or "below" where the
+    95% intervals do not overlap, else "tie"."""
+    (low, high), (alone_low, alone_high) = wilson(*preset), wilson(*alone)
+    if low > alone_high:
+        return "above"
+    return "below" if high < alone_low else "tie"
+
+
+def target_rows(out: Path) -> list[str]:
+    """The protocol's targets, per maze, model, preset and task group, on the seeds both
+    the preset and the policy alone have: every preset at or above the policy alone
+    (overlapping intervals are a tie); the default preset 30 points above it wherever it
+    is below 70%; around TDM on the Medium far pairs at least 90%."""
+    cells = counts(out)
+    lines = [
+        "| maze | model | preset | pairs | seeds | alone | preset | against alone "
+        "| +30 points where alone < 70% | >= 90% (TDM, Medium far pairs) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for maze, name, preset, group in sorted(
+        cells, key=lambda k: (k[0], k[1], EVALUATIONS.index(k[2]), k[3])
+    ):
+        alone_seeds = cells.get((maze, name, "alone", group), {})
+        seeds = sorted(set(cells[(maze, name, preset, group)]) & set(alone_seeds))
+        if preset == "alone" or not seeds:
+            continue
+        mine = [sum(cells[(maze, name, preset, group)][s][i] for s in seeds) for i in (0, 1)]
+        alone = [sum(alone_seeds[s][i] for s in seeds) for i in (0, 1)]
+        rate, alone_rate = 100 * mine[0] / mine[1], 100 * alone[0] / alone[1]
+        lift = "-"
+        if preset == DEFAULT_PRESET and alone_rate < 70:
+            lift = "met" if rate >= alone_rate + 30 else "missed"
+        floor = "-"
+        if name.startswith("tdm") and maze.startswith("PointMaze_Medium") and group == "far":
+            floor = "met" if rate >= 90 else "missed"
+        lines.append(
+            f"| {maze.removesuffix('-v3')} | {name} | {preset} | {group} "
+            f"| {' '.join(map(str, seeds))} | {alone_rate:.0f}% | {rate:.0f}% "
+            f"| {against_alone(mine, alone)} | {lift} | {floor} |"
+        )
+    return lines
+
+
 def summary_rows(out: Path) -> list[str]:
     """The README's table: per maze and model, the policy alone and each preset on the far
     pairs and on the random far pairs, seeds pooled, with how many seeds each has."""
@@ -440,7 +486,10 @@ def summary_rows(out: Path) -> list[str]:
 DOC_TABLES = [
     DocTable(name, "docs/planning.md", lambda name=name: table_rows(RESULTS / name))
     for name in SETS
-] + [DocTable("readme-evaluation-set", "README.md", lambda: summary_rows(RESULTS / SETS[0]))]
+] + [
+    DocTable("readme-evaluation-set", "README.md", lambda: summary_rows(RESULTS / SETS[0])),
+    DocTable("evaluation_set_targets", "docs/planning.md", lambda: target_rows(RESULTS / SETS[0])),
+]
 
 
 def table(args: argparse.Namespace) -> None:

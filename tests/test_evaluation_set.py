@@ -13,7 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from doc_tables import markers, with_table  # noqa: E402
-from evaluation_set import claimed, path_cells, summary_rows, table_rows, wilson  # noqa: E402
+from evaluation_set import claimed, path_cells, summary_rows, table_rows, target_rows, wilson  # noqa: E402
 
 #: a 3 x 3 free room with a wall stub: 1 is a wall
 MAZE = np.array(
@@ -153,4 +153,27 @@ def test_summary_pools_far_and_random_pairs_per_preset(tmp_path: Path) -> None:
         "| maze | model | alone | cem | graph | paper |",
         "| --- | --- | --- | --- | --- | --- |",
         "| PointMaze_Large | sac_her_sparse | 20% / 25% (2) | - | 100% / - (1) | - |",
+    ]
+
+
+def test_targets_compare_each_preset_with_the_policy_alone_on_shared_seeds(
+    tmp_path: Path,
+) -> None:
+    def cell(seed: int, preset: str, task: str, successes: int) -> None:
+        write_cell(
+            tmp_path, "PointMaze_Medium-v3", "tdm_max_tau_25", seed, preset, task, successes, 100
+        )
+
+    cell(0, "alone", "pair0", 20)
+    cell(1, "alone", "pair0", 90)  # seed 1 has no planner cell: left out of the comparison
+    cell(0, "graph", "pair0", 95)
+    cell(0, "cem", "pair0", 25)
+    cell(0, "alone", "random", 50)
+    cell(0, "graph", "random", 70)
+    rows = target_rows(tmp_path)
+    assert rows[2:] == [
+        "| PointMaze_Medium | tdm_max_tau_25 | cem | far | 0 | 20% | 25% | tie | - | missed |",
+        "| PointMaze_Medium | tdm_max_tau_25 | graph | far | 0 | 20% | 95% | above | met | met |",
+        "| PointMaze_Medium | tdm_max_tau_25 | graph | random | 0 | 50% | 70% | above "
+        "| missed | - |",
     ]
