@@ -32,8 +32,9 @@ def fallbacks_forced(forced: bool) -> Any:
 
 def test_every_private_function_is_found_on_this_torch() -> None:
     """On the pinned torch the fast path is the one taken (else the fallbacks only)."""
-    for name in FALLBACKS:
+    for name in ("THRESHOLD_BACKWARD", "FOREACH_LERP"):
         assert getattr(fast_ops, name) is not None, name
+    assert fast_ops.fused_adam() is not None and fast_ops.FUSED_ADAM is fast_ops.fused_adam()
 
 
 def wrong(*args: Any, **kwargs: Any) -> Any:

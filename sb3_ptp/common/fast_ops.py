@@ -15,9 +15,11 @@ The direct Adam step also reads ``torch.optim.optimizer``'s private lists of glo
 optimizer hooks, to fall back to ``step()`` whenever a hook is registered (without the
 lists, no direct step at all).
 
-Each one is looked up once at import and checked against its fallback on a small
-input; where it is missing, fails or differs, the module-level handle is ``None`` and the
-fallback runs (the results are the same either way; the tests force the fallbacks).
+Each one is looked up once and checked against its fallback on a small input (the fused
+Adam at its first use, as its check's ``Optimizer.step`` imports ``torch._dynamo``, about
+2 s a process that never trains need not pay; the others at import); where it is
+missing, fails or differs, the module-level handle is ``None`` and the fallback runs (the
+results are the same either way; the tests force the fallbacks).
 """
 
 from __future__ import annotations
@@ -129,12 +131,24 @@ def _fused_adam_agrees(fused_adam: Callable) -> bool:
     )
 
 
-FUSED_ADAM = _checked(
-    getattr(th, "_fused_adam_", None)
-    if hasattr(th, "_foreach_add_") and _global_optimizer_pre_hooks is not None
-    else None,
-    _fused_adam_agrees,
-)
+#: the handle of ``torch._fused_adam_`` once :func:`fused_adam` has checked it (None: the
+#: fallback)
+_UNCHECKED = object()
+FUSED_ADAM: Callable[..., Any] | None | object = _UNCHECKED
+
+
+def fused_adam() -> Callable[..., Any] | None:
+    """``torch._fused_adam_`` where it agrees with ``Optimizer.step``, else None (checked
+    on the first call)."""
+    global FUSED_ADAM
+    if FUSED_ADAM is _UNCHECKED:
+        FUSED_ADAM = _checked(
+            getattr(th, "_fused_adam_", None)
+            if hasattr(th, "_foreach_add_") and _global_optimizer_pre_hooks is not None
+            else None,
+            _fused_adam_agrees,
+        )
+    return FUSED_ADAM  # type: ignore[return-value]
 
 
 def step_is_wrapped(optimizer: th.optim.Optimizer) -> bool:
@@ -179,7 +193,8 @@ def adam_step(optimizer: th.optim.Optimizer) -> None:
     state and the learning rate (read from the param group, so schedules apply) are
     those of ``step()``; anything else falls back to it.
     """
-    if FUSED_ADAM is None or not _is_plain_fused_adam(optimizer):
+    kernel = fused_adam()
+    if kernel is None or not _is_plain_fused_adam(optimizer):
         optimizer.step()
         return
-    _fused_adam_call(optimizer, FUSED_ADAM)
+    _fused_adam_call(optimizer, kernel)

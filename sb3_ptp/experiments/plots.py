@@ -10,12 +10,10 @@ from pathlib import Path
 
 import gymnasium as gym
 import imageio.v3 as iio
-import matplotlib.pyplot as plt
 import numpy as np
 
 from sb3_ptp.experiments.registry import ENVS, EVALUATIONS
 from sb3_ptp.experiments.runner import TEST_SEED_OFFSET, load_checkpoint, saved_spec
-from sb3_ptp.planning.plotting import save_figure
 from sb3_ptp.vae.wrapper import LatentGoalWrapper
 
 #: The metrics plotted (CSV columns) and their axis labels.
@@ -73,6 +71,10 @@ def plot_metric(
 ) -> Path:
     """One panel: every evaluation's mean over seeds (line) and min-max (band); the y
     axis is labelled ``ylabel`` (default: the metric's label in :data:`PLOTTED`)."""
+    import matplotlib.pyplot as plt  # here: the runner's other commands need no matplotlib
+
+    from sb3_ptp.planning.plotting import save_figure
+
     fig, ax = plt.subplots(figsize=(6, 4))
     for (curve_env, label), seeds in sorted(curves.items()):
         if curve_env != env:
