@@ -410,6 +410,19 @@ def runner_scaling_rows(path: Path) -> list[str]:
     return lines
 
 
+def runner_startup_rows(path: Path) -> list[str]:
+    """The runner's start-up per commit: the median and every repeat's wall-clock."""
+    result = json.loads(path.read_text())
+    lines = [
+        f"| commit | command | median of {result['repeats']} | each run |",
+        "| --- | --- | --- | --- |",
+    ]
+    for row in result["rows"]:
+        each = " / ".join(f"{t:.1f}" for t in row["wall_s"])
+        lines.append(f"| {row['commit']} | `{row['command']}` | {row['median_s']:.1f} s | {each} |")
+    return lines
+
+
 #: the tables this module makes
 DOC_TABLES: list[DocTable] = [
     DocTable(
@@ -500,6 +513,11 @@ DOC_TABLES: list[DocTable] = [
         lambda: grid_rows(POINTMASS_FILES, POINTMASS_ROWS, POINTMASS_STEPS),
     ),
     DocTable("guide-pixels", "docs/guide.md", lambda: pixel_rows(PIXEL_ROWS)),
+    DocTable(
+        "runner-startup",
+        "docs/experiments.md",
+        lambda: runner_startup_rows(RESULTS / "runner_startup.json"),
+    ),
     DocTable(
         "runner-scaling",
         "docs/experiments.md",

@@ -68,21 +68,22 @@ def write_table(doc: Path, name: str, rows: list[str]) -> None:
 
 def registered() -> list[DocTable]:
     """Every table of :data:`TABLE_MODULES`."""
-    sys.path.insert(0, str(Path(__file__).parent))
+    if str(Path(__file__).parent) not in sys.path:
+        sys.path.insert(0, str(Path(__file__).parent))
     return [
         table for module in TABLE_MODULES for table in importlib.import_module(module).DOC_TABLES
     ]
 
 
-def marked_tables() -> dict[str, str]:
-    """The name of every table marked in the README and docs, with the file it is in."""
-    found = {}
+def marked_tables() -> list[tuple[str, str]]:
+    """The name of every table marked in the README and docs, with the file it is in (a
+    table marked twice is listed twice)."""
+    found = []
     for path in [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]:
         for line in path.read_text().splitlines():
             if line.startswith("<!-- generated table "):
-                found[line.removeprefix("<!-- generated table ").split(":")[0]] = str(
-                    path.relative_to(ROOT)
-                )
+                name = line.removeprefix("<!-- generated table ").split(":")[0]
+                found.append((name, str(path.relative_to(ROOT))))
     return found
 
 

@@ -362,19 +362,29 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 Counts = dict[tuple[str, str, str, str], dict[int, list[int]]]
+TaskCounts = dict[tuple[str, str, str, str], dict[tuple[int, str], list[int]]]
+
+
+def task_counts(out: Path) -> TaskCounts:
+    """Successes and episodes per (maze, model, preset, "far" or "random") and (seed,
+    task)."""
+    cells: TaskCounts = collections.defaultdict(dict)
+    for path in sorted(out.glob("*/*/seed*/*.json")):
+        row = json.loads(path.read_text())
+        group = "random" if row["task"] == "random" else "far"
+        key = (row["maze"], row["model"], row["preset"], group)
+        cells[key][(row["seed"], row["task"])] = [row["successes"], row["episodes"]]
+    return cells
 
 
 def counts(out: Path) -> Counts:
     """Successes and episodes per (maze, model, preset, "far" or "random") and seed."""
     cells: Counts = collections.defaultdict(dict)
-    for path in sorted(out.glob("*/*/seed*/*.json")):
-        row = json.loads(path.read_text())
-        group = "random" if row["task"] == "random" else "far"
-        seed = cells[(row["maze"], row["model"], row["preset"], group)].setdefault(
-            row["seed"], [0, 0]
-        )
-        seed[0] += row["successes"]
-        seed[1] += row["episodes"]
+    for key, tasks_of in task_counts(out).items():
+        for (seed, _), (successes, episodes) in tasks_of.items():
+            total = cells[key].setdefault(seed, [0, 0])
+            total[0] += successes
+            total[1] += episodes
     return cells
 
 
@@ -426,11 +436,12 @@ def against_alone(preset: list[int], alone: list[int]) -> str:
 
 
 def target_rows(out: Path) -> list[str]:
-    """The protocol's targets, per maze, model, preset and task group, on the seeds both
-    the preset and the policy alone have: every preset at or above the policy alone
-    (overlapping intervals are a tie); the default preset 30 points above it wherever it
-    is below 70%; around TDM on the Medium far pairs at least 90%."""
-    cells = counts(out)
+    """The protocol's targets, per maze, model, preset and task group, on the (seed, task)
+    cells both the preset and the policy alone have: every preset at or above the policy
+    alone (overlapping intervals are a tie); the default preset 30 points above it
+    wherever it is below 70%; the default around TDM on the Medium far pairs at least
+    90%."""
+    cells = task_counts(out)
     lines = [
         "| maze | model | preset | pairs | seeds | alone | preset | against alone "
         "| +30 points where alone < 70% | >= 90% (TDM, Medium far pairs) |",
@@ -439,18 +450,20 @@ def target_rows(out: Path) -> list[str]:
     for maze, name, preset, group in sorted(
         cells, key=lambda k: (k[0], k[1], EVALUATIONS.index(k[2]), k[3])
     ):
-        alone_seeds = cells.get((maze, name, "alone", group), {})
-        seeds = sorted(set(cells[(maze, name, preset, group)]) & set(alone_seeds))
-        if preset == "alone" or not seeds:
+        alone_cells = cells.get((maze, name, "alone", group), {})
+        shared = sorted(set(cells[(maze, name, preset, group)]) & set(alone_cells))
+        if preset == "alone" or not shared:
             continue
-        mine = [sum(cells[(maze, name, preset, group)][s][i] for s in seeds) for i in (0, 1)]
-        alone = [sum(alone_seeds[s][i] for s in seeds) for i in (0, 1)]
+        mine = [sum(cells[(maze, name, preset, group)][k][i] for k in shared) for i in (0, 1)]
+        alone = [sum(alone_cells[k][i] for k in shared) for i in (0, 1)]
+        seeds = sorted({seed for seed, _ in shared})
         rate, alone_rate = 100 * mine[0] / mine[1], 100 * alone[0] / alone[1]
         lift = "-"
         if preset == DEFAULT_PRESET and alone_rate < 70:
             lift = "met" if rate >= alone_rate + 30 else "missed"
         floor = "-"
-        if name.startswith("tdm") and maze.startswith("PointMaze_Medium") and group == "far":
+        medium_far = maze.startswith("PointMaze_Medium") and group == "far"
+        if preset == DEFAULT_PRESET and name.startswith("tdm") and medium_far:
             floor = "met" if rate >= 90 else "missed"
         lines.append(
             f"| {maze.removesuffix('-v3')} | {name} | {preset} | {group} "

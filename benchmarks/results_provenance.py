@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import hashlib
 import json
 import re
 import subprocess
@@ -115,13 +116,13 @@ def citations(texts: dict[str, str]) -> set[str]:
 
 
 def is_cited(path: Path, patterns: set[str]) -> bool:
-    """Whether a citation names ``path``, a folder above it, or a glob matching either (a
-    bare file name stands for that file anywhere under the results)."""
+    """Whether a citation names ``path``, a folder above it, or a glob matching either,
+    relative to the results (so a bare file name cites only a file directly in
+    ``benchmarks/results/``: the run folders' ``state.json`` and the like need their
+    folder named)."""
     relative = str(path.relative_to(RESULTS))
     folders = [str(f.relative_to(RESULTS)) for f in path.parents if RESULTS in f.parents]
     for pattern in patterns:
-        if "/" not in pattern and fnmatch.fnmatch(path.name, pattern):
-            return True
         if any(fnmatch.fnmatch(name, pattern) for name in [relative, *folders]):
             return True
     return False
@@ -131,17 +132,26 @@ def legacy_records() -> dict[str, Any]:
     return json.loads(LEGACY.read_text()) if LEGACY.exists() else {}
 
 
+def blob(path: Path) -> str:
+    """Git's object id of ``path``'s content (``git hash-object``), computed here."""
+    content = path.read_bytes()
+    return hashlib.sha1(b"blob %d\0" % len(content) + content).hexdigest()
+
+
 def has_provenance(path: Path, legacy: dict[str, Any]) -> bool:
     """Whether ``path`` says where it comes from (a folder's README describes, and is
-    exempt)."""
-    if path.name == "README.md" or str(path.relative_to(RESULTS)) in legacy:
+    exempt): a legacy record of this very content, its run's records, or a JSON
+    object's ``provenance`` naming a commit."""
+    record = legacy.get(str(path.relative_to(RESULTS)))
+    if path.name == "README.md" or (record is not None and record.get("blob") == blob(path)):
         return True
     folder = run_folder(path)
     if folder is not None and (folder / "provenance.json").exists():
         return True
     if path.suffix == ".json" and path.name != "provenance.json":
         data = json.loads(path.read_text())
-        return isinstance(data, dict) and "provenance" in data
+        record = data.get("provenance") if isinstance(data, dict) else None
+        return isinstance(record, dict) and "commit" in record
     return path.name == "provenance.json" and folder is not None
 
 
@@ -173,7 +183,12 @@ def reconstructed(path: Path, commands: list[tuple[str, str]], docs_at: str) -> 
     added = _git("log", "--diff-filter=A", "--format=%H %aI", "--", relative).split()
     commit, date = (added[-2], added[-1]) if added else (None, None)
     named = [command for line, command in commands if relative in line or f"/{path.name}" in line]
-    record: dict[str, Any] = {"commit": commit, "date": date, "packages": NOT_RECORDED}
+    record: dict[str, Any] = {
+        "commit": commit,
+        "date": date,
+        "packages": NOT_RECORDED,
+        "blob": blob(path),
+    }
     grid = path.relative_to(RESULTS).parts
     if named:
         record["command"] = named[0]

@@ -135,7 +135,9 @@ def table_rows(result: dict) -> list[str]:
             for preset in presets:
                 runs = sorted((r for r in cells if r["preset"] == preset), key=lambda r: r["seed"])
                 measured = " / ".join(f"{100 * r['success']:.0f}" for r in runs)
-                commits = sorted({r.get("commit", file_commit)[:7] for r in runs})
+                commits = sorted(
+                    {(r.get("commit") or file_commit or "no commit")[:7] for r in runs}
+                )
                 successes.append(f"{measured}% ({', '.join(commits)})" if runs else "not run")
             lines.append(
                 f"| {model} | {calibration} "

@@ -234,7 +234,45 @@ def test_planning_latency_rows_give_the_medians_and_their_ratio(tmp_path) -> Non
     assert tables.planning_latency_rows(path)[2] == "| 343 ms | 344 ms | 0.99x | <= 1.2x |"
 
 
-def test_every_table_is_in_the_benchmarks_doc() -> None:
+def test_every_table_has_its_own_name() -> None:
     names = [table.name for table in tables.DOC_TABLES]
     assert len(names) == len(set(names))
-    assert {table.doc for table in tables.DOC_TABLES} == {"docs/benchmarks.md"}
+
+
+def test_runner_scaling_and_startup_rows_give_each_configuration_and_commit(tmp_path) -> None:
+    scaling = write(
+        tmp_path / "scaling.json",
+        {
+            "configurations": [
+                {
+                    "configuration": "local, 2 workers, 1 seed",
+                    "runs": 2,
+                    "wall_s": 81.21,
+                    "runs_own_s": 119.2,
+                    "runs_at_a_time": 1.4678,
+                }
+            ]
+        },
+    )
+    assert tables.runner_scaling_rows(scaling)[2:] == [
+        "| local, 2 workers, 1 seed | 2 | 81 s | 119 s | 1.47 |"
+    ]
+    startup = write(
+        tmp_path / "startup.json",
+        {
+            "repeats": 2,
+            "rows": [
+                {
+                    "commit": "abc1234",
+                    "command": "import sb3_ptp",
+                    "median_s": 3.25,
+                    "wall_s": [3.2, 3.3],
+                }
+            ],
+        },
+    )
+    assert tables.runner_startup_rows(startup) == [
+        "| commit | command | median of 2 | each run |",
+        "| --- | --- | --- | --- |",
+        "| abc1234 | `import sb3_ptp` | 3.2 s | 3.2 / 3.3 |",
+    ]

@@ -26,4 +26,4 @@ def test_the_table_in_the_docs_is_what_its_files_give(table) -> None:
 
 
 def test_every_marked_table_has_a_maker() -> None:
-    assert marked_tables() == {table.name: table.doc for table in TABLES}
+    assert sorted(marked_tables()) == sorted((table.name, table.doc) for table in TABLES)

@@ -172,7 +172,7 @@ def test_targets_compare_each_preset_with_the_policy_alone_on_shared_seeds(
     cell(0, "graph", "random", 70)
     rows = target_rows(tmp_path)
     assert rows[2:] == [
-        "| PointMaze_Medium | tdm_max_tau_25 | cem | far | 0 | 20% | 25% | tie | - | missed |",
+        "| PointMaze_Medium | tdm_max_tau_25 | cem | far | 0 | 20% | 25% | tie | - | - |",
         "| PointMaze_Medium | tdm_max_tau_25 | graph | far | 0 | 20% | 95% | above | met | met |",
         "| PointMaze_Medium | tdm_max_tau_25 | graph | random | 0 | 50% | 70% | above "
         "| missed | - |",

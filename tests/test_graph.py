@@ -90,6 +90,11 @@ def test_spread_nodes_cover_what_was_seen_where_uniform_ones_follow_the_crowd() 
     assert farthest_gap(spread) < 0.6 < 3.0 < farthest_gap(uniform)
     assert len(np.unique(farthest_points(points, 30, rng), axis=0)) == 30
     assert len(farthest_points(points[:5], 30, rng)) == 5  # no more nodes than points
+    repeated = np.repeat(points[:3], 10, axis=0)  # 3 distinct places, 30 states
+    chosen = repeated[farthest_points(repeated, 8, rng)]
+    assert len(chosen) == 3 and len(np.unique(chosen, axis=0)) == 3  # no place twice
+    with pytest.raises(ValueError, match="n >= 1"):
+        farthest_points(points, 0, rng)
 
 
 @pytest.mark.parametrize("nodes", ["spread", "uniform"])

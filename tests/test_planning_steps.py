@@ -740,7 +740,13 @@ def test_reach_rule_defaults_to_stopped_for_a_graph_on_a_value_without_horizon(s
     tdm = small_tdm(env, seed=0)
     tdm_graph = wrap(tdm, GraphPlanner(n_nodes=40))
     assert tdm_graph.follower.reach_rule == "value"  # TDM's value counts single steps
-    assert tdm_graph.planner.graph.waypoint_steps == 0.0
+    assert tdm_graph.planner.graph.waypoint_steps == 0.0  # seen states without their moves
+    moving = {**seen, "next_achieved_goal": seen["achieved_goal"] + 0.1}
+    reused = GraphPlanner(n_nodes=40)
+    arriving = PlanningWrapper(tdm, planner=reused, space=SubgoalSpace(seen_states=moving))
+    assert arriving.value.arrival_steps > 0
+    assert arriving.planner.graph.waypoint_steps == arriving.value.arrival_steps
+    assert reused.waypoint_steps is None  # resolved at each bind, for each model
     # the waypoint charge follows the value (no horizon), not the follower's rule
     given = wrap(her, GraphPlanner(n_nodes=40), follower=SubgoalFollower(reach_rule="value"))
     assert given.follower.reach_rule == "value" and given.follower.lead_distance == 0.0

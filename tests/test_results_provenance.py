@@ -13,6 +13,7 @@ from results_provenance import (  # noqa: E402
     broken_rules,
     citations,
     expand_braces,
+    has_provenance,
     is_cited,
 )
 
@@ -46,3 +47,27 @@ def test_citations_name_files_folders_and_globs() -> None:
     assert is_cited(RESULTS / "evaluation_set" / "M" / "m" / "seed0" / "alone_pair0.json", patterns)
     assert not is_cited(RESULTS / "ptp27_c_100k.json", patterns)
     assert not is_cited(RESULTS / "runs_x" / "other" / "state.json", patterns)
+    # a bare name cites a file directly in the results, not every file of that name
+    bare = citations({"doc.md": "each run keeps `state.json` and `evaluations.csv`"})
+    assert is_cited(RESULTS / "state.json", bare)
+    assert not is_cited(RESULTS / "runs_y" / "grid" / "tdm" / "seed0" / "state.json", bare)
+
+
+def test_a_legacy_record_vouches_for_its_content_only(tmp_path) -> None:
+    """A reconstructed record holds the file's git blob id: rewrite the file and it no
+    longer vouches for it; a JSON ``provenance`` must be a record naming a commit."""
+    import results_provenance
+
+    path = RESULTS / "legacy_probe_for_the_test.json"
+    try:
+        path.write_text('{"rows": []}')
+        record = {"legacy_probe_for_the_test.json": {"blob": results_provenance.blob(path)}}
+        assert has_provenance(path, record)
+        path.write_text('{"rows": [1]}')
+        assert not has_provenance(path, record)
+        path.write_text('{"rows": [], "provenance": null}')
+        assert not has_provenance(path, {})
+        path.write_text('{"rows": [], "provenance": {"commit": "abc"}}')
+        assert has_provenance(path, {})
+    finally:
+        path.unlink(missing_ok=True)

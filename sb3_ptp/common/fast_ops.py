@@ -134,7 +134,7 @@ def _fused_adam_agrees(fused_adam: Callable) -> bool:
 #: the handle of ``torch._fused_adam_`` once :func:`fused_adam` has checked it (None: the
 #: fallback)
 _UNCHECKED = object()
-FUSED_ADAM: Callable[..., Any] | None | object = _UNCHECKED
+FUSED_ADAM: Any = _UNCHECKED
 
 
 def fused_adam() -> Callable[..., Any] | None:
@@ -148,7 +148,7 @@ def fused_adam() -> Callable[..., Any] | None:
             else None,
             _fused_adam_agrees,
         )
-    return FUSED_ADAM  # type: ignore[return-value]
+    return FUSED_ADAM
 
 
 def step_is_wrapped(optimizer: th.optim.Optimizer) -> bool:

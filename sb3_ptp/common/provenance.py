@@ -61,6 +61,8 @@ def this_command() -> list[str]:
     while (folder / "__init__.py").exists():
         package.insert(0, folder.name)
         folder = folder.parent
+    if not package:  # a __main__.py outside a package: run as a script
+        return list(sys.argv)
     return ["python", "-m", ".".join(package), *sys.argv[1:]]
 
 

@@ -37,15 +37,20 @@ NODE_DRAWS = ("spread", "uniform")
 
 
 def farthest_points(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """Indices of ``n`` of ``points`` spread over them (farthest-point sampling: from a
-    random first one, each next point is the one farthest from those chosen)."""
-    chosen = np.empty(min(n, len(points)), dtype=int)
-    chosen[0] = rng.integers(len(points))
+    """Indices of up to ``n`` of ``points`` spread over them (farthest-point sampling: from
+    a random first one, each next point is the one farthest from those chosen), fewer
+    where fewer distinct points remain (no point twice).
+
+    :raises ValueError: for no points or ``n < 1``
+    """
+    if len(points) == 0 or n < 1:
+        raise ValueError(f"farthest_points needs points and n >= 1, got {len(points)} and {n}")
+    chosen = [int(rng.integers(len(points)))]
     nearest = np.linalg.norm(points - points[chosen[0]], axis=1)
-    for k in range(1, len(chosen)):
-        chosen[k] = int(np.argmax(nearest))
-        nearest = np.minimum(nearest, np.linalg.norm(points - points[chosen[k]], axis=1))
-    return chosen
+    while len(chosen) < n and nearest.max() > 0:
+        chosen.append(int(np.argmax(nearest)))
+        nearest = np.minimum(nearest, np.linalg.norm(points - points[chosen[-1]], axis=1))
+    return np.array(chosen)
 
 
 def all_pairs_shortest_paths(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -472,10 +472,11 @@ class GraphPlanner(_StepPlanner):
 
     def bind(self, problem: PlanningProblem, rng: np.random.Generator) -> None:
         super().bind(problem, rng)
-        if self.waypoint_steps is None:
-            self.waypoint_steps = default_waypoint_steps(problem)
+        charge = (
+            default_waypoint_steps(problem) if self.waypoint_steps is None else self.waypoint_steps
+        )
         self.graph = graph_over_seen_states(
-            problem, self.n_nodes, self.nodes, self.waypoint_steps, int(rng.integers(2**63))
+            problem, self.n_nodes, self.nodes, charge, int(rng.integers(2**63))
         )
 
     def default_follower(self, problem: PlanningProblem) -> Follower:

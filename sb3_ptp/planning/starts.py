@@ -159,11 +159,10 @@ class GraphStart(PriorStart):
 
     def bind(self, problem: PlanningProblem, seed: int) -> None:
         super().bind(problem, seed)
-        if self.waypoint_steps is None:
-            self.waypoint_steps = default_waypoint_steps(problem)
-        self.graph = graph_over_seen_states(
-            problem, self.n_nodes, self.nodes, self.waypoint_steps, seed
+        charge = (
+            default_waypoint_steps(problem) if self.waypoint_steps is None else self.waypoint_steps
         )
+        self.graph = graph_over_seen_states(problem, self.n_nodes, self.nodes, charge, seed)
         self.spacing = self.graph.node_spacing()
 
     def start(

@@ -469,6 +469,14 @@ class TDMValue(_TorchValue):
         if self.tolerance is None or self.reach is None:
             self._calibrate_tolerances(seen_states)
         self.arrival_steps = arrival_steps(self, seen_states)
+        if seen_states is not None and "next_achieved_goal" not in seen_states:
+            warnings.warn(
+                "TDMValue: the seen states have no next_achieved_goal, so the agent's speed "
+                "is unknown and a graph's waypoints cost nothing beyond the step counts "
+                "(arrival_steps = 0): give the replay buffer's states "
+                "(sb3_ptp.planning.replay_buffer_states) as seen_states",
+                stacklevel=3,
+            )
 
     def _calibrate_tolerances(self, seen_states: dict[str, np.ndarray] | None) -> None:
         if seen_states is None or len(seen_states.get("achieved_goal", ())) < 2:
