@@ -410,6 +410,28 @@ def runner_scaling_rows(path: Path) -> list[str]:
     return lines
 
 
+def demo_rows(path: Path) -> list[str]:
+    """The demo's figures: success on the test task of the TDM alone and of each planner,
+    with the milliseconds a plan took, and the training's seconds."""
+    result = json.loads(path.read_text())
+    names = {
+        "mf_tdm_short": "the TDM alone",
+        "paper": "the paper's schedule",
+        "cem": "CEM over the steps",
+        "graph": "graph search (default)",
+    }
+    lines = [
+        f"| {result['settings']['steps'] // 1000}k-step TDM, {result['test_episodes']} test "
+        f"episodes, trained in {result['train_s']:.0f} s | success | ms per plan |",
+        "| --- | --- | --- |",
+    ]
+    for key, success in result["success"].items():
+        ms = result["plan_ms"].get(key)
+        shown = "-" if ms is None else f"{ms:.0f}"
+        lines.append(f"| {names.get(key, key)} | {100 * success:.0f}% | {shown} |")
+    return lines
+
+
 def runner_startup_rows(path: Path) -> list[str]:
     """The runner's start-up per commit: the median and every repeat's wall-clock."""
     result = json.loads(path.read_text())
@@ -513,6 +535,7 @@ DOC_TABLES: list[DocTable] = [
         lambda: grid_rows(POINTMASS_FILES, POINTMASS_ROWS, POINTMASS_STEPS),
     ),
     DocTable("guide-pixels", "docs/guide.md", lambda: pixel_rows(PIXEL_ROWS)),
+    DocTable("guide-demo", "docs/guide.md", lambda: demo_rows(RESULTS / "demo_main_job.json")),
     DocTable(
         "runner-startup",
         "docs/experiments.md",

@@ -276,3 +276,22 @@ def test_runner_scaling_and_startup_rows_give_each_configuration_and_commit(tmp_
         "| --- | --- | --- | --- |",
         "| abc1234 | `import sb3_ptp` | 3.2 s | 3.2 / 3.3 |",
     ]
+
+
+def test_demo_rows_give_each_planner_its_success_and_plan_time(tmp_path) -> None:
+    demo = write(
+        tmp_path / "demo.json",
+        {
+            "settings": {"steps": 20000},
+            "test_episodes": 20,
+            "train_s": 83.3,
+            "success": {"mf_tdm_short": 0.0, "graph": 0.95},
+            "plan_ms": {"graph": 22.9},
+        },
+    )
+    assert tables.demo_rows(demo) == [
+        "| 20k-step TDM, 20 test episodes, trained in 83 s | success | ms per plan |",
+        "| --- | --- | --- |",
+        "| the TDM alone | 0% | - |",
+        "| graph search (default) | 95% | 23 |",
+    ]
