@@ -246,18 +246,20 @@ def evaluate_cell(
     seed: int,
     preset: str,
     task: str,
+    pairs: list,
+    episodes: int,
     folder: Path,
     out: Path,
     settings: dict[str, Any],
     max_episodes: int | None = None,
 ) -> dict[str, Any]:
     """One cell: the policy alone or a preset at its defaults (told only how a sub-goal
-    becomes an observation, which the env does not say) on one task, on its first
-    ``max_episodes`` episodes where given (the table shows each cell's count)."""
+    becomes an observation, which the env does not say) on one task (its ``pairs`` and
+    ``episodes``, :func:`tasks`), on its first ``max_episodes`` episodes where given (the
+    table shows each cell's count)."""
     path = out / maze / name / f"seed{seed}" / f"{preset}_{task}.json"
     if path.exists():
         return json.loads(path.read_text())
-    pairs, episodes = tasks(maze, settings)[task]
     episodes = min(episodes, max_episodes or episodes)
     model = model_class(name).load(folder / "final.zip", device="cpu")
     env = make_env(maze, settings, EVAL_SEED_OFFSET + seed, pairs)
@@ -329,6 +331,7 @@ def run(args: argparse.Namespace) -> None:
     th.set_num_threads(args.threads)
     for maze in args.maze or list(protocol["mazes"]):
         settings = protocol["mazes"][maze]
+        maze_tasks = tasks(maze, settings)
         for name in args.model or settings["models"]:
             for seed in args.seed if args.seed is not None else protocol["seeds"]:
                 with claimed(work / maze / name / f"seed{seed}") as ours:
@@ -336,7 +339,7 @@ def run(args: argparse.Namespace) -> None:
                         print(f"{maze} {name} seed {seed}: another process holds it", flush=True)
                         continue
                     folder = train(maze, name, seed, settings, work)
-                    for task in tasks(maze, settings):
+                    for task, (pairs, episodes) in maze_tasks.items():
                         for preset in args.preset or PRESETS:
                             evaluate_cell(
                                 maze,
@@ -344,6 +347,8 @@ def run(args: argparse.Namespace) -> None:
                                 seed,
                                 preset,
                                 task,
+                                pairs,
+                                episodes,
                                 folder,
                                 out,
                                 settings,

@@ -148,11 +148,11 @@ def has_provenance(path: Path, legacy: dict[str, Any]) -> bool:
     folder = run_folder(path)
     if folder is not None and (folder / "provenance.json").exists():
         return True
-    if path.suffix == ".json" and path.name != "provenance.json":
-        data = json.loads(path.read_text())
-        record = data.get("provenance") if isinstance(data, dict) else None
-        return isinstance(record, dict) and "commit" in record
-    return path.name == "provenance.json" and folder is not None
+    if path.suffix != ".json":
+        return False
+    data = json.loads(path.read_text())
+    record = data.get("provenance") if isinstance(data, dict) else None
+    return isinstance(record, dict) and "commit" in record
 
 
 def broken_rules() -> tuple[list[Path], list[Path]]:
@@ -177,11 +177,17 @@ def commands_in(texts: dict[str, str]) -> list[tuple[str, str]]:
     return commands
 
 
+def added_in(path: Path) -> tuple[str | None, str | None]:
+    """The commit that first added ``path`` and its date (None, None: never committed)."""
+    relative = str(path.relative_to(ROOT))
+    added = _git("log", "--diff-filter=A", "--format=%H %aI", "--", relative).split()
+    return (added[-2], added[-1]) if added else (None, None)
+
+
 def reconstructed(path: Path, commands: list[tuple[str, str]], docs_at: str) -> dict[str, Any]:
     """A legacy file's provenance, from git and the docs' commands (see the module)."""
     relative = str(path.relative_to(ROOT))
-    added = _git("log", "--diff-filter=A", "--format=%H %aI", "--", relative).split()
-    commit, date = (added[-2], added[-1]) if added else (None, None)
+    commit, date = added_in(path)
     named = [command for line, command in commands if relative in line or f"/{path.name}" in line]
     record: dict[str, Any] = {
         "commit": commit,
@@ -215,12 +221,11 @@ def reconstructed(path: Path, commands: list[tuple[str, str]], docs_at: str) -> 
 def run_record(folder: Path, docs_at: str) -> dict[str, Any]:
     """A legacy run folder's provenance (the runner's format): the commit that added its
     state, and the runner's command for its experiment (from its fingerprint)."""
-    relative = str((folder / "state.json").relative_to(ROOT))
-    added = _git("log", "--diff-filter=A", "--format=%H %aI", "--", relative).split()
+    commit, date = added_in(folder / "state.json")
     experiment = json.loads((folder / "fingerprint.json").read_text())["experiment"]
     return {
-        "commit": added[-2] if added else None,
-        "date": added[-1] if added else None,
+        "commit": commit,
+        "date": date,
         "command": f"python -m sb3_ptp.experiments run {experiment}",
         "packages": NOT_RECORDED,
         "from_env_steps": None,

@@ -314,11 +314,16 @@ def default_waypoint_steps(problem: PlanningProblem) -> float:
 
 
 def graph_over_seen_states(
-    problem: PlanningProblem, n_nodes: int, nodes: str, waypoint_steps: float, seed: int
+    problem: PlanningProblem,
+    n_nodes: int,
+    nodes: str,
+    waypoint_steps: float | None,
+    seed: int,
 ) -> GraphSearch:
     """A :class:`GraphSearch` over the sub-goal space's seen states, by the problem's step
-    counts, edges cut at its ``max_segment_steps``, nodes checked and projected as the
-    space's sub-goals are.
+    counts, edges cut at its ``max_segment_steps``, each waypoint charged
+    ``waypoint_steps`` (None: :func:`default_waypoint_steps`), nodes checked and projected
+    as the space's sub-goals are.
 
     :raises ValueError: where the space has no seen states
     """
@@ -335,7 +340,9 @@ def graph_over_seen_states(
         n_nodes=n_nodes,
         nodes=nodes,
         max_edge_steps=problem.max_segment_steps,
-        waypoint_steps=waypoint_steps,
+        waypoint_steps=default_waypoint_steps(problem)
+        if waypoint_steps is None
+        else waypoint_steps,
         is_valid=space.is_valid,
         project=None if space.project is None else space.project_points,
         subgoal_to_observation=None if space.to_observation is None else space.as_observation,

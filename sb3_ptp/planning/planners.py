@@ -29,7 +29,7 @@ from sb3_ptp.planning.follow import (
     ScheduleFollower,
     SubgoalFollower,
 )
-from sb3_ptp.planning.graph import GraphSearch, default_waypoint_steps, graph_over_seen_states
+from sb3_ptp.planning.graph import GraphSearch, graph_over_seen_states
 from sb3_ptp.planning.objective import AGGREGATES, planning_objective
 from sb3_ptp.planning.plans import Plan
 from sb3_ptp.planning.problem import UNREACHABLE_STEPS, PlanningProblem
@@ -472,11 +472,8 @@ class GraphPlanner(_StepPlanner):
 
     def bind(self, problem: PlanningProblem, rng: np.random.Generator) -> None:
         super().bind(problem, rng)
-        charge = (
-            default_waypoint_steps(problem) if self.waypoint_steps is None else self.waypoint_steps
-        )
         self.graph = graph_over_seen_states(
-            problem, self.n_nodes, self.nodes, charge, int(rng.integers(2**63))
+            problem, self.n_nodes, self.nodes, self.waypoint_steps, int(rng.integers(2**63))
         )
 
     def default_follower(self, problem: PlanningProblem) -> Follower:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sb3_ptp.planning.failures import Failures
-from sb3_ptp.planning.graph import GraphSearch, default_waypoint_steps, graph_over_seen_states
+from sb3_ptp.planning.graph import GraphSearch, graph_over_seen_states
 
 if TYPE_CHECKING:
     from sb3_ptp.planning.problem import PlanningProblem
@@ -159,10 +159,9 @@ class GraphStart(PriorStart):
 
     def bind(self, problem: PlanningProblem, seed: int) -> None:
         super().bind(problem, seed)
-        charge = (
-            default_waypoint_steps(problem) if self.waypoint_steps is None else self.waypoint_steps
+        self.graph = graph_over_seen_states(
+            problem, self.n_nodes, self.nodes, self.waypoint_steps, seed
         )
-        self.graph = graph_over_seen_states(problem, self.n_nodes, self.nodes, charge, seed)
         self.spacing = self.graph.node_spacing()
 
     def start(
