@@ -738,9 +738,13 @@ def test_reach_rule_defaults_to_stopped_for_a_graph_on_a_value_without_horizon(s
     assert cem.problem.max_segment_steps == SEGMENT_STEPS_WITHOUT_HORIZON == 12
     assert cem.planner.max_subgoals == 8  # ceil(100 / 12) - 1
     tdm = small_tdm(env, seed=0)
-    tdm_graph = wrap(tdm, GraphPlanner(n_nodes=40))
+    with pytest.warns(UserWarning, match="next_achieved_goal"):
+        tdm_graph = wrap(tdm, GraphPlanner(n_nodes=40))
     assert tdm_graph.follower.reach_rule == "value"  # TDM's value counts single steps
     assert tdm_graph.planner.graph.waypoint_steps == 0.0  # seen states without their moves
+    with warnings.catch_warnings():  # CEM charges no waypoints: nothing to warn about
+        warnings.simplefilter("error")
+        wrap(tdm, StepCEM(cem_kwargs=SMALL_CEM))
     moving = {**seen, "next_achieved_goal": seen["achieved_goal"] + 0.1}
     reused = GraphPlanner(n_nodes=40)
     arriving = PlanningWrapper(tdm, planner=reused, space=SubgoalSpace(seen_states=moving))
@@ -1235,7 +1239,7 @@ def test_arrival_steps_are_the_tolerance_at_top_speed_and_scale_free() -> None:
     """A TDM's count stops ``tolerance`` short of arriving: that stretch at the agent's top
     speed (the 90th percentile of its seen moves) is what a graph charges each waypoint.
     Coordinates times 4 or a reward scale of 4 leave it unchanged; without seen moves it
-    is 0."""
+    is unknown (None)."""
     from sb3_ptp.planning.values import arrival_steps
 
     env = make_vec_env(TRAIN_ID, n_envs=1, seed=0)
@@ -1256,8 +1260,8 @@ def test_arrival_steps_are_the_tolerance_at_top_speed_and_scale_free() -> None:
         speed = reward_scale * scale * np.percentile(moves[:, 0], 90)
         assert value.arrival_steps == pytest.approx(value.tolerance / speed)
         assert value.arrival_steps == pytest.approx(0.04 * 4.0 / 0.45, rel=0.05)
-    assert arrival_steps(value, {"achieved_goal": goals}) == 0.0
-    assert arrival_steps(value, None) == 0.0
+    assert arrival_steps(value, {"achieved_goal": goals}) is None
+    assert arrival_steps(value, None) is None
 
 
 def test_spread_tolerances_scale_with_the_coordinates_and_the_reward() -> None:

@@ -12,6 +12,7 @@ search from the start instead (:func:`shortest_paths_from`).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -309,8 +310,20 @@ class GraphSearch:
 
 def default_waypoint_steps(problem: PlanningProblem) -> float:
     """What a graph charges each waypoint by default: the value's ``arrival_steps``, or
-    for a value without a horizon :data:`~sb3_ptp.planning.follow.REACH_STEPS`."""
-    return problem.value.arrival_steps if problem.value.has_horizon else REACH_STEPS
+    for a value without a horizon :data:`~sb3_ptp.planning.follow.REACH_STEPS`; nothing
+    where the agent's moves are unknown (with a warning)."""
+    if not problem.value.has_horizon:
+        return REACH_STEPS
+    if problem.value.arrival_steps is None:
+        warnings.warn(
+            "graph: the seen states have no next_achieved_goal, so the agent's speed is "
+            "unknown and waypoints cost nothing beyond the step counts: give the replay "
+            "buffer's states (sb3_ptp.planning.replay_buffer_states) as seen_states, or "
+            "GraphPlanner(waypoint_steps=...)",
+            stacklevel=4,
+        )
+        return 0.0
+    return problem.value.arrival_steps
 
 
 def graph_over_seen_states(

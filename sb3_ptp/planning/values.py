@@ -137,8 +137,8 @@ class ValueAdapter(ABC):
     #: the value a shorter horizon may lose and still do as well (None: unknown)
     tolerance: float | None = None
     #: steps the policy takes past its step count to arrive at a point (0: the counts are
-    #: arrival times; :func:`arrival_steps`)
-    arrival_steps: float = 0.0
+    #: arrival times; None: unknown, the agent's moves were not seen; :func:`arrival_steps`)
+    arrival_steps: float | None = 0.0
 
     def __init__(self, observation_space: spaces.Space) -> None:
         self.observation_space = check_goal_conditioned(observation_space)
@@ -469,14 +469,6 @@ class TDMValue(_TorchValue):
         if self.tolerance is None or self.reach is None:
             self._calibrate_tolerances(seen_states)
         self.arrival_steps = arrival_steps(self, seen_states)
-        if seen_states is not None and "next_achieved_goal" not in seen_states:
-            warnings.warn(
-                "TDMValue: the seen states have no next_achieved_goal, so the agent's speed "
-                "is unknown and a graph's waypoints cost nothing beyond the step counts "
-                "(arrival_steps = 0): give the replay buffer's states "
-                "(sb3_ptp.planning.replay_buffer_states) as seen_states",
-                stacklevel=3,
-            )
 
     def _calibrate_tolerances(self, seen_states: dict[str, np.ndarray] | None) -> None:
         if seen_states is None or len(seen_states.get("achieved_goal", ())) < 2:
@@ -593,11 +585,12 @@ def arrival_steps(value: TDMValue, seen_states: dict[str, np.ndarray] | None) ->
     where the value comes within ``tolerance`` of its last, a stretch the agent covers
     in ``tolerance / top_speed`` steps (:func:`top_speed`). A chain of sub-goals pays it
     once per sub-goal, which the policy must reach before it is passed; scaling an env's
-    coordinates scales both, so it does not change. 0 without seen moves."""
+    coordinates scales both, so it does not change. None where no move was seen (no
+    ``next_achieved_goal``, or none moved)."""
     speed = (
         None if seen_states is None or value.tolerance is None else top_speed(value, seen_states)
     )
-    return value.tolerance / speed if speed else 0.0
+    return value.tolerance / speed if speed else None
 
 
 def move_tolerances(value: TDMValue, seen_states: dict[str, np.ndarray]) -> tuple[float, float]:
