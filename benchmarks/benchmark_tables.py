@@ -1,78 +1,52 @@
-"""Tables of docs/benchmarks.md made from their result files (:mod:`doc_tables`).
+"""Tables of docs/benchmarks.md (and of the guides that show them) made from their result
+files (:mod:`doc_tables`).
 
 Each ``*_rows`` function reads the JSON files it is given and returns its table's
 markdown lines; :data:`DOC_TABLES` gives each the files in ``benchmarks/results/`` that
-the docs cite. The learning files (``pointmass_learning.py``, ``sawyer_learning.py``,
-``evaluate_checkpoints.py``, ``planner_comparison.py``, ``ptp_learning.py``) share one
-layout: ``runs``, each with its ``learner``, ``seed`` and ``checkpoints``, each checkpoint
-with its ``env_steps`` and one dict of scores per evaluation.
+the docs cite. The learning files are read by :func:`table_format.checkpoint_scores`.
 
     .venv/bin/python benchmarks/doc_tables.py   # rewrites these tables (and every other)
 """
 
 from __future__ import annotations
 
-import json
 import statistics
 from collections.abc import Sequence
 from pathlib import Path
 
-from doc_tables import ROOT, DocTable
+from doc_tables import DocTable
+from results_tables import LATENT, WITH_EQ5, WITHOUT_EQ5
+from table_format import (
+    RESULTS,
+    checkpoint_scores,
+    joined,
+    kilo,
+    load,
+    markdown,
+    mean_number,
+)
 
-#: where the result files are, and the doc these tables are in
-RESULTS = ROOT / "benchmarks" / "results"
+#: the doc these tables are in
 DOC = "docs/benchmarks.md"
-
-#: (learner, evaluation, env steps) -> seed -> that evaluation's scores
-Scores = dict[tuple[str, str, int], dict[int, dict]]
-
-
-def load(path: Path) -> dict:
-    """The JSON object in ``path``."""
-    return json.loads(Path(path).read_text())
-
-
-def checkpoint_scores(paths: Sequence[Path]) -> Scores:
-    """Every evaluation's scores in the learning files ``paths``, by learner, evaluation,
-    env steps and seed; each score dict also gets its checkpoint's ``train_wall_s``.
-
-    :raises ValueError: if two files (or runs) hold the same cell
-    """
-    found: Scores = {}
-    for path in paths:
-        for run in load(path)["runs"]:
-            for point in run["checkpoints"]:
-                for name, scores in point.items():
-                    if not isinstance(scores, dict) or "success_rate" not in scores:
-                        continue
-                    cell = found.setdefault((run["learner"], name, point["env_steps"]), {})
-                    if run["seed"] in cell:
-                        raise ValueError(
-                            f"{path}: {run['learner']} {name} at {point['env_steps']} seed "
-                            f"{run['seed']} is in another file too"
-                        )
-                    cell[run["seed"]] = {**scores, "train_wall_s": point.get("train_wall_s")}
-    return found
 
 
 def per_seed(values: dict[int, float | None], seeds: Sequence[int], digits: int = 0) -> str:
-    """``values`` of ``seeds`` joined by " / " ("-": a seed not measured, "n/a": none)."""
-
-    def cell(seed: int) -> str:
-        if seed not in values:
-            return "-"
-        value = values[seed]
-        return "n/a" if value is None else f"{value:.{digits}f}"
-
-    return " / ".join(cell(seed) for seed in seeds)
+    """``values`` of ``seeds`` joined by " / " ("-": a seed not measured, "n/a": measured
+    without a value)."""
+    return joined(
+        [
+            ("n/a" if values[seed] is None else values[seed]) if seed in values else None
+            for seed in seeds
+        ],
+        digits,
+    )
 
 
 def with_mean(values: dict[int, float | None], seeds: Sequence[int], digits: int = 0) -> str:
     """The mean of ``values`` then, with more than one seed, each seed's in brackets."""
-    known = [v for v in values.values() if v is not None]
-    if not known:
+    mean = mean_number(list(values.values()), digits)
+    if not mean:
         return "n/a" if values else "-"
-    mean = f"{statistics.mean(known):.{digits}f}"
     return mean if len(seeds) == 1 else f"{mean} ({per_seed(values, seeds, digits)})"
 
 
@@ -84,11 +58,6 @@ def metric_values(
         seed: None if scores.get(metric) is None else scale * scores[metric]
         for seed, scores in cell.items()
     }
-
-
-def kilo(steps: int) -> str:
-    """Env steps as the tables write them: 40000 -> "40k"."""
-    return f"{steps // 1000}k"
 
 
 def env_throughput_rows(paths: Sequence[Path]) -> list[str]:
@@ -154,11 +123,7 @@ def envs_rows(sides: dict[int, tuple[Path, Path]], steps: int = 40000) -> list[s
     """Per number of envs (its learning file, its planner file): the TDM alone, CEM with
     the validity check and graph search on the test task per seed with their means, and
     each seed's training seconds."""
-    lines = [
-        "| envs | MF TDM alone | CEM + validity, seeds 0 / 1 / 2 | mean | graph, seeds 0 / 1 / 2 "
-        "| mean | training s per seed |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
+    body = []
     for n_envs, (learning, planners) in sides.items():
         trained = checkpoint_scores([learning])[("tdm_short", "mf_tdm_short", steps)]
         planned = checkpoint_scores([planners])
@@ -166,11 +131,11 @@ def envs_rows(sides: dict[int, tuple[Path, Path]], steps: int = 40000) -> list[s
         cells = [per_seed(metric_values(trained, "success_rate", 100), seeds) + "%"]
         for name in ("test/cem_valid", "test/graph"):
             success = metric_values(planned[("tdm_short", name, steps)], "success_rate", 100)
-            cells += [per_seed(success, seeds) + "%", f"{statistics.mean(success.values()):.0f}%"]
+            cells += [per_seed(success, seeds) + "%", mean_number(list(success.values()), 0) + "%"]
         seconds = {seed: scores["train_wall_s"] for seed, scores in trained.items()}
-        cells.append(per_seed(seconds, seeds))
-        lines.append(f"| {n_envs} | " + " | ".join(cells) + " |")
-    return lines
+        body.append([str(n_envs), *cells, per_seed(seconds, seeds)])
+    header = ["envs", "MF TDM alone", "CEM + validity, seeds 0 / 1 / 2", "mean"]
+    return markdown([*header, "graph, seeds 0 / 1 / 2", "mean", "training s per seed"], body)
 
 
 def grid_rows(
@@ -184,21 +149,21 @@ def grid_rows(
     scores = checkpoint_scores(paths)
     seeds = sorted({seed for cell in scores.values() for seed in cell})
     scale, digits, unit = (100, 0, " (%)") if metric == "success_rate" else (1, 2, "")
-    lines = [
-        f"| {metric}{unit} | " + " | ".join(kilo(s) for s in steps) + " |",
-        "| --- |" + " --- |" * len(steps),
-    ]
-    for learner, evaluation, label in rows:
-        cells = [
-            with_mean(
-                metric_values(scores.get((learner, evaluation, s), {}), metric, scale),
-                seeds,
-                digits,
-            )
-            for s in steps
+    body = [
+        [
+            label,
+            *(
+                with_mean(
+                    metric_values(scores.get((learner, evaluation, s), {}), metric, scale),
+                    seeds,
+                    digits,
+                )
+                for s in steps
+            ),
         ]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return lines
+        for learner, evaluation, label in rows
+    ]
+    return markdown([f"{metric}{unit}", *(kilo(s) for s in steps)], body)
 
 
 def final_rows(paths: Sequence[Path], rows: Sequence[tuple[str, str, int, str]]) -> list[str]:
@@ -264,10 +229,7 @@ PIXEL_COLUMNS = (
 
 def pixel_rows(rows: Sequence[tuple[str, Sequence[Path]]], steps: int = 100000) -> list[str]:
     """One row per (label, files) of latent TDMs: each evaluation's success per seed."""
-    lines = [
-        "| VAE, reward | " + " | ".join(label for _, label in PIXEL_COLUMNS) + " |",
-        "| --- |" + " --- |" * len(PIXEL_COLUMNS),
-    ]
+    body = []
     for label, paths in rows:
         scores = checkpoint_scores(paths)
         seeds = sorted({seed for cell in scores.values() for seed in cell})
@@ -277,8 +239,8 @@ def pixel_rows(rows: Sequence[tuple[str, Sequence[Path]]], steps: int = 100000) 
             cells.append(
                 per_seed(metric_values(cell, "success_rate", 100), seeds) + "%" if cell else "-"
             )
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return lines
+        body.append([label, *cells])
+    return markdown(["VAE, reward", *(label for _, label in PIXEL_COLUMNS)], body)
 
 
 def latent_costs_rows(path: Path) -> list[str]:
@@ -323,26 +285,6 @@ def results(*names: str) -> list[Path]:
     return [RESULTS / name for name in names]
 
 
-#: the pointmass learning benchmark's files and rows (learner, evaluation, label)
-POINTMASS_FILES = results(
-    *(f"pointmass_learning_100k_{name}.json" for name in ("tdm_short", "tdm_short_seed2")),
-    *(f"pointmass_learning_100k_{name}.json" for name in ("tdm_long", "tdm_long_seed2")),
-    *(
-        f"pointmass_learning_100k_{name}.json"
-        for name in ("td3_her", "td3_her_seed1", "td3_her_seed2")
-    ),
-    *(f"pointmass_planning_{name}.json" for name in ("20k_seed0", "20k_seed1", "40k_seed0")),
-    *(f"pointmass_planning_{name}.json" for name in ("40k_seed1", "40k_seed2", "60k", "80k_100k")),
-)
-POINTMASS_ROWS = (
-    ("tdm_short", "mf_tdm_short", "MF TDM short (`max_tau=25`)"),
-    ("tdm_long", "mf_tdm_long", "MF TDM long (`max_tau=99`)"),
-    ("td3_her", "td3_her", "TD3+HER"),
-    ("tdm_short", "planning_tdm_valid", "Planning TDM, paper's schedule + validity check"),
-    ("tdm_short", "planning_tdm_valid_adaptive", "the same, adaptive horizon"),
-)
-POINTMASS_STEPS = (20000, 40000, 60000, 80000, 100000)
-
 #: the Sawyer benchmark's files
 SAWYER_FILES = results(
     "sawyer_learning_long_tdm_short.json",
@@ -356,42 +298,11 @@ SAWYER_ROWS = (
     ("td3_her", "td3_her", "TD3+HER"),
 )
 
-#: the image pointmass rows: each VAE and reward with the files of its three TDMs
+#: the image pointmass rows: each VAE and reward with the files of its TDMs
 PIXEL_ROWS = (
-    (
-        "Eq. 5 weight 1, true-state reward",
-        results(
-            "ptp35_dyn1_state_tdm_short_s0.json",
-            "ptp35_dyn1_state_tdm_short_s0_ptp_graph.json",
-            "ptp35_dyn1_state_tdm_short_s0_ptp_prior.json",
-            "ptp33_state_tdm_short_s1.json",
-            "ptp35_dyn1_s2_same_tdm.json",
-            "ptp34_state_tdm_short_s2_ptp_graph.json",
-            "ptp35_dyn1_s2_same_tdm_ptp_prior.json",
-            *(f"ptp36_dyn1_s{seed}_no_projection.json" for seed in range(3)),
-        ),
-    ),
-    (
-        "Eq. 5 weight 0, true-state reward",
-        results(
-            *(
-                f"ptp35_state_tdm_short_s{seed}{part}.json"
-                for seed in range(3)
-                for part in ("", "_ptp_graph", "_ptp_prior")
-            ),
-            *(f"ptp36_dyn0_s{seed}_no_projection.json" for seed in range(3)),
-        ),
-    ),
-    (
-        "Eq. 5 weight 1, latent reward",
-        results(
-            "ptp32_latent_tdm_short_s0.json",
-            "ptp33_latent_tdm_short_s1.json",
-            "ptp31_latent_tdm_short_s2.json",
-            "ptp31_latent_tdm_short_s2_ptp_graph.json",
-            "ptp31_latent_tdm_short_s2_no_projection.json",
-        ),
-    ),
+    ("Eq. 5 weight 1, true-state reward", results(*WITH_EQ5)),
+    ("Eq. 5 weight 0, true-state reward", results(*WITHOUT_EQ5)),
+    ("Eq. 5 weight 1, latent reward", results(*LATENT)),
 )
 
 
@@ -402,7 +313,7 @@ def runner_scaling_rows(path: Path) -> list[str]:
         "| configuration | runs | wall-clock | runs' own seconds, summed | runs at a time |",
         "| --- | --- | --- | --- | --- |",
     ]
-    for row in json.loads(path.read_text())["configurations"]:
+    for row in load(path)["configurations"]:
         lines.append(
             f"| {row['configuration']} | {row['runs']} | {row['wall_s']:.0f} s "
             f"| {row['runs_own_s']:.0f} s | {row['runs_at_a_time']:.2f} |"
@@ -413,7 +324,7 @@ def runner_scaling_rows(path: Path) -> list[str]:
 def demo_rows(path: Path) -> list[str]:
     """The demo's figures: success on the test task of the TDM alone and of each planner,
     with the milliseconds a plan took, and the training's seconds."""
-    result = json.loads(path.read_text())
+    result = load(path)
     names = {
         "mf_tdm_short": "the TDM alone",
         "paper": "the paper's schedule",
@@ -434,7 +345,7 @@ def demo_rows(path: Path) -> list[str]:
 
 def runner_startup_rows(path: Path) -> list[str]:
     """The runner's start-up per commit: the median and every repeat's wall-clock."""
-    result = json.loads(path.read_text())
+    result = load(path)
     lines = [
         f"| commit | command | median of {result['repeats']} | each run |",
         "| --- | --- | --- | --- |",
@@ -483,11 +394,6 @@ DOC_TABLES: list[DocTable] = [
         lambda: planning_latency_rows(RESULTS / "planning_latency.json"),
     ),
     DocTable(
-        "pointmass_learning_success",
-        DOC,
-        lambda: grid_rows(POINTMASS_FILES, POINTMASS_ROWS, POINTMASS_STEPS),
-    ),
-    DocTable(
         "pointmass_her_sparse",
         DOC,
         lambda: grid_rows(
@@ -529,11 +435,6 @@ DOC_TABLES: list[DocTable] = [
     DocTable("pixels", DOC, lambda: pixel_rows(PIXEL_ROWS)),
     DocTable("latent_costs", DOC, lambda: latent_costs_rows(RESULTS / "latent_costs_35.json")),
     # the same tables where the guides show them
-    DocTable(
-        "tdm-pointmass-learning",
-        "docs/tdm.md",
-        lambda: grid_rows(POINTMASS_FILES, POINTMASS_ROWS, POINTMASS_STEPS),
-    ),
     DocTable("guide-pixels", "docs/guide.md", lambda: pixel_rows(PIXEL_ROWS)),
     DocTable("guide-demo", "docs/guide.md", lambda: demo_rows(RESULTS / "demo_main_job.json")),
     DocTable(

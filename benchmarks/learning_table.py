@@ -13,7 +13,6 @@ import argparse
 import json
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
 
 from sb3_ptp.experiments.plots import Curves, plot_metric
 
@@ -32,19 +31,6 @@ def collect(paths: list[str]) -> dict[tuple[str, int], dict[str, list[float | No
                             point["train_wall_s"]
                         )
     return table
-
-
-def by_seed(paths: list[str | Path]) -> dict[tuple[str, int], dict[int, dict[str, Any]]]:
-    """(evaluation, env steps) -> seed -> that evaluation's scores, over all runs in
-    ``paths`` (a seed evaluated twice keeps its later file's scores)."""
-    cells: dict[tuple[str, int], dict[int, dict[str, Any]]] = defaultdict(dict)
-    for path in paths:
-        for run in json.loads(Path(path).read_text())["runs"]:
-            for point in run["checkpoints"]:
-                for name, scores in point.items():
-                    if isinstance(scores, dict):
-                        cells[(name, point["env_steps"])][run["seed"]] = scores
-    return cells
 
 
 def curves(paths: list[str], metric: str, panel: str) -> Curves:

@@ -1,64 +1,43 @@
-"""Tables of docs/results.md and the README made from their result files (:mod:`doc_tables`).
+"""Tables of docs/results.md and the README made from their result files (:mod:`doc_tables`),
+and the pointmass learning table that docs/benchmarks.md and docs/tdm.md show too.
 
 Every cell is read from ``benchmarks/results/``: the benchmark scripts' JSON (through
-:func:`learning_table.by_seed` and :func:`planner_table.collect`) and the experiment
-runner's ``evaluations.csv`` (through :func:`sb3_ptp.experiments.plots.read_curves`). A
-table is a list of rows, each a label and its cells; a cell names the file and the
-evaluation it reads. ``.venv/bin/python benchmarks/doc_tables.py`` rewrites them all.
+:func:`table_format.checkpoint_scores`) and the experiment runner's ``evaluations.csv``
+(through :func:`sb3_ptp.experiments.plots.read_curves`). A table is a list of rows, each a
+label and its cells; a cell names the file and the evaluation it reads.
+``.venv/bin/python benchmarks/doc_tables.py`` rewrites them all.
 """
 
 from __future__ import annotations
 
-import json
-import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from doc_tables import ROOT, DocTable
+from doc_tables import DocTable
 from final_positions import region
-from learning_table import by_seed
-from planner_table import collect
+from table_format import (
+    RESULTS,
+    checkpoint_scores,
+    kilo,
+    load,
+    markdown,
+    mean_number,
+    mean_rate,
+    mean_rates,
+    numbers,
+    rates,
+    seeds_of,
+)
 
 from sb3_ptp.experiments.plots import read_curves
 
-#: where the result files are
-RESULTS = ROOT / "benchmarks" / "results"
 #: a table's style: each seed's value ("40 / 0 / 35%") or the mean and then the seeds'
 #: values ("25% (40 / 0 / 35)")
 SEEDS, MEAN = "seeds", "mean"
 
 
 # --- cells: one evaluation's per-seed values, formatted ---------------------------------
-
-
-def rates(values: Sequence[float | None]) -> str:
-    """Each seed's rate in percent: ``40 / 0 / 35%``; ``-`` for a seed without one."""
-    if not values:
-        return ""
-    return " / ".join("-" if v is None else f"{100 * v:.0f}" for v in values) + "%"
-
-
-def mean_rates(values: Sequence[float | None]) -> str:
-    """The mean rate and each seed's: ``25% (40 / 0 / 35)``, or ``0%`` if all are equal."""
-    known = [v for v in values if v is not None]
-    if not known:
-        return ""
-    mean = f"{100 * statistics.fmean(known):.0f}%"
-    return mean if len(set(values)) == 1 else f"{mean} ({rates(values)[:-1]})"
-
-
-def numbers(values: Sequence[float | None], digits: int = 2) -> str:
-    """Each seed's value: ``2.94 / 3.06 / 3.05``; ``-`` for a seed without one."""
-    if all(v is None for v in values):
-        return ""
-    return " / ".join("-" if v is None else f"{v:.{digits}f}" for v in values)
-
-
-def mean_number(values: Sequence[float | None], digits: int = 2) -> str:
-    """The mean of the seeds' known values: ``0.12``."""
-    known = [v for v in values if v is not None]
-    return f"{statistics.fmean(known):.{digits}f}" if known else ""
 
 
 def formatted(values: Sequence[float | None], rate: bool, style: str) -> str:
@@ -79,9 +58,8 @@ class Bench:
 
     def values(self, root: Path) -> list[float | None]:
         """The seeds' values in seed order (``None`` where a seed has none)."""
-        seeds = by_seed([root / name for name in self.files]).get((self.evaluation, self.steps))
-        if seeds is None:
-            raise KeyError(f"no {self.evaluation!r} at {self.steps} in {self.files}")
+        scores = checkpoint_scores([root / name for name in self.files])
+        seeds = seeds_of(scores, self.evaluation, self.steps)
         return [seeds[seed].get(self.key) for seed in sorted(seeds)]
 
     def text(self, root: Path, style: str) -> str:
@@ -101,8 +79,8 @@ class Planned:
 
     def values(self, root: Path) -> list[float | None]:
         """The seeds' success rates in seed order."""
-        cells = collect([str(root / name) for name in self.files])
-        seeds = cells[(self.learner, self.steps, self.task, self.evaluation)]
+        cells = checkpoint_scores([root / name for name in self.files])
+        seeds = cells[(self.learner, f"{self.task}/{self.evaluation}", self.steps)]
         return [seeds[seed]["success_rate"] for seed in sorted(seeds)]
 
     def text(self, root: Path, style: str) -> str:
@@ -179,12 +157,6 @@ Cell = Bench | Planned | Grid | Both | Several | Text
 Row = tuple[str, Sequence[Cell | None]]
 
 
-def markdown(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    """A markdown table's lines."""
-    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
-    return lines + ["| " + " | ".join(row) + " |" for row in rows]
-
-
 def table_rows(header: Sequence[str], rows: Sequence[Row], style: str, root: Path) -> list[str]:
     """The table of ``rows`` (a label and its cells, ``None`` for an empty one)."""
     body = [
@@ -224,16 +196,20 @@ LEARNERS = (
 )
 
 
+def pointmass_measured(root: Path) -> set[tuple[str, int]]:
+    """The (evaluation, env steps) that the pointmass learning files hold."""
+    return {(name, steps) for _, name, steps in checkpoint_scores([root / n for n in POINTMASS])}
+
+
 def glance_rows(
     root: Path = RESULTS, steps: Sequence[int] = (20_000, 40_000, 60_000, 100_000)
 ) -> list[str]:
     """Per checkpoint, each method's mean success; Planning TDM with the paper's fixed
     segments where it was measured, else with the adaptive horizon."""
-    measured = by_seed([root / name for name in POINTMASS])
+    measured = pointmass_measured(root)
 
     def mean(evaluation: str, step: int) -> str:
-        values = Bench(POINTMASS, evaluation, step).values(root)
-        return f"{100 * statistics.fmean(values):.0f}%"
+        return mean_rate(Bench(POINTMASS, evaluation, step).values(root))
 
     body = []
     for step in steps:
@@ -241,26 +217,26 @@ def glance_rows(
             planned = mean("planning_tdm_valid", step)
         else:
             planned = mean("planning_tdm_valid_adaptive", step) + " (adaptive horizon)"
-        body.append([f"{step // 1000}k", planned, *(mean(e, step) for _, e in LEARNERS)])
+        body.append([kilo(step), planned, *(mean(e, step) for _, e in LEARNERS)])
     header = ["env steps", f"Planning TDM, validity check ({POINTMASS_PLANNER})"]
     return markdown(header + [name for name, _ in LEARNERS], body)
 
 
 def learning_rows(root: Path = RESULTS) -> list[str]:
     """Per method and checkpoint, the mean success and each seed's; the steps to success
-    over the oracle's at 40k."""
+    over the oracle's at 40k: the pointmass learning table, wherever the docs show it."""
     methods = [
         ("Planning TDM, validity check, K = 4, T = 25", "planning_tdm_valid"),
         ("Planning TDM, validity check, adaptive horizon", "planning_tdm_valid_adaptive"),
         *LEARNERS,
     ]
-    measured = by_seed([root / name for name in POINTMASS])
+    measured = pointmass_measured(root)
     rows = []
     for label, evaluation in methods:
         cells = [Bench(POINTMASS, evaluation, step) for step in POINTMASS_STEPS]
         cells.append(Bench(POINTMASS, evaluation, 40_000, "steps_to_success_over_oracle"))
         rows.append((label, [c if (evaluation, c.steps) in measured else None for c in cells]))
-    header = [f"method ({POINTMASS_PLANNER})", *(f"{s // 1000}k" for s in POINTMASS_STEPS)]
+    header = [f"method ({POINTMASS_PLANNER})", *(kilo(s) for s in POINTMASS_STEPS)]
     return table_rows([*header, "steps / oracle's at 40k"], rows, MEAN, root)
 
 
@@ -330,9 +306,7 @@ def mpc_rows(root: Path = RESULTS) -> list[str]:
             ("final distance", "final_distance"),
         )
     ]
-    return table_rows(
-        ["MPC, seeds 0 / 1 / 2", *(f"{s // 1000}k" for s in steps)], rows, SEEDS, root
-    )
+    return table_rows(["MPC, seeds 0 / 1 / 2", *(kilo(s) for s in steps)], rows, SEEDS, root)
 
 
 #: (label, run folder prefix, evaluation) of the final-positions trace
@@ -353,7 +327,7 @@ def near_the_bar(position: Sequence[float], within: float = 0.3) -> bool:
 
 def final_positions_rows(root: Path = RESULTS) -> list[str]:
     """Where each method's 40k test episodes end, per seed (``final_positions.py``)."""
-    rows = json.loads((root / "pointmass_fig1_final_positions.json").read_text())["rows"]
+    rows = load(root / "pointmass_fig1_final_positions.json")["rows"]
     body = []
     for label, prefix, evaluation in ENDS:
         runs = [r for r in rows if r["run"].startswith(prefix) and r["evaluation"] == evaluation]
@@ -432,7 +406,7 @@ def sawyer_grid_rows(root: Path = RESULTS) -> list[str]:
         for label, curve, metric in SAWYER_GRID
     ]
     header = ["3 seeds, 50 episodes (tuning set; planners of commits 53f32fe to c1ff5a8)"]
-    return table_rows(header + [f"{s // 1000}k" for s in SAWYER_STEPS], rows, MEAN, root)
+    return table_rows(header + [kilo(s) for s in SAWYER_STEPS], rows, MEAN, root)
 
 
 def benches(file: str, steps: int, *evaluations: str | None) -> list[Bench | None]:
@@ -534,7 +508,7 @@ def image_rows(root: Path = RESULTS) -> list[str]:
 def dynamics_weight_rows(root: Path = RESULTS) -> list[str]:
     """Per weight of Eq. 5: how the latent L1 distance ranks pairs by their true steps,
     the median distance of pairs far apart, the KL term and the held-out loss."""
-    weights = json.loads((root / "vae_dynamics_weight_30.json").read_text())["weights"]
+    weights = load(root / "vae_dynamics_weight_30.json")["weights"]
     body = [
         [
             weight,
@@ -563,7 +537,7 @@ def runner_grid_rows(
     steps = (25_000, 50_000, 75_000, 100_000)
     rows = [(label, [Grid(folder, experiment, curve, s) for s in steps]) for label, curve in labels]
     header = [f"3 seeds, 20 episodes (tuning set; planners of commits {commits})"]
-    return table_rows(header + [f"{s // 1000}k" for s in steps], rows, MEAN, root)
+    return table_rows(header + [kilo(s) for s in steps], rows, MEAN, root)
 
 
 FIG2_CURVES = (
@@ -648,7 +622,7 @@ def train_task_rows(root: Path = RESULTS) -> list[str]:
     distance and its steps to success; untrained TDMs for scale."""
     body = []
     for label, name in TRAIN_TASK:
-        (scores,) = by_seed([root / name])[("mf_tdm_short", 100_000)].values()
+        (scores,) = seeds_of(checkpoint_scores([root / name]), "mf_tdm_short", 100_000).values()
         body.append(
             [
                 label,
@@ -657,7 +631,7 @@ def train_task_rows(root: Path = RESULTS) -> list[str]:
                 f"{scores['mean_steps_to_success']:.0f}",
             ]
         )
-    untrained = json.loads((root / "ptp28_train_task_untrained.json").read_text())
+    untrained = load(root / "ptp28_train_task_untrained.json")
     runs = [untrained[seed] for seed in sorted(untrained)]
     body.append(
         [
@@ -682,7 +656,7 @@ STEP_BINS = ("1-5", "6-12", "13-25", "26-50", "51-1000")
 def step_count_rows(root: Path = RESULTS) -> list[str]:
     """How each TDM's step counts rank pairs of states by their true steps, and which
     pairs they count within one segment."""
-    result = json.loads((root / "latent_step_counts_30.json").read_text())
+    result = load(root / "latent_step_counts_30.json")
     body = [
         [
             label,
@@ -705,7 +679,7 @@ def step_count_rows(root: Path = RESULTS) -> list[str]:
 
 def distance_by_steps_rows(root: Path = RESULTS) -> list[str]:
     """The median latent L1 distance, and each TDM's value left, by true steps apart."""
-    result = json.loads((root / "latent_step_counts_30.json").read_text())
+    result = load(root / "latent_step_counts_30.json")
     medians = [("latent L1 distance (Eq. 4's reward)", result["latent_l1"]["median_by_true_steps"])]
     medians += [
         (f"{label}: value left", result["models"][key]["median_value_left_by_true_steps"])
@@ -905,6 +879,8 @@ DOC_TABLES: list[DocTable] = [
     DocTable("results-glance-pointmass", "docs/results.md", glance_rows),
     DocTable("results-glance-planners", "docs/results.md", planners_rows),
     DocTable("results-claim1-learning", "docs/results.md", learning_rows),
+    DocTable("pointmass_learning_success", "docs/benchmarks.md", learning_rows),
+    DocTable("tdm-pointmass-learning", "docs/tdm.md", learning_rows),
     DocTable("results-claim2-mpc", "docs/results.md", mpc_rows),
     DocTable("results-claim2-final-positions", "docs/results.md", final_positions_rows),
     DocTable("results-claim3-state-penalty", "docs/results.md", state_penalty_rows),

@@ -7,8 +7,6 @@ import json
 import sys
 from pathlib import Path
 
-import pytest
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import benchmark_tables as tables  # noqa: E402
@@ -90,13 +88,6 @@ def test_tdm_throughput_rows_give_each_run_and_the_pooled_rounds(tmp_path) -> No
     assert rows[-1] == (
         "| 1 | the 2 runs' 5 rounds | | | | **1.60x** (60% of rounds >= 1.5x) | 1.20x | |"
     )
-
-
-def test_checkpoint_scores_refuse_a_cell_held_twice(tmp_path) -> None:
-    one = learning_file(tmp_path / "one.json", "tdm", {0: {40000: {"alone": success(0.5)}}})
-    two = learning_file(tmp_path / "two.json", "tdm", {0: {40000: {"alone": success(0.6)}}})
-    with pytest.raises(ValueError, match="seed 0 is in another file"):
-        tables.checkpoint_scores([one, two])
 
 
 def test_envs_rows_give_each_planner_per_seed_with_its_mean(tmp_path) -> None:

@@ -1,6 +1,6 @@
 """The tables of docs/results.md and the README (benchmarks/results_tables.py), and the
-readers they share with benchmarks/learning_table.py and benchmarks/planner_table.py, on
-small result files written here."""
+readers of benchmarks/learning_table.py and benchmarks/planner_table.py, on small result
+files written here."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import results_tables as rt  # noqa: E402
-from learning_table import by_seed, collect  # noqa: E402
+from learning_table import collect  # noqa: E402
 from planner_table import collect as planner_cells  # noqa: E402
 
 #: (evaluation, env steps, seed) -> that evaluation's scores
@@ -95,33 +95,21 @@ def grid(
 # --- cells ----------------------------------------------------------------------------
 
 
-def test_cells_show_each_seed_or_the_mean_and_the_seeds() -> None:
-    assert rt.rates([0.4, 0.0, 0.35]) == "40 / 0 / 35%"
-    assert rt.rates([0.4, None]) == "40 / -%"
-    assert rt.mean_rates([0.4, 0.0, 0.35]) == "25% (40 / 0 / 35)"
-    assert rt.mean_rates([0.0, 0.0, 0.0]) == "0%"
-    assert rt.numbers([2.944, 3.0, None]) == "2.94 / 3.00 / -"
-    assert rt.numbers([None, None]) == ""
-    assert rt.mean_number([0.1, 0.2, None]) == "0.15"
+def test_cells_in_either_style_and_setting_names() -> None:
+    assert rt.formatted([0.4, 0.0, 0.35], True, rt.SEEDS) == "40 / 0 / 35%"
+    assert rt.formatted([0.4, 0.0, 0.35], True, rt.MEAN) == "25% (40 / 0 / 35)"
+    assert rt.formatted([2.944, 3.0, None], False, rt.SEEDS) == "2.94 / 3.00 / -"
+    assert rt.formatted([0.1, 0.2, None], False, rt.MEAN) == "0.15"
     assert rt.setting_words("scale10_lr3e-4") == "reward scale 10, lr 3e-4"
     assert rt.setting_words("h15_lr1e-3") == "horizon 15, lr 1e-3"
-
-
-def test_markdown_table_lines() -> None:
-    assert rt.markdown(["a", "b"], [["1", "2"]]) == ["| a | b |", "| --- | --- |", "| 1 | 2 |"]
 
 
 # --- the readers of learning_table.py and planner_table.py ---------------------------
 
 
-def test_learning_table_readers_by_seed_and_by_metric(tmp_path: Path) -> None:
+def test_learning_table_collects_each_metric_over_seeds(tmp_path: Path) -> None:
     bench(tmp_path / "a.json", success(0.5, steps=100, evaluation="td3_her"))
     bench(tmp_path / "b.json", {("td3_her", 100, 1): {"success_rate": 0.25}})
-    cells = by_seed([tmp_path / "a.json", tmp_path / "b.json"])
-    assert {seed: s["success_rate"] for seed, s in cells[("td3_her", 100)].items()} == {
-        0: 0.5,
-        1: 0.25,
-    }
     assert collect([str(tmp_path / "a.json"), str(tmp_path / "b.json")])[("td3_her", 100)][
         "success_rate"
     ] == [0.5, 0.25]
@@ -178,6 +166,24 @@ def test_learning_rows_show_the_mean_and_each_seed(pointmass: Path) -> None:
         "| 93% (90 / 90 / 100) |  |  |  | 2.00 |"
     )
     assert rows[6] == "| TD3+HER | 7% (0 / 0 / 20) | 10% (10 / 0 / 20) | 50% |  | 50% |  |"
+
+
+def test_learning_rows_read_a_planner_evaluated_again_once(pointmass: Path) -> None:
+    again = success(0.9, 0.9, 1.0, steps=40_000, evaluation="planning_tdm_valid")
+    for seed in range(3):
+        again[("planning_tdm_valid", 40_000, seed)] |= {
+            "steps_to_success_over_oracle": 2.0,
+            "eval_wall_s": 60.0,
+        }
+    bench(pointmass / "pointmass_planning_40k_seed0.json", again)
+    assert rt.learning_rows(pointmass)[2].startswith(
+        "| Planning TDM, validity check, K = 4, T = 25 | 40% (70 / 20 / 30) | 93% (90 / 90 / 100) |"
+    )
+
+
+def test_the_pointmass_learning_table_has_one_maker_wherever_shown() -> None:
+    makers = {t.doc: t.rows for t in rt.DOC_TABLES if t.rows is rt.learning_rows}
+    assert sorted(makers) == ["docs/benchmarks.md", "docs/results.md", "docs/tdm.md"]
 
 
 def test_planners_rows_per_policy_and_task(tmp_path: Path) -> None:
