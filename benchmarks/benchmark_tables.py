@@ -269,6 +269,42 @@ def latent_costs_rows(path: Path) -> list[str]:
     ]
 
 
+#: what each VAE of ``vae_projection.py`` is
+PROJECTION_VAES = {
+    "outputs/ptp15/vae": "10k samples, 15 epochs (the example's budget)",
+    "outputs/ptp16/vae": "50k samples, 10 epochs (the benchmarks' budget)",
+}
+
+
+def vae_projection_rows(path: Path) -> list[str]:
+    """Per VAE of ``vae_projection.py`` (medians): how far apart neighbouring frames'
+    latents lie, how far a projection moves a real latent, and how near a real latent
+    the prior's draws and perturbed real latents lie before and after projections."""
+    body = []
+    for name, vae in load(path)["vaes"].items():
+        draws = vae["prior_draws_to_manifold_by_projections"]
+        perturbed = vae["perturbed_to_manifold"]["0.3"]
+        body.append(
+            [
+                f"{PROJECTION_VAES[name]}, `{name}`",
+                f"{vae['neighbour_latent_distance']['p50']:.2f}",
+                f"{vae['round_trip_distance']['p50']:.2f}",
+                f"{100 * vae['round_trip_keeps_its_frame']:.0f}%",
+                ", ".join(f"{draws[n]['p50']:.2f}" for n in ("0", "1", "3")),
+                f"{perturbed['before']['p50']:.2f}, {perturbed['projected']['p50']:.2f}",
+            ]
+        )
+    header = [
+        "VAE",
+        "neighbouring frames' latents apart",
+        "a real latent moved by one projection",
+        "projection keeps its frame",
+        "prior draws to the nearest real latent: before, after 1, after 3 projections",
+        "perturbed real latents: before, after 1 projection",
+    ]
+    return markdown(header, body)
+
+
 def planning_latency_rows(path: Path) -> list[str]:
     """One replanning against its network floor (``planning_latency.py``)."""
     latency = load(path)
@@ -436,6 +472,11 @@ DOC_TABLES: list[DocTable] = [
     DocTable("latent_costs", DOC, lambda: latent_costs_rows(RESULTS / "latent_costs_35.json")),
     # the same tables where the guides show them
     DocTable("guide-pixels", "docs/guide.md", lambda: pixel_rows(PIXEL_ROWS)),
+    DocTable(
+        "vae-projection",
+        "docs/vae.md",
+        lambda: vae_projection_rows(RESULTS / "vae_projection.json"),
+    ),
     DocTable("guide-demo", "docs/guide.md", lambda: demo_rows(RESULTS / "demo_main_job.json")),
     DocTable(
         "runner-startup",

@@ -286,3 +286,25 @@ def test_demo_rows_give_each_planner_its_success_and_plan_time(tmp_path) -> None
         "| the TDM alone | 0% | - |",
         "| graph search (default) | 95% | 23 |",
     ]
+
+
+def test_vae_projection_rows_give_each_vae_its_medians(tmp_path) -> None:
+    def median(value: float) -> dict[str, float]:
+        return {"p10": 0.0, "p50": value, "p90": 9.0}
+
+    vae = {
+        "neighbour_latent_distance": median(0.394),
+        "round_trip_distance": median(0.208),
+        "round_trip_keeps_its_frame": 0.717,
+        "prior_draws_to_manifold_by_projections": {
+            n: median(v) for n, v in (("0", 2.349), ("1", 2.343), ("2", 1.0), ("3", 2.344))
+        },
+        "perturbed_to_manifold": {"0.3": {"before": median(0.787), "projected": median(0.259)}},
+    }
+    path = write(tmp_path / "projection.json", {"vaes": {"outputs/ptp16/vae": vae}})
+    rows = tables.vae_projection_rows(path)
+    assert rows[0].startswith("| VAE | neighbouring frames' latents apart |")
+    assert rows[2] == (
+        "| 50k samples, 10 epochs (the benchmarks' budget), `outputs/ptp16/vae` | 0.39 | 0.21 "
+        "| 72% | 2.35, 2.34, 2.34 | 0.79, 0.26 |"
+    )
