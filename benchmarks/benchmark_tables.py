@@ -10,6 +10,7 @@ the docs cite. The learning files are read by :func:`table_format.checkpoint_sco
 
 from __future__ import annotations
 
+import csv
 import statistics
 from collections.abc import Sequence
 from pathlib import Path
@@ -357,6 +358,43 @@ def runner_scaling_rows(path: Path) -> list[str]:
     return lines
 
 
+def runner_cost_rows(grids: Sequence[Path]) -> list[str]:
+    """Per grid of the experiment runner (a folder of run folders): its runs, each run's
+    training and evaluation seconds (``state.json``, ``evaluations.csv``), the costliest
+    evaluation and the runs' hours summed, as one core spent them."""
+    body = []
+    for grid in grids:
+        training, evaluating, per_point = [], [], {}
+        for run in sorted(grid.glob("*/*/seed*")):
+            training.append(load(run / "state.json")["train_wall_s"])
+            with (run / "evaluations.csv").open(newline="") as file:
+                rows = list(csv.DictReader(file))
+            evaluating.append(sum(float(row["eval_wall_s"]) for row in rows))
+            for row in rows:
+                name = row["evaluation"]
+                per_point[name] = max(per_point.get(name, 0.0), float(row["eval_wall_s"]))
+        costliest = max(per_point, key=per_point.__getitem__)
+        body.append(
+            [
+                f"`{grid.name}`",
+                str(len(training)),
+                f"{min(training):,.0f}-{max(training):,.0f}",
+                f"{min(evaluating):,.0f}-{max(evaluating):,.0f}",
+                f"`{costliest}`, up to {per_point[costliest]:,.0f} s",
+                f"{(sum(training) + sum(evaluating)) / 3600:.1f}",
+            ]
+        )
+    header = [
+        "grid",
+        "runs",
+        "training s per run",
+        "evaluation s per run",
+        "costliest evaluation (one point)",
+        "hours of one core, all runs",
+    ]
+    return markdown(header, body)
+
+
 def demo_rows(path: Path) -> list[str]:
     """The demo's figures: success on the test task of the TDM alone and of each planner,
     with the milliseconds a plan took, and the training's seconds."""
@@ -482,6 +520,28 @@ DOC_TABLES: list[DocTable] = [
         "runner-startup",
         "docs/experiments.md",
         lambda: runner_startup_rows(RESULTS / "runner_startup.json"),
+    ),
+    DocTable(
+        "runner-costs",
+        "docs/experiments.md",
+        lambda: runner_cost_rows(
+            results(
+                "runs_fig1d/pointmass_fig1",
+                "runs_tuning33/pointmass_fig1_tuning",
+                "runs_sawyer/sawyer_fig1",
+                "runs_tune_sawyer/sawyer_fig1_tuning",
+                *(
+                    f"runs_fig2/pointmass_fig2{name}"
+                    for name in (
+                        "",
+                        "_no_dynamics",
+                        "_latent_reward",
+                        "_tuning",
+                        "_latent_reward_tuning",
+                    )
+                ),
+            )
+        ),
     ),
     DocTable(
         "runner-scaling",

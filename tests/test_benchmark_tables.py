@@ -308,3 +308,22 @@ def test_vae_projection_rows_give_each_vae_its_medians(tmp_path) -> None:
         "| 50k samples, 10 epochs (the benchmarks' budget), `outputs/ptp16/vae` | 0.39 | 0.21 "
         "| 72% | 2.35, 2.34, 2.34 | 0.79, 0.26 |"
     )
+
+
+def test_runner_cost_rows_sum_each_grids_training_and_evaluations(tmp_path) -> None:
+    grid = tmp_path / "pointmass_fig2"
+    for seed, (train, evals) in enumerate(((1000.0, (100.0, 300.0)), (2600.0, (200.0, 0.0)))):
+        run = grid / "tdm" / "ptp_Env-v0" / f"seed{seed}"
+        run.mkdir(parents=True)
+        write(run / "state.json", {"env_steps": 100, "train_wall_s": train})
+        lines = ["env_steps,evaluation,eval_wall_s"]
+        lines += [f"50,{name},{s}" for name, s in zip(("mf", "ptp_graph"), evals)]
+        (run / "evaluations.csv").write_text("\n".join(lines) + "\n")
+    rows = tables.runner_cost_rows([grid])
+    assert rows[0] == (
+        "| grid | runs | training s per run | evaluation s per run "
+        "| costliest evaluation (one point) | hours of one core, all runs |"
+    )
+    assert rows[2] == (
+        "| `pointmass_fig2` | 2 | 1,000-2,600 | 200-400 | `ptp_graph`, up to 300 s | 1.2 |"
+    )
