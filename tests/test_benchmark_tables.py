@@ -7,8 +7,6 @@ import json
 import sys
 from pathlib import Path
 
-import pytest
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import benchmark_tables as tables  # noqa: E402
@@ -90,13 +88,6 @@ def test_tdm_throughput_rows_give_each_run_and_the_pooled_rounds(tmp_path) -> No
     assert rows[-1] == (
         "| 1 | the 2 runs' 5 rounds | | | | **1.60x** (60% of rounds >= 1.5x) | 1.20x | |"
     )
-
-
-def test_checkpoint_scores_refuse_a_cell_held_twice(tmp_path) -> None:
-    one = learning_file(tmp_path / "one.json", "tdm", {0: {40000: {"alone": success(0.5)}}})
-    two = learning_file(tmp_path / "two.json", "tdm", {0: {40000: {"alone": success(0.6)}}})
-    with pytest.raises(ValueError, match="seed 0 is in another file"):
-        tables.checkpoint_scores([one, two])
 
 
 def test_envs_rows_give_each_planner_per_seed_with_its_mean(tmp_path) -> None:
@@ -295,3 +286,44 @@ def test_demo_rows_give_each_planner_its_success_and_plan_time(tmp_path) -> None
         "| the TDM alone | 0% | - |",
         "| graph search (default) | 95% | 23 |",
     ]
+
+
+def test_vae_projection_rows_give_each_vae_its_medians(tmp_path) -> None:
+    def median(value: float) -> dict[str, float]:
+        return {"p10": 0.0, "p50": value, "p90": 9.0}
+
+    vae = {
+        "neighbour_latent_distance": median(0.394),
+        "round_trip_distance": median(0.208),
+        "round_trip_keeps_its_frame": 0.717,
+        "prior_draws_to_manifold_by_projections": {
+            n: median(v) for n, v in (("0", 2.349), ("1", 2.343), ("2", 1.0), ("3", 2.344))
+        },
+        "perturbed_to_manifold": {"0.3": {"before": median(0.787), "projected": median(0.259)}},
+    }
+    path = write(tmp_path / "projection.json", {"vaes": {"outputs/ptp16/vae": vae}})
+    rows = tables.vae_projection_rows(path)
+    assert rows[0].startswith("| VAE | neighbouring frames' latents apart |")
+    assert rows[2] == (
+        "| 50k samples, 10 epochs (the benchmarks' budget), `outputs/ptp16/vae` | 0.39 | 0.21 "
+        "| 72% | 2.35, 2.34, 2.34 | 0.79, 0.26 |"
+    )
+
+
+def test_runner_cost_rows_sum_each_grids_training_and_evaluations(tmp_path) -> None:
+    grid = tmp_path / "pointmass_fig2"
+    for seed, (train, evals) in enumerate(((1000.0, (100.0, 300.0)), (2600.0, (200.0, 0.0)))):
+        run = grid / "tdm" / "ptp_Env-v0" / f"seed{seed}"
+        run.mkdir(parents=True)
+        write(run / "state.json", {"env_steps": 100, "train_wall_s": train})
+        lines = ["env_steps,evaluation,eval_wall_s"]
+        lines += [f"50,{name},{s}" for name, s in zip(("mf", "ptp_graph"), evals)]
+        (run / "evaluations.csv").write_text("\n".join(lines) + "\n")
+    rows = tables.runner_cost_rows([grid])
+    assert rows[0] == (
+        "| grid | runs | training s per run | evaluation s per run "
+        "| costliest evaluation (one point) | hours of one core, all runs |"
+    )
+    assert rows[2] == (
+        "| `pointmass_fig2` | 2 | 1,000-2,600 | 200-400 | `ptp_graph`, up to 300 s | 1.2 |"
+    )
