@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Prepare everything the two README commands need, idempotently:
 # a virtual environment in .venv, the pinned CPU build of torch, this package with its
-# dev, ray and docs extras (the tests run the experiment runner on a local Ray; the test
-# command builds the documentation site), and headless
+# dev, ray, docs and flow extras (the tests run the experiment runner on a local Ray; the
+# test command builds the documentation site; the density tests fit zuko flows), and headless
 # GL (Mesa EGL) for MuJoCo's renderer.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -42,8 +42,8 @@ fi
 # Reinstall the package only when its metadata changed since the last install.
 STAMP="$VENV/.ptp-installed"
 if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
-    echo "[setup] installing gym_ptp / sb3_ptp (editable, with dev, ray and docs extras)"
-    "$PY" -m pip install -q -e ".[dev,ray,docs]"
+    echo "[setup] installing gym_ptp / sb3_ptp (editable, with dev, ray, docs and flow extras)"
+    "$PY" -m pip install -q -e ".[dev,ray,docs,flow]"
     touch "$STAMP"
 fi
 
