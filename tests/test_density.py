@@ -1,6 +1,6 @@
-"""The learned density of seen states (``SubgoalDensity``, a zuko spline flow), on a thin
-ring, whose hole the flow's draws avoid and a uniform draw over its bounding box does
-not."""
+"""The learned density of seen states (``SubgoalDensity``, a zuko spline flow) and CEM
+planning through its base space (``SubgoalSpace(density=...)``): on a thin ring, whose
+hole the flow's draws avoid and a uniform draw over its bounding box does not."""
 
 from __future__ import annotations
 
@@ -8,8 +8,20 @@ import sys
 
 import numpy as np
 import pytest
+from gymnasium import spaces
 
+from sb3_ptp.planning import (
+    FunctionValue,
+    GraphStart,
+    PaperCEM,
+    PlanningWrapper,
+    SeenStart,
+    StepCEM,
+    SubgoalSpace,
+)
+from sb3_ptp.planning.coordinates import DensityCoordinates, SubgoalCoordinates
 from sb3_ptp.planning.density import SubgoalDensity
+from sb3_ptp.planning.starts import Start
 
 pytest.importorskip("zuko")
 
@@ -18,6 +30,9 @@ INNER, OUTER = 1.6, 2.0  # the ring's radii
 RING_SHARE = np.pi * (OUTER**2 - INNER**2) / (2 * OUTER) ** 2
 TINY = dict(transforms=3, hidden=(32, 32))
 FIT = dict(max_steps=300, check_every=50)
+SMALL_CEM = dict(population_size=200, n_iterations=8)
+BOX = spaces.Box(-3.0, 3.0, (2,), np.float64)
+OBSERVATION_SPACE = spaces.Dict({"observation": BOX, "achieved_goal": BOX, "desired_goal": BOX})
 
 
 def ring_points(n: int, seed: int) -> np.ndarray:
@@ -150,3 +165,134 @@ def test_without_zuko_the_error_names_the_extra(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "zuko", None)  # import zuko now raises ImportError
     with pytest.raises(ImportError, match=r'pip install "gym_ptp\[flow\]"'):
         SubgoalDensity().fit(ring_points(20, seed=0), max_steps=1)
+
+
+# ------------------------------------------------------------------ planning through it
+class StillModel:
+    """A goal-conditioned model on the 2-D box that never moves (the plans are the test)."""
+
+    observation_space = OBSERVATION_SPACE
+    action_space = spaces.Box(-1.0, 1.0, (2,))
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        return np.zeros((len(obs["desired_goal"]), 2)), state
+
+
+def into_hole(start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """How deep each segment ``start -> end`` cuts into the disc of radius ``INNER``."""
+    along = end - start
+    t = -(start * along).sum(-1) / np.maximum((along * along).sum(-1), 1e-12)
+    closest = start + np.clip(t, 0.0, 1.0)[:, None] * along
+    return np.maximum(0.0, INNER - np.linalg.norm(closest, axis=-1))
+
+
+def detour_steps(observation, achieved_goal, desired_goal):
+    """Steps along the straight segment, and 40 more per unit it cuts into the hole: the
+    fastest way across goes round the hole, the fastest sub-goal lies off the ring."""
+    length = np.linalg.norm(desired_goal - achieved_goal, axis=-1)
+    return np.maximum(length / 0.25 + 40.0 * into_hole(achieved_goal, desired_goal), 1.0)
+
+
+def across(start: tuple[float, float], goal: tuple[float, float]) -> dict[str, np.ndarray]:
+    start_ = np.asarray(start, float)
+    return {"observation": start_, "achieved_goal": start_, "desired_goal": np.asarray(goal)}
+
+
+def wrapper(planner, density=None, steps_fn=detour_steps, **space) -> PlanningWrapper:
+    """The still model planned for on the ring's seen states with ``steps_fn`` as value."""
+    value = FunctionValue(lambda *args: -steps_fn(*args[:3]), OBSERVATION_SPACE, steps_fn)
+    value.max_horizon = 100
+    seen = ring_points(1000, seed=11)
+    space = SubgoalSpace(
+        seen_states={"observation": seen, "achieved_goal": seen}, density=density, **space
+    )
+    return PlanningWrapper(StillModel(), planner=planner, space=space, value=value, seed=0)
+
+
+def first_plan(planner: PlanningWrapper, obs: dict):
+    return planner.planner.plan(obs, None, 0, None)
+
+
+ONE_SUBGOAL = {
+    "paper": lambda: PaperCEM(n_segments=2, cem_kwargs=SMALL_CEM),
+    "steps": lambda: StepCEM(max_subgoals=1, cem_kwargs=SMALL_CEM),
+}
+
+
+@pytest.mark.parametrize("make", ONE_SUBGOAL.values(), ids=ONE_SUBGOAL.keys())
+def test_cem_with_a_density_keeps_its_sub_goal_on_the_ring(density, make) -> None:
+    """Across the hole with one sub-goal: CEM over the box puts it off the ring (where both
+    segments just miss the hole, radius about 2.9); through the density it stays on the
+    ring, the one the density contains (the seen-state check is off, to see the density
+    alone)."""
+    obs = across((-1.8, 0.0), (1.8, 0.0))
+    free = first_plan(wrapper(make(), keep_near_seen=False), obs)
+    assert len(free.subgoals) == 1 and not on_ring(free.subgoals, margin=0.3).any()
+    planned = wrapper(make(), density, keep_near_seen=False)
+    assert isinstance(planned.planner.coordinates(1), DensityCoordinates)
+    plan = first_plan(planned, obs)
+    assert len(plan.subgoals) == 1
+    assert on_ring(plan.subgoals, margin=0.15).all(), np.linalg.norm(plan.subgoals)
+    assert density.contains(plan.subgoals).all()
+    straight = detour_steps(None, obs["achieved_goal"][None], obs["desired_goal"][None])[0]
+    assert plan.objective > -straight  # better than cutting through the hole
+
+
+def test_going_straight_stays_among_the_candidates(density) -> None:
+    """Where going straight is best, a density changes nothing: the paper's CEM keeps the
+    straight line's sub-goals (which lie on the ring here) and CEM over steps plans none."""
+
+    def straight_steps(observation, achieved_goal, desired_goal):
+        return np.maximum(np.linalg.norm(desired_goal - achieved_goal, axis=-1) / 0.25, 1.0)
+
+    obs = across((-0.6, 1.8), (0.6, 1.8))
+    paper = wrapper(PaperCEM(n_segments=3, cem_kwargs=SMALL_CEM), density, steps_fn=straight_steps)
+    plan = first_plan(paper, obs)
+    assert "straight line" in plan.reason
+    np.testing.assert_allclose(plan.subgoals, [[-0.2, 1.8], [0.2, 1.8]])
+    steps = wrapper(StepCEM(cem_kwargs=SMALL_CEM), density, steps_fn=straight_steps)
+    plan = first_plan(steps, across((-1.8, 0.0), (1.8, 0.0)))  # straight through the hole
+    assert len(plan.subgoals) == 0 and plan.reason.startswith("direct")
+
+
+@pytest.mark.parametrize("start", [SeenStart, lambda: GraphStart(n_nodes=60)])
+def test_starts_given_in_sub_goal_space_are_mapped_to_the_base_space(density, start) -> None:
+    """Seen states and a graph's path start CEM in the base space (their images are the
+    given sub-goals); the plan's sub-goals stay on the ring."""
+    planned = wrapper(
+        StepCEM(max_subgoals=2, start=start(), cem_kwargs=SMALL_CEM),
+        density,
+        keep_near_seen=False,
+    )
+    plan = first_plan(planned, across((-1.8, 0.0), (1.8, 0.0)))
+    assert 1 <= len(plan.subgoals) <= 2
+    assert density.contains(plan.subgoals).all()
+    coordinates = planned.planner.coordinates(2)
+    given = ring_points(6, seed=12)
+    mean, population = given[:2].reshape(-1), given.reshape(3, 4)
+    mapped = coordinates.start(Start(mean=mean, std=0.5, population=population))
+    np.testing.assert_allclose(coordinates.to_subgoals(mapped.mean), mean, atol=1e-3)
+    np.testing.assert_allclose(coordinates.to_subgoals(mapped.population), population, atol=1e-3)
+    np.testing.assert_allclose(mapped.std, 0.5 / np.tile(density.scale, 2))
+
+
+def test_a_space_fits_its_density_on_the_seen_states_at_bind(ring) -> None:
+    """``density="fit"`` (or an unfitted density) is fit at bind on the seen goals, with
+    ``density_fit_kwargs``; a density of another size is refused, naming both."""
+    fitted = wrapper(
+        PaperCEM(n_segments=2, cem_kwargs=SMALL_CEM),
+        "fit",
+        density_fit_kwargs=dict(max_steps=20, check_every=10),
+    )
+    assert fitted.space.density.fitted and fitted.space.density.dim == 2
+    assert isinstance(fitted.planner.coordinates(1), DensityCoordinates)
+    plain = wrapper(PaperCEM(n_segments=2, cem_kwargs=SMALL_CEM))
+    assert type(plain.planner.coordinates(1)) is SubgoalCoordinates
+    wrong = SubgoalDensity(**TINY)
+    wrong.fit(np.random.default_rng(0).normal(size=(50, 3)), max_steps=2)
+    with pytest.raises(ValueError, match="models points of 3 dimensions, the goals have 2"):
+        wrapper(PaperCEM(), wrong)
+    with pytest.raises(ValueError, match="a density or a project, not both"):
+        SubgoalSpace(density="fit", project=lambda x: x)
+    with pytest.raises(ValueError, match="density must be"):
+        SubgoalSpace(density="flow")

@@ -1,9 +1,12 @@
 """Sub-goal planning with goal-conditioned values (paper Section 3, Eq. 3), as parts with
-one job each: value adapters, a sub-goal space, planners (the paper's K x T CEM, CEM over
-the policy's step counts, graph search), CEM starts, followers and a failure memory,
-composed by :class:`PlanningWrapper` (docs/planning.md)."""
+one job each: value adapters, a sub-goal space (optionally with a learned density of seen
+states), planners (the paper's K x T CEM, CEM over the policy's step counts, graph
+search), CEM starts, followers and a failure memory, composed by :class:`PlanningWrapper`
+(docs/planning.md)."""
 
 from sb3_ptp.planning.cem import CEM, CEMResult
+from sb3_ptp.planning.coordinates import DensityCoordinates, SubgoalCoordinates
+from sb3_ptp.planning.density import SubgoalDensity
 from sb3_ptp.planning.failures import FailureMemory, Failures, repeats_failure
 from sb3_ptp.planning.follow import EpisodeState, Follower, ScheduleFollower, SubgoalFollower
 from sb3_ptp.planning.graph import GraphSearch, all_pairs_shortest_paths, shortest_paths_from
@@ -39,6 +42,7 @@ __all__ = [
     "CEM",
     "PRESETS",
     "CEMResult",
+    "DensityCoordinates",
     "EpisodeState",
     "FailureMemory",
     "Failures",
@@ -60,6 +64,8 @@ __all__ = [
     "SeenStates",
     "Start",
     "StepCEM",
+    "SubgoalCoordinates",
+    "SubgoalDensity",
     "SubgoalFollower",
     "SubgoalSpace",
     "TDMValue",

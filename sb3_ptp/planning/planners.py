@@ -16,12 +16,14 @@ import math
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from sb3_ptp.common.validation import is_whole_number
-from sb3_ptp.planning.cem import CEM
+from sb3_ptp.planning.cem import CEM, CEMResult, Objective, Validity
+from sb3_ptp.planning.coordinates import SubgoalCoordinates, search_coordinates
 from sb3_ptp.planning.failures import Failures
 from sb3_ptp.planning.follow import (
     PAPER_SEGMENT_STEPS,
@@ -33,7 +35,7 @@ from sb3_ptp.planning.graph import GraphSearch, graph_over_seen_states
 from sb3_ptp.planning.objective import AGGREGATES, planning_objective
 from sb3_ptp.planning.plans import Plan
 from sb3_ptp.planning.problem import UNREACHABLE_STEPS, PlanningProblem
-from sb3_ptp.planning.starts import GraphStart, PriorStart, SeenStart
+from sb3_ptp.planning.starts import GraphStart, PriorStart, SeenStart, Start
 
 #: CEM settings: the paper's 1000 x 15 for Eq. 3; the step objective scores every prefix
 #: of a candidate (2 x max_subgoals value rows each), with fewer candidates
@@ -116,35 +118,52 @@ class _CEMPlanner(Planner):
             )
         self.start.bind(problem, int(rng.integers(2**63)))
         self._cems: dict[int, CEM] = {}
+        self._coordinates: dict[int, SubgoalCoordinates] = {}
+
+    def coordinates(self, n_subgoals: int) -> SubgoalCoordinates:
+        """The coordinates CEM searches ``n_subgoals`` sub-goals in: the sub-goals
+        themselves, or the base space of the space's density (made once per count)."""
+        if n_subgoals not in self._coordinates:
+            self._coordinates[n_subgoals] = search_coordinates(
+                self.problem.space, n_subgoals, self.start.mean, self.start.std
+            )
+        return self._coordinates[n_subgoals]
 
     def cem(self, n_subgoals: int) -> CEM:
         """The CEM over ``n_subgoals`` sub-goals (made once per count)."""
         if n_subgoals not in self._cems:
-            space = self.problem.space
-
-            def tile(x: float | np.ndarray | None) -> np.ndarray | None:
-                return (
-                    None if x is None else np.tile(np.broadcast_to(x, space.goal_dim), n_subgoals)
-                )
-
             self._cems[n_subgoals] = CEM(
-                n_subgoals * space.goal_dim,
-                low=tile(space.low),
-                high=tile(space.high),
-                prior_std=tile(self.start.std),
-                prior_mean=tile(self.start.mean),
+                n_subgoals * self.problem.space.goal_dim,
+                **self.coordinates(n_subgoals).cem_settings(),
                 seed=int(self.rng.integers(2**63)),
                 **self.cem_kwargs,
             )
         return self._cems[n_subgoals]
 
-    def transform(self, n_subgoals: int):
-        """The space's projection on flat candidates (None without one)."""
-        space = self.problem.space
-        if space.project is None:
-            return None
-        dim = n_subgoals * space.goal_dim
-        return lambda x: space.project_points(x.reshape(-1, space.goal_dim)).reshape(-1, dim)
+    def search(
+        self,
+        n_subgoals: int,
+        objective: Objective,
+        start: Start,
+        is_valid: Validity | None,
+    ) -> CEMResult:
+        """CEM's best candidate of ``n_subgoals`` sub-goals, in the coordinates of
+        :meth:`coordinates`: ``objective`` and ``is_valid`` take flat sub-goals, ``start``
+        is given in sub-goal space, and the result's ``solution`` is flat sub-goals.
+
+        :raises RuntimeError: if CEM found no valid candidate
+        """
+        coordinates = self.coordinates(n_subgoals)
+        start = coordinates.start(start)
+        result = self.cem(n_subgoals).optimize(
+            coordinates.objective(objective),
+            init_mean=start.mean,
+            init_std=start.std,
+            transform=coordinates.transform,
+            is_valid=coordinates.validity(is_valid),
+            init_population=start.population,
+        )
+        return replace(result, solution=coordinates.subgoals(result.solution))
 
     def validity(
         self, n_subgoals: int, start: np.ndarray | None = None, failures: Failures | None = None
@@ -272,13 +291,8 @@ class PaperCEM(_CEMPlanner):
                     failures,
                     self.cem(n).population_size,
                 )
-                result = self.cem(n).optimize(
-                    lambda x: self.score(observation, x.reshape(len(x), n, d)),
-                    init_mean=start.mean,
-                    init_std=start.std,
-                    transform=self.transform(n),
-                    is_valid=is_valid,
-                    init_population=start.population,
+                result = self.search(
+                    n, lambda x: self.score(observation, x.reshape(len(x), n, d)), start, is_valid
                 )
                 best, best_score = result.solution.reshape(n, d), result.value
             except RuntimeError:  # no valid candidate
@@ -422,17 +436,15 @@ class StepCEM(_StepPlanner, _CEMPlanner):
             self.problem, observation, n, warm_start, direct, failures, cem.population_size
         )
         try:
-            result = cem.optimize(
+            result = self.search(
+                n,
                 lambda x: (
                     -self.problem.prefix_steps(observation, x.reshape(len(x), n, d), failures).min(
                         1
                     )
                 ),
-                init_mean=start.mean,
-                init_std=start.std,
-                transform=self.transform(n),
-                is_valid=self.validity(n, observation["achieved_goal"], failures),
-                init_population=start.population,
+                start,
+                self.validity(n, observation["achieved_goal"], failures),
             )
         except RuntimeError:  # no valid candidate in any iteration
             return np.empty((0, d)), "direct: CEM found no candidate with valid sub-goals"

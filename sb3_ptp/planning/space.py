@@ -1,5 +1,6 @@
 """The sub-goal space: where a planner's sub-goals may lie (bounds, validity, projection,
-seen states), and how a sub-goal becomes an observation for the value and the policy."""
+seen states, a learned density of them), and how a sub-goal becomes an observation for the
+value and the policy."""
 
 from __future__ import annotations
 
@@ -10,9 +11,14 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from sb3_ptp.planning.density import SubgoalDensity
 from sb3_ptp.planning.support import SeenStates
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
+#: ``SubgoalSpace(density=...)``'s name for a density fit on the seen states at bind
+FIT_DENSITY = "fit"
+#: most seen states (drawn uniformly from the distinct ones) a density is fit on at bind
+DENSITY_FIT_POINTS = 50_000
 
 
 def has_filled_buffer(model: Any) -> bool:
@@ -77,6 +83,17 @@ class SubgoalSpace:
         trustworthy where it was trained. Default: on, except with a ``project`` (the
         latent space's own check) and for planners that plan as the paper did
         (``Planner.keeps_near_seen``)
+    :param density: a learned density of the seen states
+        (:class:`~sb3_ptp.planning.density.SubgoalDensity`; the paper's Section 6 future
+        work, in place of ``project``): CEM planners search its base space, each candidate
+        the flow's image of a base point (:mod:`~sb3_ptp.planning.coordinates`), and
+        sub-goals it does not contain (:meth:`SubgoalDensity.contains`) are invalid. A
+        fitted density, an unfitted one to fit at bind on up to
+        :data:`DENSITY_FIT_POINTS` distinct achieved goals of the seen states, or
+        ``"fit"`` for ``SubgoalDensity()`` fit so. Graph search draws no candidates and
+        ignores it
+    :param density_fit_kwargs: keyword arguments of :meth:`SubgoalDensity.fit` for a
+        density fit at bind (default: its defaults)
     """
 
     def __init__(
@@ -88,9 +105,22 @@ class SubgoalSpace:
         to_observation: PointFunction | None = None,
         seen_states: dict[str, np.ndarray] | None = None,
         keep_near_seen: bool | None = None,
+        density: SubgoalDensity | str | None = None,
+        density_fit_kwargs: dict[str, Any] | None = None,
     ) -> None:
         if (low is None) != (high is None):
             raise ValueError("give both low and high of the sub-goal space, or neither")
+        if isinstance(density, str) and density != FIT_DENSITY:
+            raise ValueError(
+                f"density must be a SubgoalDensity, {FIT_DENSITY!r} or None, got {density!r}"
+            )
+        if density is not None and not isinstance(density, (str, SubgoalDensity)):
+            raise TypeError(f"density must be a SubgoalDensity, {FIT_DENSITY!r} or None")
+        if density is not None and project is not None:
+            raise ValueError(
+                "give SubgoalSpace a density or a project, not both: CEM searches the "
+                "density's base space, whose images need no projection"
+            )
         self.low = low
         self.high = high
         self.is_valid = is_valid
@@ -98,6 +128,10 @@ class SubgoalSpace:
         self.to_observation = to_observation
         self.seen_states = seen_states
         self.keep_near_seen = keep_near_seen
+        self.density: SubgoalDensity | None = (
+            SubgoalDensity() if density == FIT_DENSITY else density  # type: ignore[assignment]
+        )
+        self.density_fit_kwargs = dict(density_fit_kwargs or {})
         self.support: SeenStates | None = None
         self.goal_dim = 0
 
@@ -120,6 +154,8 @@ class SubgoalSpace:
             )
         if self.seen_states is None and has_filled_buffer(model):
             self.seen_states = replay_buffer_states(model)
+        if self.density is not None:
+            self._bind_density(seed)
         if self.low is None:
             self.low, self.high = self._default_bounds(goal_space)
         if self.low is not None:
@@ -140,14 +176,51 @@ class SubgoalSpace:
                     seen = self.project_points(seen)
                 self.support = SeenStates(seen, seed=seed)
 
+    def _bind_density(self, seed: int) -> None:
+        """Fit the density on the seen states' achieved goals unless it is fitted, and
+        check that it models points of the goals' size."""
+        density = self.density
+        if not density.fitted:
+            if self.seen_states is None:
+                raise ValueError(
+                    "SubgoalSpace(density=...) fits its density on seen states: the model has "
+                    "no filled replay buffer, so give SubgoalSpace(seen_states=...) or a "
+                    "fitted SubgoalDensity"
+                )
+            rng = np.random.default_rng(seed)
+            goals = np.unique(np.asarray(self.seen_states["achieved_goal"], float), axis=0)
+            if len(goals) > DENSITY_FIT_POINTS:
+                goals = goals[rng.choice(len(goals), DENSITY_FIT_POINTS, replace=False)]
+            if density.dim is not None and density.dim != self.goal_dim:
+                raise ValueError(
+                    f"the density models points of {density.dim} dimensions, the goals have "
+                    f"{self.goal_dim}: make it SubgoalDensity(dim={self.goal_dim}) or leave "
+                    "dim out"
+                )
+            settings = {"seed": int(rng.integers(2**31)), **self.density_fit_kwargs}
+            density.fit(goals, **settings)
+        if density.dim != self.goal_dim:
+            raise ValueError(
+                f"the density models points of {density.dim} dimensions, the goals have "
+                f"{self.goal_dim}: fit it on the goals the policy sees (VAE latents for an "
+                "image env)"
+            )
+
     @property
     def bounded(self) -> bool:
         return self.low is not None
 
+    def _checks(self) -> list[PointFunction]:
+        """The checks of :meth:`validity`: the task's, the seen-state support's and the
+        density's (:meth:`SubgoalDensity.contains`)."""
+        has_floor = self.density is not None and self.density.config.log_prob_floor is not None
+        density = self.density.contains if has_floor else None
+        return [check for check in (self.is_valid, self.support, density) if check is not None]
+
     @property
     def checks(self) -> bool:
         """Whether :meth:`validity` checks anything."""
-        return self.is_valid is not None or self.support is not None
+        return bool(self._checks())
 
     def _default_bounds(self, goal_space: spaces.Box) -> tuple[np.ndarray | None, ...]:
         """The goal space's bounds where finite, else the range of the seen goals (none for
@@ -183,9 +256,9 @@ class SubgoalSpace:
         return np.asarray(self.to_observation(subgoals))
 
     def validity(self, points: np.ndarray) -> np.ndarray | None:
-        """``is_valid`` and the seen-state check of ``points`` ``(..., goal_dim)``, shape
-        ``(...)``; None where the space checks nothing."""
-        checks = [check for check in (self.is_valid, self.support) if check is not None]
+        """``is_valid``, the seen-state check and the density's of ``points``
+        ``(..., goal_dim)``, shape ``(...)``; None where the space checks nothing."""
+        checks = self._checks()
         if not checks:
             return None
         valid = np.ones(points.shape[:-1], dtype=bool)

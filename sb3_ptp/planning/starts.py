@@ -47,6 +47,10 @@ class PriorStart:
     :param std: its spread, and that of every warm start (default: a quarter of the
         bounds' width; without bounds :data:`LATENT_INIT_STD` with a projection, else an
         error)
+
+    In a space with a density both are unused: CEM searches the density's base space from
+    its ``N(0, I)`` (:class:`~sb3_ptp.planning.coordinates.DensityCoordinates`), and every
+    start given in sub-goal space is mapped there.
     """
 
     #: whether the start needs the policy's step counts
@@ -68,7 +72,8 @@ class PriorStart:
                     f"{problem.goal_dim} dimensions (a VAE prior whose latent size does not "
                     "match the policy's goals?)"
                 )
-        if self.std is None and not problem.space.bounded:
+        # a density's base space is searched from N(0, I) (DensityCoordinates)
+        if self.std is None and not problem.space.bounded and problem.space.density is None:
             if problem.space.project is None:
                 raise ValueError(
                     "the sub-goal space is unbounded and there are no seen states to take "
