@@ -63,7 +63,7 @@ def density(ring: np.ndarray) -> SubgoalDensity:
 # ------------------------------------------------------------------ the density itself
 def test_flow_draws_land_on_the_ring_far_more_often_than_uniform_draws(density) -> None:
     """The ring covers 28% of its bounding box; the flow's images of N(0, I) draws lie on
-    it about 90% of the time (3 times as often), in its hole under 3%."""
+    it 86% of the time (3 times as often), 1% in the hole's inner part (radius < 1.3)."""
     rng = np.random.default_rng(1)
     drawn = density.to_subgoals(rng.standard_normal((4000, 2)))
     uniform = rng.uniform(-OUTER, OUTER, (4000, 2))
@@ -117,8 +117,7 @@ def test_fit_stops_when_the_validation_likelihood_stops_improving(ring) -> None:
     assert report.stopped_early
     assert report.steps == 20 and report.best_step == 5
     assert len(report.validation_log_prob) == 4
-    learnt = SubgoalDensity(**TINY)
-    report = learnt.fit(ring, seed=0, **FIT)
+    report = SubgoalDensity(**TINY).fit(ring, max_steps=60, check_every=20, seed=0)
     assert report.validation_log_prob[-1] > report.validation_log_prob[0]
 
 
@@ -255,7 +254,9 @@ def test_going_straight_stays_among_the_candidates(density) -> None:
     assert len(plan.subgoals) == 0 and plan.reason.startswith("direct")
 
 
-@pytest.mark.parametrize("start", [SeenStart, lambda: GraphStart(n_nodes=60)])
+@pytest.mark.parametrize(
+    "start", [SeenStart, lambda: GraphStart(n_nodes=60)], ids=["seen", "graph"]
+)
 def test_starts_given_in_sub_goal_space_are_mapped_to_the_base_space(density, start) -> None:
     """Seen states and a graph's path start CEM in the base space (their images are the
     given sub-goals); the plan's sub-goals stay on the ring."""
