@@ -149,7 +149,8 @@ class _CEMPlanner(Planner):
     ) -> CEMResult:
         """CEM's best candidate of ``n_subgoals`` sub-goals, in the coordinates of
         :meth:`coordinates`: ``objective`` and ``is_valid`` take flat sub-goals, ``start``
-        is given in sub-goal space, and the result's ``solution`` is flat sub-goals.
+        is given in sub-goal space, and the result's ``solution`` is flat sub-goals (its
+        ``mean`` and ``std`` stay in the searched coordinates).
 
         :raises RuntimeError: if CEM found no valid candidate
         """
