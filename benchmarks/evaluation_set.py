@@ -59,6 +59,7 @@ ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "graph_reach_by_value": ("graph", {"follower": dict(reach_rule="value")}),
     "graph_no_lead": ("graph", {"follower": dict(reach_rule="stopped", lead=False)}),
     "graph_uniform_nodes": ("graph", {"planner": dict(nodes="uniform")}),
+    "graph_spread_nodes": ("graph", {"planner": dict(nodes="spread")}),
     "graph_free_waypoints": ("graph", {"planner": dict(waypoint_steps=0.0)}),
 }
 EVALUATIONS = PRESETS + tuple(ABLATIONS)
@@ -261,8 +262,9 @@ def evaluate_cell(
     if path.exists():
         return json.loads(path.read_text())
     episodes = min(episodes, max_episodes or episodes)
-    model = model_class(name).load(folder / "final.zip", device="cpu")
     env = make_env(maze, settings, EVAL_SEED_OFFSET + seed, pairs)
+    # with the env: SB3 builds a HER model's (empty) replay buffer from it at load
+    model = model_class(name).load(folder / "final.zip", env=env, device="cpu")
     started = time.perf_counter()
     if preset == "alone":
         policy = model

@@ -6,7 +6,7 @@ import pytest
 
 from gym_ptp import geometry
 from sb3_ptp.planning import GraphSearch, all_pairs_shortest_paths, shortest_paths_from
-from sb3_ptp.planning.graph import farthest_points
+from sb3_ptp.planning.graph import centred_points, farthest_points
 
 
 def free_segment_steps(observation, achieved_goal, desired_goal):
@@ -97,7 +97,27 @@ def test_spread_nodes_cover_what_was_seen_where_uniform_ones_follow_the_crowd() 
         farthest_points(points, 0, rng)
 
 
-@pytest.mark.parametrize("nodes", ["spread", "uniform"])
+def test_centred_nodes_leave_the_edge_of_what_was_seen_and_keep_covering_it() -> None:
+    """States seen along a corridor 1 wide (``y`` in ``[0, 1]``, walls on both sides):
+    farthest points sit against the walls; centred ones move into the corridor, stay
+    seen states, distinct, one per farthest point, and still cover its length."""
+    rng = np.random.default_rng(0)
+    points = np.column_stack([rng.uniform(0.0, 10.0, 5000), rng.uniform(0.0, 1.0, 5000)])
+    farthest = farthest_points(points, 20, np.random.default_rng(1))
+    centred = centred_points(points, farthest)
+
+    def wall_clearance(nodes: np.ndarray) -> float:
+        return float(np.minimum(nodes[:, 1], 1.0 - nodes[:, 1]).mean())
+
+    assert wall_clearance(points[farthest]) < 0.1 < 0.2 < wall_clearance(points[centred])
+    assert len(np.unique(centred)) == len(farthest) == 20
+    along = np.linspace(0.0, 10.0, 101)[:, None]
+    assert np.abs(along - points[centred][None, :, 0]).min(axis=1).max() < 1.5
+    one = centred_points(points, farthest[:1])  # one node stands for all: the middle
+    np.testing.assert_allclose(points[one[0]], points.mean(axis=0), atol=0.05)
+
+
+@pytest.mark.parametrize("nodes", ["centred", "spread", "uniform"])
 def test_either_node_draw_finds_the_way_round_the_wall(states, nodes: str) -> None:
     graph = GraphSearch(
         free_segment_steps, states, n_nodes=400, nodes=nodes, max_edge_steps=12, seed=0

@@ -24,6 +24,17 @@ def test_provenance_names_the_checkout_packages_and_date() -> None:
     assert record["date"].endswith("+00:00")
 
 
+def test_a_long_run_records_the_commit_its_code_came_from(monkeypatch) -> None:
+    """A process that imported its code at one commit and writes after the checkout moved
+    on records the commit it runs, and where the checkout has gone."""
+    from sb3_ptp.common import provenance as module
+
+    monkeypatch.setattr(module, "CHECKOUT_AT_IMPORT", {"commit": "a" * 40, "dirty": False})
+    record = module.provenance(["x.py"])
+    assert record["commit"] == "a" * 40 and record["dirty"] is False
+    assert record["commit_at_write"] == module._git("rev-parse", "HEAD")
+
+
 def test_a_module_run_records_python_dash_m(tmp_path: Path) -> None:
     """``python -m package`` records that, not the path of the package's ``__main__.py``."""
     package = tmp_path / "tiny_main"

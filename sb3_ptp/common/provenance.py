@@ -66,18 +66,34 @@ def this_command() -> list[str]:
     return ["python", "-m", ".".join(package), *sys.argv[1:]]
 
 
+def checkout_state() -> dict[str, Any]:
+    """The checkout's ``commit`` and whether tracked files differ from it (``dirty``), both
+    None outside a git checkout."""
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {"commit": _git("rev-parse", "HEAD"), "dirty": None if status is None else bool(status)}
+
+
+#: the checkout when this process imported its code: what a long run's results come from,
+#: even when the checkout moves on while it runs
+CHECKOUT_AT_IMPORT = checkout_state()
+
+
 def provenance(command: list[str] | None = None) -> dict[str, Any]:
     """The record a result file carries.
 
     :param command: the command that produced the result (default: this process's
         :func:`this_command`)
-    :return: ``commit`` (None outside a git checkout), ``dirty`` (uncommitted changes to
-        tracked files), ``command``, ``packages`` and ``date`` (UTC, ISO 8601)
+    :return: ``commit`` and ``dirty`` of the checkout when this process imported its code
+        (:data:`CHECKOUT_AT_IMPORT`; None outside a git checkout), ``commit_at_write``
+        where the checkout has moved to another commit since, ``command``, ``packages``
+        and ``date`` (UTC, ISO 8601)
     """
-    status = _git("status", "--porcelain", "--untracked-files=no")
+    record: dict[str, Any] = dict(CHECKOUT_AT_IMPORT)
+    now = _git("rev-parse", "HEAD")
+    if now != record["commit"]:
+        record["commit_at_write"] = now
     return {
-        "commit": _git("rev-parse", "HEAD"),
-        "dirty": None if status is None else bool(status),
+        **record,
         "command": " ".join(this_command() if command is None else command),
         "packages": package_versions(),
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),

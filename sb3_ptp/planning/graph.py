@@ -33,8 +33,9 @@ SegmentCut = Callable[[np.ndarray, np.ndarray], np.ndarray]
 CHUNK_ROWS = 32_768
 
 
-#: how a graph draws its nodes from the seen states: spread over them, or uniformly
-NODE_DRAWS = ("spread", "uniform")
+#: how a graph draws its nodes from the seen states: spread over them and centred in the
+#: states each stands for, spread over them, or uniformly
+NODE_DRAWS = ("centred", "spread", "uniform")
 
 
 def farthest_points(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -52,6 +53,30 @@ def farthest_points(points: np.ndarray, n: int, rng: np.random.Generator) -> np.
         chosen.append(int(np.argmax(nearest)))
         nearest = np.minimum(nearest, np.linalg.norm(points - points[chosen[-1]], axis=1))
     return np.array(chosen)
+
+
+def centred_points(points: np.ndarray, chosen: np.ndarray) -> np.ndarray:
+    """Each of the ``chosen`` indices moved to the point nearest the mean of the points
+    nearer to it than to any other chosen one (one Lloyd step, kept on ``points``).
+
+    Farthest points lie on the edge of the data (against a maze's walls); the centre of
+    the points a node stands for lies inside it, and is still a point of the data. The
+    returned indices are distinct (the cells are disjoint) and as many as ``chosen``.
+    """
+    centres = points[chosen]
+    owner = np.empty(len(points), dtype=int)
+    rows = max(1, CHUNK_ROWS // len(chosen))
+    for lo in range(0, len(points), rows):
+        offsets = points[lo : lo + rows, None] - centres[None]
+        owner[lo : lo + rows] = np.argmin(np.linalg.norm(offsets, axis=-1), axis=1)
+    counts = np.bincount(owner, minlength=len(chosen))
+    sums = np.zeros_like(centres)
+    np.add.at(sums, owner, points)
+    means = sums / counts[:, None]
+    off_mean = np.linalg.norm(points - means[owner], axis=1)
+    order = np.lexsort((off_mean, owner))
+    first = np.searchsorted(owner[order], np.arange(len(chosen)))
+    return order[first]
 
 
 def all_pairs_shortest_paths(steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -114,10 +139,13 @@ class GraphSearch:
     :param states: dict with ``"observation"`` ``(m, *obs_shape)`` and ``"achieved_goal"``
         ``(m, goal_dim)`` arrays of seen states
     :param n_nodes: nodes drawn from ``states``
-    :param nodes: how they are drawn: ``"spread"`` over the states' goals
+    :param nodes: how they are drawn: ``"centred"``: spread over the states' goals
         (:func:`farthest_points`), so that every stretch the agent passed gets nodes and
         not only the places it lingered (a replay buffer holds far more states where
-        episodes end than along the way), or ``"uniform"`` (without replacement, SoRB's)
+        episodes end than along the way), then each moved to the middle of the states it
+        stands for (:func:`centred_points`), off the edge of what was seen, where walls
+        are; ``"spread"``: farthest points as drawn; or ``"uniform"`` (without
+        replacement, SoRB's)
     :param max_edge_steps: edges (and the links of start and goal to the graph) longer
         than this are cut
     :param waypoint_steps: steps added for every waypoint a path passes (on each edge and
@@ -140,7 +168,7 @@ class GraphSearch:
         steps: StepsFunction,
         states: dict[str, np.ndarray],
         n_nodes: int = 300,
-        nodes: str = "spread",
+        nodes: str = "centred",
         max_edge_steps: float = 25.0,
         waypoint_steps: float = 0.0,
         is_valid: PointFunction | None = None,
@@ -174,8 +202,10 @@ class GraphSearch:
                 f"the graph needs at least 2 usable states, got {len(goals)} (of {len(keep)} given)"
             )
         rng = np.random.default_rng(seed)
-        if nodes == "spread":
+        if nodes in ("centred", "spread"):
             chosen = farthest_points(goals, int(n_nodes), rng)
+            if nodes == "centred":
+                chosen = centred_points(goals, chosen)
         else:
             chosen = rng.choice(len(goals), size=min(int(n_nodes), len(goals)), replace=False)
         self.goals = goals[chosen]

@@ -463,7 +463,8 @@ class GraphPlanner(_StepPlanner):
     segment; the waypoints are the sub-goals.
 
     :param n_nodes: nodes drawn from the seen states
-    :param nodes: how: ``"spread"`` over them or ``"uniform"``
+    :param nodes: how: ``"centred"`` (spread over them, each in the middle of the states
+        it stands for), ``"spread"`` or ``"uniform"`` (:class:`GraphSearch`)
         (:class:`~sb3_ptp.planning.graph.GraphSearch`)
     :param waypoint_steps: steps every waypoint costs on top of the value's count, since
         the policy must arrive at it before it is passed. Default: the value's
@@ -476,7 +477,7 @@ class GraphPlanner(_StepPlanner):
     keeps_near_seen = False  # the nodes are seen states
 
     def __init__(
-        self, n_nodes: int = 300, nodes: str = "spread", waypoint_steps: float | None = None
+        self, n_nodes: int = 300, nodes: str = "centred", waypoint_steps: float | None = None
     ) -> None:
         self.n_nodes = n_nodes
         self.nodes = nodes

@@ -141,7 +141,7 @@ class GraphStart(PriorStart):
     objective scores worse than the graph's.
 
     :param n_nodes: nodes drawn from the seen states
-    :param nodes: how: ``"spread"`` over them or ``"uniform"``
+    :param nodes: how: ``"centred"``, ``"spread"`` or ``"uniform"`` (:class:`GraphSearch`)
     :param waypoint_steps: steps every waypoint costs on top of the value's count
         (default: :func:`~sb3_ptp.planning.graph.default_waypoint_steps`)
     """
@@ -151,7 +151,7 @@ class GraphStart(PriorStart):
     def __init__(
         self,
         n_nodes: int = 300,
-        nodes: str = "spread",
+        nodes: str = "centred",
         waypoint_steps: float | None = None,
         mean: float | np.ndarray = 0.0,
         std: float | np.ndarray | None = None,
