@@ -297,3 +297,33 @@ def test_a_space_fits_its_density_on_the_seen_states_at_bind(ring) -> None:
         SubgoalSpace(density="fit", project=lambda x: x)
     with pytest.raises(ValueError, match="density must be"):
         SubgoalSpace(density="flow")
+
+
+def test_a_checkpoint_callback_fits_and_saves_the_density_of_the_buffer(tmp_path) -> None:
+    """While a TDM trains, the callback fits a density on its replay buffer's achieved
+    goals every ``save_freq`` steps and saves it beside the checkpoints; the saved
+    density loads, models the goals' size and puts most of the buffer's goals inside."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import gym_ptp  # noqa: F401  (registers the envs)
+    from sb3_ptp import TDM
+    from sb3_ptp.planning import DensityCheckpointCallback, replay_buffer_states
+
+    env = make_vec_env("ptp/PointmassUWall-v0", n_envs=1, seed=0)
+    model = TDM("MultiInputPolicy", env, max_tau=5, learning_starts=50, seed=0)
+    callback = DensityCheckpointCallback(
+        100,
+        tmp_path,
+        density_kwargs={"transforms": 1, "hidden": (16,)},
+        fit_kwargs={"max_steps": 60, "check_every": 20},
+    )
+    model.learn(200, callback=callback)
+    saved = sorted(path.name for path in tmp_path.glob("*.pt"))
+    assert saved == ["density_100_steps.pt", "density_200_steps.pt"]
+    loaded = SubgoalDensity.load(tmp_path / "density_200_steps.pt")
+    goals = replay_buffer_states(model)["achieved_goal"]
+    assert loaded.dim == goals.shape[1] == 2
+    np.testing.assert_allclose(loaded.log_prob(goals[:50]), callback.density.log_prob(goals[:50]))
+    assert loaded.contains(goals).mean() > 0.9
+    with pytest.raises(ValueError, match="save_freq"):
+        DensityCheckpointCallback(0, tmp_path)

@@ -7,6 +7,7 @@ search), CEM starts, followers and a failure memory, composed by :class:`Plannin
 from sb3_ptp.planning.cem import CEM, CEMResult
 from sb3_ptp.planning.coordinates import DensityCoordinates, SubgoalCoordinates
 from sb3_ptp.planning.density import SubgoalDensity
+from sb3_ptp.planning.density_callback import DensityCheckpointCallback
 from sb3_ptp.planning.failures import FailureMemory, Failures, repeats_failure
 from sb3_ptp.planning.follow import EpisodeState, Follower, ScheduleFollower, SubgoalFollower
 from sb3_ptp.planning.graph import GraphSearch, all_pairs_shortest_paths, shortest_paths_from
@@ -42,6 +43,7 @@ __all__ = [
     "CEM",
     "PRESETS",
     "CEMResult",
+    "DensityCheckpointCallback",
     "DensityCoordinates",
     "EpisodeState",
     "FailureMemory",

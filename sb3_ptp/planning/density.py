@@ -38,6 +38,22 @@ MIN_SCALE = 1e-6
 DEFAULT_FLOOR_QUANTILE = 0.01
 
 
+#: the most distinct points a density of seen states is fit on
+MAX_FIT_POINTS = 50_000
+
+
+def fit_points(
+    points: np.ndarray, rng: np.random.Generator, max_points: int = MAX_FIT_POINTS
+) -> np.ndarray:
+    """The distinct rows of ``points`` ``(n, dim)``, at most ``max_points`` of them drawn
+    without replacement: what a density of seen states is fit on (a replay buffer repeats
+    the states where episodes rest)."""
+    distinct = np.unique(np.asarray(points, float), axis=0)
+    if len(distinct) > max_points:
+        distinct = distinct[rng.choice(len(distinct), max_points, replace=False)]
+    return distinct
+
+
 def import_zuko() -> Any:
     """The ``zuko`` module, or an ImportError naming the extra that installs it."""
     try:

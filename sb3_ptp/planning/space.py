@@ -11,14 +11,12 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from sb3_ptp.planning.density import SubgoalDensity
+from sb3_ptp.planning.density import SubgoalDensity, fit_points
 from sb3_ptp.planning.support import SeenStates
 
 PointFunction = Callable[[np.ndarray], np.ndarray]
 #: ``SubgoalSpace(density=...)``'s name for a density fit on the seen states at bind
 FIT_DENSITY = "fit"
-#: most seen states (drawn uniformly from the distinct ones) a density is fit on at bind
-DENSITY_FIT_POINTS = 50_000
 
 
 def has_filled_buffer(model: Any) -> bool:
@@ -89,7 +87,8 @@ class SubgoalSpace:
         the flow's image of a base point (:mod:`~sb3_ptp.planning.coordinates`), and
         sub-goals it does not contain (:meth:`SubgoalDensity.contains`) are invalid. A
         fitted density, an unfitted one to fit at bind on up to
-        :data:`DENSITY_FIT_POINTS` distinct achieved goals of the seen states, or
+        :data:`~sb3_ptp.planning.density.MAX_FIT_POINTS` distinct achieved goals of the
+        seen states, or
         ``"fit"`` for ``SubgoalDensity()`` fit so. Graph search draws no candidates and
         ignores it
     :param density_fit_kwargs: keyword arguments of :meth:`SubgoalDensity.fit` for a
@@ -188,9 +187,7 @@ class SubgoalSpace:
                     "fitted SubgoalDensity"
                 )
             rng = np.random.default_rng(seed)
-            goals = np.unique(np.asarray(self.seen_states["achieved_goal"], float), axis=0)
-            if len(goals) > DENSITY_FIT_POINTS:
-                goals = goals[rng.choice(len(goals), DENSITY_FIT_POINTS, replace=False)]
+            goals = fit_points(self.seen_states["achieved_goal"], rng)
             if density.dim is not None and density.dim != self.goal_dim:
                 raise ValueError(
                     f"the density models points of {density.dim} dimensions, the goals have "
