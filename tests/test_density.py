@@ -237,6 +237,34 @@ def test_cem_with_a_density_keeps_its_sub_goal_on_the_ring(density, make) -> Non
     assert plan.objective > -straight  # better than cutting through the hole
 
 
+def test_the_image_cache_changes_no_plan_and_runs_the_flow_on_each_point_once(
+    density, monkeypatch
+) -> None:
+    """CEM checks, redraws and scores the same base points; with the cache (the default)
+    each is mapped once per search, and the plan is that of the plain mapping."""
+    calls: list[int] = []
+    plain_map = SubgoalDensity.to_subgoals
+
+    def counted(self, base):
+        calls.append(len(base))
+        return plain_map(self, base)
+
+    monkeypatch.setattr(SubgoalDensity, "to_subgoals", counted)
+    plans, mapped = {}, {}
+    for cache in (True, False):
+        planned = wrapper(StepCEM(max_subgoals=2, cem_kwargs=SMALL_CEM), density)
+        coordinates = planned.planner.coordinates(2)
+        coordinates.cache = cache
+        planned.planner.coordinates(1).cache = cache
+        calls.clear()
+        plans[cache] = first_plan(planned, across((-1.8, 0.0), (1.8, 0.0)))
+        mapped[cache] = sum(calls)
+    # the flow runs in float32, whose sums differ in the last bits with the batch's size
+    np.testing.assert_allclose(plans[True].subgoals, plans[False].subgoals, atol=1e-4)
+    assert plans[True].objective == pytest.approx(plans[False].objective, abs=1e-4)
+    assert mapped[True] < 0.6 * mapped[False], mapped
+
+
 def test_going_straight_stays_among_the_candidates(density) -> None:
     """Where going straight is best, a density changes nothing: the paper's CEM keeps the
     straight line's sub-goals (which lie on the ring here) and CEM over steps plans none."""

@@ -97,13 +97,36 @@ class DensityCoordinates(SubgoalCoordinates):
     A start given in sub-goal space (a warm start, a graph's path, seen states) is mapped
     with the flow's inverse; a spread given in sub-goal units is read in base units by the
     data's scale, which the flow was fit on (:attr:`SubgoalDensity.scale`).
+
+    :param space: the bound sub-goal space, with a fitted density
+    :param n_subgoals: sub-goals per candidate
+    :param cache: map each base point once per search (off: map every time it is seen;
+        both give the same plans up to float32 rounding)
     """
 
-    def __init__(self, space: SubgoalSpace, n_subgoals: int) -> None:
+    def __init__(self, space: SubgoalSpace, n_subgoals: int, cache: bool = True) -> None:
         super().__init__(space, n_subgoals, prior_mean=0.0, prior_std=1.0)
         if space.density is None or not space.density.fitted:
             raise ValueError("DensityCoordinates need a sub-goal space with a fitted density")
         self.density = space.density
+        #: with ``cache``, each base point's image is computed once per search: CEM checks
+        #: a population, redraws the invalid sub-goals and scores the valid candidates,
+        #: and each of these would otherwise run the flow on the same points again
+        self.cache = cache
+        self._images: dict[bytes, np.ndarray] = {}
+
+    def _images_of(self, base_points: np.ndarray) -> np.ndarray:
+        """The flow's images of ``(m, goal_dim)`` base points, each computed once per
+        search where ``cache`` is on."""
+        if not self.cache:
+            return self.density.to_subgoals(base_points)
+        points = np.ascontiguousarray(base_points, dtype=float)
+        keys = [row.tobytes() for row in points]
+        missing = [i for i, key in enumerate(keys) if key not in self._images]
+        if missing:
+            images = self.density.to_subgoals(points[missing])
+            self._images.update((keys[i], image) for i, image in zip(missing, images))
+        return np.array([self._images[key] for key in keys]).reshape(points.shape)
 
     def cem_settings(self) -> dict[str, Any]:
         return dict(low=None, high=None, prior_mean=self.tile(0.0), prior_std=self.tile(1.0))
@@ -115,7 +138,7 @@ class DensityCoordinates(SubgoalCoordinates):
     def to_subgoals(self, base: np.ndarray) -> np.ndarray:
         """Flat base vectors ``(..., n_subgoals * goal_dim)`` as flat sub-goals."""
         d = self.space.goal_dim
-        points = self.density.to_subgoals(base.reshape(-1, d))
+        points = self._images_of(base.reshape(-1, d))
         if self.space.bounded:
             points = np.clip(points, self.space.low, self.space.high)
         return points.reshape(base.shape)
@@ -135,6 +158,7 @@ class DensityCoordinates(SubgoalCoordinates):
         return lambda base: is_valid(self.to_subgoals(base))
 
     def start(self, start: Start) -> Start:
+        self._images.clear()  # a new search: its draws are new points
         mean = None if start.mean is None else self.to_base(np.asarray(start.mean, float))
         std = start.std
         if std is not None:
