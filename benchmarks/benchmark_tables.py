@@ -444,8 +444,8 @@ DOC_TABLES: list[DocTable] = [
         DOC,
         lambda: tdm_throughput_rows(
             results(
-                *(f"tdm_throughput_34_1env{run}.json" for run in ("", "_run2", "_run3", "_run4")),
-                "tdm_throughput_34_8envs.json",
+                *(f"tdm_throughput_1env{run}.json" for run in ("", "_run2", "_run3", "_run4")),
+                "tdm_throughput_8envs.json",
             )
         ),
     ),
@@ -455,8 +455,8 @@ DOC_TABLES: list[DocTable] = [
         lambda: envs_rows(
             {
                 n: (
-                    RESULTS / f"pointmass34_tdm_envs{n}.json",
-                    RESULTS / f"planner_comparison_34_tdm_envs{n}_40k.json",
+                    RESULTS / f"pointmass_sparse_40k_tdm_short_envs{n}.json",
+                    RESULTS / f"planner_comparison_tdm_short_40k_envs{n}.json",
                 )
                 for n in (1, 8)
             }
@@ -471,7 +471,7 @@ DOC_TABLES: list[DocTable] = [
         "pointmass_her_sparse",
         DOC,
         lambda: grid_rows(
-            results("pointmass21_td3_her.json", "pointmass21_sac_her.json"),
+            results("pointmass_sparse_100k_td3_her.json", "pointmass_sparse_100k_sac_her.json"),
             [("td3_her", "td3_her", "TD3+HER"), ("sac_her", "td3_her", "SAC+HER")],
             (40000, 100000),
         ),
@@ -502,12 +502,12 @@ DOC_TABLES: list[DocTable] = [
         "sawyer_her_sparse",
         DOC,
         lambda: series_rows(
-            results("sawyer23_td3_her.json", "sawyer23_sac_her.json"),
+            results("sawyer_sparse_500k_td3_her.json", "sawyer_sparse_500k_sac_her.json"),
             [("td3_her", "td3_her", "TD3+HER"), ("sac_her", "td3_her", "SAC+HER")],
         ),
     ),
     DocTable("pixels", DOC, lambda: pixel_rows(PIXEL_ROWS)),
-    DocTable("latent_costs", DOC, lambda: latent_costs_rows(RESULTS / "latent_costs_35.json")),
+    DocTable("latent_costs", DOC, lambda: latent_costs_rows(RESULTS / "latent_costs_4envs.json")),
     # the same tables where the guides show them
     DocTable("guide-pixels", "docs/guide.md", lambda: pixel_rows(PIXEL_ROWS)),
     DocTable(
@@ -526,8 +526,8 @@ DOC_TABLES: list[DocTable] = [
         "docs/experiments.md",
         lambda: runner_cost_rows(
             results(
-                "runs_fig1d/pointmass_fig1",
-                "runs_tuning33/pointmass_fig1_tuning",
+                "runs_fig1/pointmass_fig1",
+                "runs_tune_pointmass/pointmass_fig1_tuning",
                 "runs_sawyer/sawyer_fig1",
                 "runs_tune_sawyer/sawyer_fig1_tuning",
                 *(
@@ -546,6 +546,6 @@ DOC_TABLES: list[DocTable] = [
     DocTable(
         "runner-scaling",
         "docs/experiments.md",
-        lambda: runner_scaling_rows(RESULTS / "runner_scaling_33.json"),
+        lambda: runner_scaling_rows(RESULTS / "runner_scaling.json"),
     ),
 ]

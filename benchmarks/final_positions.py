@@ -7,7 +7,7 @@ with the U-wall's own motion in the learned model's place, to tell the objective
 failure from the model's.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/final_positions.py \\
-        outputs/runs_fig1d pointmass_fig1 --evaluations mpc mf_tdm_short planning_tdm_valid \\
+        outputs/runs_fig1 pointmass_fig1 --evaluations mpc mf_tdm_short planning_tdm_valid \\
         --true-dynamics-horizons 15 50 \\
         --out benchmarks/results/pointmass_fig1_final_positions.json
 

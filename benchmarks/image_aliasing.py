@@ -8,7 +8,7 @@ cleared as the encoder clears it) and how far apart such states are, for every i
 given. Prints and writes JSON.
 
     .venv/bin/python benchmarks/image_aliasing.py --steps 2000 \\
-        --out benchmarks/results/image_aliasing_35.json
+        --out benchmarks/results/image_aliasing.json
 """
 
 from __future__ import annotations

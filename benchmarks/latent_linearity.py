@@ -8,7 +8,7 @@ the VAE's own learned map's error (``linear_dynamics_loss``; untrained with weig
 Prints and writes JSON.
 
     .venv/bin/python benchmarks/latent_linearity.py outputs/ptp26/vae_dyn1 outputs/ptp26/vae_dyn0 \\
-        --out benchmarks/results/latent_linearity_26.json
+        --out benchmarks/results/latent_linearity.json
 """
 
 from __future__ import annotations

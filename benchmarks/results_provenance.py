@@ -8,7 +8,9 @@ benchmark scripts write, :func:`sb3_ptp.common.provenance.provenance`), the
 session that trained the run), or, for files made before results recorded provenance,
 an entry of :data:`LEGACY`, reconstructed from git: the commit that added the file, its
 date, and the command the docs gave for it (or the script with the arguments the file's
-own ``settings`` record); their package versions were not recorded and say so.
+own ``settings`` record); their package versions were not recorded and say so. A legacy
+file renamed since keeps its record under its new name, the old one in ``renamed_from``
+(the name its recorded command wrote).
 
     .venv/bin/python benchmarks/results_provenance.py check      # what breaks a rule
     .venv/bin/python benchmarks/results_provenance.py prune      # git rm the uncited files

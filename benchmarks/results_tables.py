@@ -245,23 +245,23 @@ PLANNERS_40K = (
     (
         "SB3 TD3+HER",
         "td3_her",
-        ("planner_comparison_td3_her21_40k.json",),
-        ("planner_comparison_td3_her21_40k_seg12.json",),
-        ("planner_comparison_td3_her21_40k_v8.json",),
+        ("planner_comparison_td3_her_40k.json",),
+        ("planner_comparison_td3_her_40k_seg12.json",),
+        ("planner_comparison_td3_her_40k_graph_lead.json",),
     ),
     (
         "SB3 SAC+HER",
         "sac_her",
-        ("planner_comparison_sac_her19_40k.json",),
-        ("planner_comparison_sac_her21_40k_seg12.json",),
-        ("planner_comparison_sac_her21_40k_v8.json",),
+        ("planner_comparison_sac_her_40k.json",),
+        ("planner_comparison_sac_her_40k_seg12.json",),
+        ("planner_comparison_sac_her_40k_graph_lead.json",),
     ),
     (
         "TDM",
         "tdm_short",
-        ("planner_comparison_tdm17_40k_v3.json",),
-        tuple(f"planner_comparison_tdm17_40k_v3_budget_s{seed}.json" for seed in range(3)),
-        tuple(f"planner_comparison_tdm17_40k_v3_budget_s{seed}.json" for seed in range(3)),
+        ("planner_comparison_tdm_short_40k.json",),
+        tuple(f"planner_comparison_tdm_short_40k_budget_s{seed}.json" for seed in range(3)),
+        tuple(f"planner_comparison_tdm_short_40k_budget_s{seed}.json" for seed in range(3)),
     ),
 )
 
@@ -291,7 +291,7 @@ def planners_rows(root: Path = RESULTS) -> list[str]:
 
 # --- claim 2: MPC ---------------------------------------------------------------------
 
-FIG1 = ("runs_fig1d", "pointmass_fig1")
+FIG1 = ("runs_fig1", "pointmass_fig1")
 FIG1_PLANNER = "tuning set; planner of commits e395239 and 3575171"
 
 
@@ -355,7 +355,7 @@ def final_positions_rows(root: Path = RESULTS) -> list[str]:
 # --- claim 3: without the state penalty ---------------------------------------------
 
 PAPER_40K = ("pointmass_learning_tdm_short.json",)
-BUDGET = tuple(f"planner_comparison_tdm17_40k_v3_budget_s{seed}.json" for seed in range(3))
+BUDGET = tuple(f"planner_comparison_tdm_short_40k_budget_s{seed}.json" for seed in range(3))
 STATE_PENALTY: list[Row] = [
     (
         "the paper's planner, K = 4, T = 25, dense reward (planner of commit 2047a54)",
@@ -423,16 +423,22 @@ SAWYER_SCRIPTS: list[Row] = [
     ),
     (
         "SB3 TD3+HER, sparse reward, 500k (planners of commit 9179570)",
-        benches("sawyer23_td3_her_planner.json", 500_000, "td3_her", None, "cem", "graph"),
+        benches(
+            "sawyer_sparse_planners_500k_td3_her.json", 500_000, "td3_her", None, "cem", "graph"
+        ),
     ),
     (
         "SB3 SAC+HER, sparse reward, 250k (planners of commit 8ae04e6)",
-        benches("sawyer25_sac_her_250k_planner.json", 250_000, "td3_her", None)
-        + benches("sawyer25_sac_her_250k_planner_seen.json", 250_000, "cem", "graph"),
+        benches("sawyer_sparse_planners_250k_sac_her.json", 250_000, "td3_her", None)
+        + benches(
+            "sawyer_sparse_planners_250k_sac_her_buffer_prefix.json", 250_000, "cem", "graph"
+        ),
     ),
     (
         "SB3 SAC+HER, sparse reward, 500k (planners of commit 8475d2a)",
-        benches("sawyer23_sac_her_planner.json", 500_000, "td3_her", None, "cem", "graph"),
+        benches(
+            "sawyer_sparse_planners_500k_sac_her.json", 500_000, "td3_her", None, "cem", "graph"
+        ),
     ),
 ]
 
@@ -453,25 +459,25 @@ def sawyer_scripts_rows(root: Path = RESULTS) -> list[str]:
 
 #: each seed's evaluations on the latents of the Eq. 5 VAE and of the VAE without it
 WITH_EQ5 = (
-    "ptp35_dyn1_state_tdm_short_s0.json",
-    "ptp35_dyn1_state_tdm_short_s0_ptp_graph.json",
-    "ptp35_dyn1_state_tdm_short_s0_ptp_prior.json",
-    "ptp33_state_tdm_short_s1.json",
-    "ptp35_dyn1_s2_same_tdm.json",
-    "ptp35_dyn1_s2_same_tdm_ptp_prior.json",
-    "ptp34_state_tdm_short_s2_ptp_graph.json",
-    *(f"ptp36_dyn1_s{seed}_no_projection.json" for seed in range(3)),
+    "ptp_dyn1_state_tdm_short_s0.json",
+    "ptp_dyn1_state_tdm_short_s0_ptp_graph.json",
+    "ptp_dyn1_state_tdm_short_s0_ptp_prior.json",
+    "ptp_dyn1_state_tdm_short_s1.json",
+    "ptp_dyn1_state_tdm_short_s2_same_tdm.json",
+    "ptp_dyn1_state_tdm_short_s2_ptp_prior.json",
+    "ptp_dyn1_state_tdm_short_s2_ptp_graph.json",
+    *(f"ptp_dyn1_state_tdm_short_s{seed}_ptp_prior_no_projection.json" for seed in range(3)),
 )
 WITHOUT_EQ5 = tuple(
-    f"ptp35_state_tdm_short_s{seed}{part}.json"
+    f"ptp_dyn0_state_tdm_short_s{seed}{part}.json"
     for seed in range(3)
     for part in ("", "_ptp_graph", "_ptp_prior")
-) + tuple(f"ptp36_dyn0_s{seed}_no_projection.json" for seed in range(3))
+) + tuple(f"ptp_dyn0_state_tdm_short_s{seed}_ptp_prior_no_projection.json" for seed in range(3))
 OTHER_VAE = (
-    "ptp27_tdm_long_100k_100ep_s01.json",
-    "ptp27_tdm_long_100k_100ep_s2.json",
-    "ptp27_td3_her_100k_100ep_s01.json",
-    "ptp27_td3_her_100k_100ep_s2.json",
+    "ptp_dyn1_state_tdm_long_100k_100ep_s01.json",
+    "ptp_dyn1_state_tdm_long_100k_100ep_s2.json",
+    "ptp_dyn1_state_td3_her_100k_100ep_s01.json",
+    "ptp_dyn1_state_td3_her_100k_100ep_s2.json",
 )
 IMAGE_PLANNERS = (
     ("PTP: CEM from the latent prior, projected", "ptp_calibrated"),
@@ -508,7 +514,7 @@ def image_rows(root: Path = RESULTS) -> list[str]:
 def dynamics_weight_rows(root: Path = RESULTS) -> list[str]:
     """Per weight of Eq. 5: how the latent L1 distance ranks pairs by their true steps,
     the median distance of pairs far apart, the KL term and the held-out loss."""
-    weights = load(root / "vae_dynamics_weight_30.json")["weights"]
+    weights = load(root / "vae_dynamics_weight.json")["weights"]
     body = [
         [
             weight,
@@ -568,17 +574,17 @@ def fig2_no_dynamics_rows(root: Path = RESULTS) -> list[str]:
 # --- claim 6: image pointmass, latent reward ---------------------------------------
 
 LATENT = (
-    "ptp32_latent_tdm_short_s0.json",
-    "ptp33_latent_tdm_short_s1.json",
-    "ptp31_latent_tdm_short_s2.json",
-    "ptp31_latent_tdm_short_s2_ptp_graph.json",
-    "ptp31_latent_tdm_short_s2_no_projection.json",
-    "ptp32_latent_tdm_long_s0.json",
-    "ptp31_latent_tdm_long_s1.json",
-    "ptp31_latent_tdm_long_s2.json",
-    "ptp32_latent_td3_her_s0.json",
-    "ptp32_latent_td3_her_s1.json",
-    "ptp31_latent_td3_her_s2.json",
+    "ptp_dyn1_latent_tdm_short_s0.json",
+    "ptp_dyn1_latent_tdm_short_s1.json",
+    "ptp_dyn1_latent_tdm_short_s2.json",
+    "ptp_dyn1_latent_tdm_short_s2_ptp_graph.json",
+    "ptp_dyn1_latent_tdm_short_s2_ptp_graph_no_projection.json",
+    "ptp_dyn1_latent_tdm_long_s0.json",
+    "ptp_dyn1_latent_tdm_long_s1.json",
+    "ptp_dyn1_latent_tdm_long_s2.json",
+    "ptp_dyn1_latent_td3_her_s0.json",
+    "ptp_dyn1_latent_td3_her_s1.json",
+    "ptp_dyn1_latent_td3_her_s2.json",
 )
 LATENT_EVALUATIONS = (
     ("MF TDM short", "mf_tdm_short"),
@@ -611,9 +617,9 @@ def latent_rows(root: Path = RESULTS) -> list[str]:
 
 #: MF TDM short at 100k on the training distribution (the true-state threshold)
 TRAIN_TASK = (
-    ("latent reward, seed 0", "ptp28_train_task_latent_s0.json"),
-    ("latent reward, seed 1", "ptp28_train_task_latent_s1.json"),
-    ("true-state reward, seed 0", "ptp28_train_task_state_s0.json"),
+    ("latent reward, seed 0", "ptp_dyn1_latent_tdm_short_50ep_s0_train_task.json"),
+    ("latent reward, seed 1", "ptp_dyn1_latent_tdm_short_50ep_s1_train_task.json"),
+    ("true-state reward, seed 0", "ptp_dyn1_state_tdm_short_50ep_s0_train_task.json"),
 )
 
 
@@ -631,7 +637,7 @@ def train_task_rows(root: Path = RESULTS) -> list[str]:
                 f"{scores['mean_steps_to_success']:.0f}",
             ]
         )
-    untrained = load(root / "ptp28_train_task_untrained.json")
+    untrained = load(root / "ptp_untrained_tdm_short_s01_train_task.json")
     runs = [untrained[seed] for seed in sorted(untrained)]
     body.append(
         [
@@ -656,7 +662,7 @@ STEP_BINS = ("1-5", "6-12", "13-25", "26-50", "51-1000")
 def step_count_rows(root: Path = RESULTS) -> list[str]:
     """How each TDM's step counts rank pairs of states by their true steps, and which
     pairs they count within one segment."""
-    result = load(root / "latent_step_counts_30.json")
+    result = load(root / "latent_step_counts.json")
     body = [
         [
             label,
@@ -679,7 +685,7 @@ def step_count_rows(root: Path = RESULTS) -> list[str]:
 
 def distance_by_steps_rows(root: Path = RESULTS) -> list[str]:
     """The median latent L1 distance, and each TDM's value left, by true steps apart."""
-    result = load(root / "latent_step_counts_30.json")
+    result = load(root / "latent_step_counts.json")
     medians = [("latent L1 distance (Eq. 4's reward)", result["latent_l1"]["median_by_true_steps"])]
     medians += [
         (f"{label}: value left", result["models"][key]["median_value_left_by_true_steps"])
@@ -764,7 +770,7 @@ SAWYER_TUNING = (
 
 def pointmass_tuning_rows(root: Path = RESULTS) -> list[str]:
     """The pointmass budget: every method's four settings, success (final distance)."""
-    rows = tuning_cells("runs_tuning33", "pointmass_fig1_tuning", POINTMASS_TUNING, 40_000)
+    rows = tuning_cells("runs_tune_pointmass", "pointmass_fig1_tuning", POINTMASS_TUNING, 40_000)
     header = [
         "method, seed 0, 40k, 20 episodes (tuning set)",
         "setting",

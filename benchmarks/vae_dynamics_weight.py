@@ -8,7 +8,7 @@ its latent L1 distance is compared with the true fewest steps round the walls
 (``latent_step_counts.py``'s report), next to the VAE's held-out losses. Prints and writes JSON.
 
     .venv/bin/python benchmarks/vae_dynamics_weight.py --weights 1 10 100 --samples 20000 \\
-        --epochs 10 --out benchmarks/results/vae_dynamics_weight_30.json
+        --epochs 10 --out benchmarks/results/vae_dynamics_weight.json
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ A projection that helps planning brings the prior's draws near real latents and 
 real latents where they are.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/vae_projection.py outputs/ptp15/vae \\
-        --out benchmarks/results/vae_projection_ptp15.json
+        --out benchmarks/results/vae_projection.json
 """
 
 from __future__ import annotations

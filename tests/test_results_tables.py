@@ -210,7 +210,7 @@ def test_planners_rows_per_policy_and_task(tmp_path: Path) -> None:
 
 @pytest.fixture
 def fig1(tmp_path: Path) -> Path:
-    folder = tmp_path / "runs_fig1d" / "pointmass_fig1"
+    folder = tmp_path / "runs_fig1" / "pointmass_fig1"
     steps = [10_000, 20_000, 30_000, 40_000]
     rise = [[0.0, 0.0, 0.0], [0.5, 0.0, 0.5], [1.0, 0.9, 0.8], [1.0, 1.0, 0.9]]
     flat = [[0.0] * 3] * 4
@@ -340,7 +340,7 @@ def test_dynamics_weight_rows_per_weight(tmp_path: Path) -> None:
         "held_out": {"kl": 7.7, "loss": 407.2},
         "latent_l1": {"spearman_vs_true_steps": 0.293, "median_by_true_steps": {"51-1000": 11.29}},
     }
-    (tmp_path / "vae_dynamics_weight_30.json").write_text(json.dumps({"weights": {"1": run}}))
+    (tmp_path / "vae_dynamics_weight.json").write_text(json.dumps({"weights": {"1": run}}))
     assert rt.dynamics_weight_rows(tmp_path)[2] == "| 1 | 0.29 | 11.29 | 7.70 | 407 |"
 
 
@@ -398,7 +398,7 @@ def test_train_task_rows_and_untrained_tdms(tmp_path: Path) -> None:
         str(seed): {"success_rate": rate, "final_distance": 4.3, "mean_steps_to_success": 13.0}
         for seed, rate in ((0, 0.06), (1, 0.04))
     }
-    (tmp_path / "ptp28_train_task_untrained.json").write_text(json.dumps(untrained))
+    (tmp_path / "ptp_untrained_tdm_short_s01_train_task.json").write_text(json.dumps(untrained))
     rows = rt.train_task_rows(tmp_path)
     assert rows[2] == "| latent reward, seed 0 | 50% | 2.55 | 14 |"
     assert rows[5] == "| untrained, seeds 0 / 1 | 6 / 4% | 4.30 / 4.30 | 13 / 13 |"
@@ -417,7 +417,7 @@ def test_step_count_and_distance_rows(tmp_path: Path) -> None:
         "latent_l1": {"median_by_true_steps": bins},
         "models": {k: model for _, k in rt.STEP_MODELS},
     }
-    (tmp_path / "latent_step_counts_30.json").write_text(json.dumps(result))
+    (tmp_path / "latent_step_counts.json").write_text(json.dumps(result))
     assert (
         rt.step_count_rows(tmp_path)[2] == "| latent-reward TDM, seed 0 | 0.12 | 0.59 | 50% | 80% |"
     )
@@ -442,7 +442,7 @@ def tuning(folder: Path, methods: tuple, steps: int) -> None:
 
 
 def test_pointmass_and_sawyer_tuning_rows(tmp_path: Path) -> None:
-    tuning(tmp_path / "runs_tuning33" / "pointmass_fig1_tuning", rt.POINTMASS_TUNING, 40_000)
+    tuning(tmp_path / "runs_tune_pointmass" / "pointmass_fig1_tuning", rt.POINTMASS_TUNING, 40_000)
     rows = rt.pointmass_tuning_rows(tmp_path)
     assert rows[2].endswith("| reward scale 1, lr 1e-3 (the grid's) | 100% (0.06) |")
     assert rows[3] == "|  | reward scale 10, lr 1e-3 | 0% (1.06) |"
