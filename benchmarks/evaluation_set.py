@@ -62,7 +62,13 @@ ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "graph_spread_nodes": ("graph", {"planner": dict(nodes="spread")}),
     "graph_free_waypoints": ("graph", {"planner": dict(waypoint_steps=0.0)}),
 }
-EVALUATIONS = PRESETS + tuple(ABLATIONS)
+#: a preset with a part the defaults do not use: ``name -> (preset, what changes)``
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    # CEM's candidates drawn through a flow fit on the seen states (issue "a learned
+    # density"), against the seen-state check of the defaults
+    "cem_flow": ("cem", {"density": "fit", "keep_near_seen": False}),
+}
+EVALUATIONS = PRESETS + tuple(ABLATIONS) + tuple(VARIANTS)
 #: training chunk between checkpoints (env steps)
 CHUNK = 25_000
 #: replay-buffer states kept with a trained model for the planners (graph nodes, bounds,
@@ -222,9 +228,10 @@ def train(maze: str, name: str, seed: int, settings: dict[str, Any], work: Path)
 def planned(
     model: BaseAlgorithm, evaluation: str, seen: dict, settings: dict[str, Any], seed: int
 ) -> PlanningWrapper:
-    """A preset at its defaults, or one with a heuristic switched off (:data:`ABLATIONS`),
-    told only how a sub-goal becomes an observation (which the env does not say)."""
-    preset, changes = ABLATIONS.get(evaluation, (evaluation, {}))
+    """A preset at its defaults, one with a heuristic switched off (:data:`ABLATIONS`) or
+    with another part (:data:`VARIANTS`), told only how a sub-goal becomes an observation
+    (which the env does not say)."""
+    preset, changes = {**ABLATIONS, **VARIANTS}.get(evaluation, (evaluation, {}))
     follower = changes.get("follower")
     return PlanningWrapper(
         model,
@@ -233,6 +240,7 @@ def planned(
             to_observation=subgoal_to_observation,
             seen_states=seen,
             keep_near_seen=changes.get("keep_near_seen"),
+            density=changes.get("density"),
         ),
         follower=None if follower is None else SubgoalFollower(**follower),
         failures=changes.get("failures", True),
