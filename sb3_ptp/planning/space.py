@@ -88,9 +88,8 @@ class SubgoalSpace:
         sub-goals it does not contain (:meth:`SubgoalDensity.contains`) are invalid. A
         fitted density, an unfitted one to fit at bind on up to
         :data:`~sb3_ptp.planning.density.MAX_FIT_POINTS` distinct achieved goals of the
-        seen states, or
-        ``"fit"`` for ``SubgoalDensity()`` fit so. Graph search draws no candidates and
-        ignores it
+        seen states, or ``"fit"`` for ``SubgoalDensity()`` fit so. Graph search draws no
+        candidates and ignores it
     :param density_fit_kwargs: keyword arguments of :meth:`SubgoalDensity.fit` for a
         density fit at bind (default: its defaults)
     """
