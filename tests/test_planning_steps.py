@@ -248,6 +248,7 @@ def test_her_adapter_counts_steps_only_for_a_sparse_reward(algo) -> None:
     dense_model = build("dense")
     assert "sparse" in HerValue(dense_model).steps_unavailable
     assert HerValue(dense_model).success_radius is None
+
     with pytest.raises(ValueError, match="reward is dense"):  # a step planner refuses it
         PlanningWrapper(dense_model, planner=StepCEM())
     with pytest.raises(NotImplementedError, match="reward is dense"):
@@ -266,6 +267,44 @@ def test_plan_steps_scores_every_prefix() -> None:
     chain = np.array([[3.0, 4.0, 5.0]])
     to_goal = np.array([[20.0, 10.0, 2.0, 1.0]])
     np.testing.assert_allclose(plan_steps(chain, to_goal), [[20.0, 13.0, 9.0, 13.0]])
+
+
+class PlusOneReward(gym.Wrapper):
+    """The pointmass's sparse reward moved up by one: 0 far from the goal, 1 at it, as
+    Gymnasium-Robotics' PointMaze rewards (the task goes on after the goal)."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward + 1.0, terminated, truncated, info
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return self.env.unwrapped.compute_reward(achieved_goal, desired_goal, info) + 1.0
+
+
+def test_her_adapter_reads_the_levels_of_a_zero_one_sparse_reward() -> None:
+    """A 0 / 1 reward is as sparse as a -1 / 0 one: the adapter finds its levels in the
+    env and reads a value of ``gamma^(d - 1) / (1 - gamma)`` (reaching the goal with the
+    ``d``-th action, then staying) as ``d`` steps, as the -1 / 0 reward's value of the
+    same path; the success radius is where the reward turns from 1."""
+    env = make_vec_env(
+        TRAIN_ID, n_envs=1, env_kwargs=dict(reward_type="sparse"), wrapper_class=PlusOneReward
+    )
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        policy_kwargs=dict(SMALL_NET),
+        learning_starts=100,
+        seed=0,
+    )
+    value = HerValue(model)
+    assert value.reward == "sparse" and value.reward_levels == (0.0, 1.0)
+    assert value.success_radius == pytest.approx(SUCCESS_DISTANCE)
+    gamma, d = value.gamma, np.array([1.0, 5.0, 30.0])
+    zero_one = gamma ** (d - 1) / (1 - gamma)
+    np.testing.assert_allclose(sparse_reward_steps(value.as_minus_one_zero(zero_one), gamma), d)
+    minus_one_zero = -(1 - gamma ** (d - 1)) / (1 - gamma)
+    np.testing.assert_allclose(value.as_minus_one_zero(zero_one), minus_one_zero)
 
 
 def test_direct_plan_wins_in_the_open(test_env, seen) -> None:

@@ -243,8 +243,9 @@ class HerValue(_TorchValue):
     smallest of the critics, as their own targets use it).
 
     Their critics have no horizon input, so ``horizon`` is ignored. With a sparse
-    ``-1 / 0`` reward (0 on success) the value counts steps (:func:`sparse_reward_steps`
-    with the model's ``gamma``; for SAC the entropy bonus makes that approximate). A dense
+    reward of two levels (``-1 / 0`` as SB3's tasks, ``0 / 1`` as PointMaze's) the value
+    counts steps (:meth:`as_minus_one_zero`, then :func:`sparse_reward_steps` with the
+    model's ``gamma``; for SAC the entropy bonus makes that approximate). A dense
     reward sums distances along the way, which no step count can be read from without
     the policy's speed, so ``steps`` refuses it. A reward scale
     (:class:`~sb3_ptp.common.baselines.ScaledHerReplayBuffer`) is divided out of the step
@@ -252,7 +253,9 @@ class HerValue(_TorchValue):
 
     :param model: the trained model
     :param reward: ``"sparse"``, ``"dense"``, or ``"auto"``: ask the model's env's
-        ``compute_reward`` (sparse when it gives 0 at the goal and -1 far from it)
+        ``compute_reward`` (sparse when it gives one value at the goal and one lower value
+        far from it); a ``"sparse"`` reward's levels come from the env where it is
+        sparse, else are -1 / 0
     """
 
     has_horizon = False
@@ -267,28 +270,43 @@ class HerValue(_TorchValue):
         self._is_sac = isinstance(model, SAC)
         self.gamma = float(model.gamma)
         self._scale = float(model.replay_buffer_kwargs.get("reward_scale", 1.0))
-        self.reward = _detect_reward(model) if reward == "auto" else reward
+        detected, levels = _detect_reward(model)
+        self.reward = detected if reward == "auto" else reward
+        #: the sparse reward's ``(far, at the goal)`` levels (None for another reward)
+        self.reward_levels = None
+        if self.reward == "sparse":
+            self.reward_levels = levels if detected == "sparse" else DEFAULT_SPARSE_LEVELS
         if self.reward != "sparse":
             self.steps_unavailable = (
                 f"{type(model).__name__}'s reward is {self.reward}: step counts are read from "
-                "the value of a sparse -1/0 reward only (train with reward_type='sparse', "
-                "pass value=HerValue(model, reward='sparse') if it was, or "
-                "value=FunctionValue(..., steps_fn=...))"
+                "the value of a sparse (two-level) reward only (train with "
+                "reward_type='sparse', pass value=HerValue(model, reward='sparse') if it was, "
+                "or value=FunctionValue(..., steps_fn=...))"
             )
         elif not 0.0 < self.gamma < 1.0:
             self.steps_unavailable = f"step counts need 0 < gamma < 1, got gamma={self.gamma}"
 
     @functools.cached_property
     def success_radius(self) -> float | None:  # probed on first use: only the lead needs it
-        return _success_radius(self.model) if self.reward == "sparse" else None
+        if self.reward_levels is None:
+            return None
+        return _success_radius(self.model, goal_level=self.reward_levels[1])
 
     def steps(
         self, observation: np.ndarray, achieved_goal: np.ndarray, desired_goal: np.ndarray
     ) -> np.ndarray:
         if self.steps_unavailable:
             return super().steps(observation, achieved_goal, desired_goal)
-        q_values = self.values(observation, achieved_goal, desired_goal, 1)
-        return sparse_reward_steps(q_values / self._scale, self.gamma)  # -1 / 0 per step
+        q_values = self.values(observation, achieved_goal, desired_goal, 1) / self._scale
+        return sparse_reward_steps(self.as_minus_one_zero(q_values), self.gamma)
+
+    def as_minus_one_zero(self, q_values: np.ndarray) -> np.ndarray:
+        """Values of the sparse reward's levels ``(far, goal)`` as those of a ``-1 / 0``
+        reward: each reward ``r`` is ``(r - goal) / (goal - far)`` there, so each value
+        ``Q`` is ``(Q - goal / (1 - gamma)) / (goal - far)`` (the task goes on after
+        the goal is reached, as SB3's HER tasks and PointMaze do, collecting ``goal``)."""
+        far, goal = self.reward_levels
+        return (q_values - goal / (1.0 - self.gamma)) / (goal - far)
 
     def values(
         self,
@@ -312,8 +330,9 @@ PROBE_PAIRS = 64
 def _probe_goals(model: BaseAlgorithm) -> np.ndarray:
     """Goals to ask the env's reward about: up to :data:`PROBE_PAIRS` achieved goals of
     the replay buffer, evenly spread over it, where it holds any (a latent goal env
-    rewards only latents its own images produced), else two corners of the goal space
-    (finite bounds, else -1 and 1)."""
+    rewards only latents its own images produced), else points along the goal space's
+    diagonal (finite bounds, else -1 and 1), spaced so that consecutive ones lie at
+    different distances (a dense reward then gives different values)."""
     buffer = getattr(model, "replay_buffer", None)
     stored = getattr(buffer, "observations", None)
     count = 0 if buffer is None else (buffer.buffer_size if buffer.full else buffer.pos)
@@ -324,17 +343,25 @@ def _probe_goals(model: BaseAlgorithm) -> np.ndarray:
         return goals[rows].astype(space.dtype)
     low = np.where(np.isfinite(space.low), space.low, -1.0)
     high = np.where(np.isfinite(space.high), space.high, 1.0)
-    return np.stack([low, high]).astype(space.dtype)
+    along = np.array([0.0, 0.25, 0.5, 1.0])[:, None]
+    return (low + along * (high - low)).astype(space.dtype)
 
 
-def _detect_reward(model: BaseAlgorithm) -> str:
-    """``"sparse"`` if the model's env rewards every probe goal with 0 for itself and every
-    pair of them with 0 or -1, -1 at least once; ``"dense"`` for any other reward;
-    ``"unknown"`` without an env, or where the env cannot reward the probe goals (a latent
-    env with a true-state reward and an empty replay buffer)."""
+#: the levels of the sparse reward ``HerValue`` assumes where the env cannot be asked:
+#: ``(far from the goal, at the goal)``, SB3's and Gymnasium-Robotics' fetch tasks'
+DEFAULT_SPARSE_LEVELS = (-1.0, 0.0)
+
+
+def _detect_reward(model: BaseAlgorithm) -> tuple[str, tuple[float, float] | None]:
+    """The kind of the model's env's reward and, for a sparse one, its two levels ``(far,
+    at the goal)``: ``"sparse"`` if ``compute_reward`` gives every probe goal one value for
+    itself and every pair of them that value or one lower value, the lower one at least
+    once (-1 / 0 as SB3's and the fetch tasks', 0 / 1 as PointMaze's); ``"dense"`` for any
+    other reward; ``"unknown"`` without an env, or where the env cannot reward the probe
+    goals (a latent env with a true-state reward and an empty replay buffer)."""
     env = model.get_env()
     if env is None:
-        return "unknown"
+        return "unknown", None
     goals = _probe_goals(model)
     others = np.roll(goals, 1, axis=0)
     infos = [{} for _ in goals]
@@ -344,20 +371,25 @@ def _detect_reward(model: BaseAlgorithm) -> str:
             env.env_method("compute_reward", goals, goals.copy(), infos, indices=[0])[0]
         )
     except KeyError:
-        return "unknown"
-    zero_or_minus_one = np.isclose(rewards, 0.0) | np.isclose(rewards, -1.0)
-    sparse = zero_or_minus_one.all() and np.isclose(rewards, -1.0).any()
-    return "sparse" if sparse and np.allclose(at_goal, 0.0) else "dense"
+        return "unknown", None
+    goal_level = float(at_goal.flat[0])
+    if not np.allclose(at_goal, goal_level):
+        return "dense", None
+    lower = rewards[~np.isclose(rewards, goal_level)]
+    if len(lower) == 0 or not np.allclose(lower, lower.flat[0]) or lower.flat[0] > goal_level:
+        return "dense", None
+    return "sparse", (float(lower.flat[0]), goal_level)
 
 
 #: halvings of the bracket in the success-radius probe (2**-40 of its first width)
 RADIUS_BISECTIONS = 40
 
 
-def _success_radius(model: BaseAlgorithm) -> float | None:
+def _success_radius(model: BaseAlgorithm, goal_level: float = 0.0) -> float | None:
     """The median distance, from each probe goal in a fixed random direction, at which the
-    env's sparse reward turns from 0 (reached) to -1, by bisection; None without an env, or
-    where the reward does not turn within the goal space's extent (or a million units)."""
+    env's sparse reward turns from ``goal_level`` (reached) to the lower one, by bisection;
+    None without an env, or where the reward does not turn within the goal space's extent
+    (or a million units)."""
     env = model.get_env()
     if env is None:
         return None
@@ -374,7 +406,7 @@ def _success_radius(model: BaseAlgorithm) -> float | None:
         rewards = env.env_method(
             "compute_reward", goals.astype(space.dtype), others, infos, indices=[0]
         )[0]
-        return np.isclose(np.asarray(rewards, dtype=float), 0.0)
+        return np.isclose(np.asarray(rewards, dtype=float), goal_level)
 
     try:
         turns = ~reached(np.full(len(goals), far))
