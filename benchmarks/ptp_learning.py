@@ -120,14 +120,18 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         return evaluate
 
     def step_cem(
-        start: type[PriorStart] = PriorStart, projected: bool = True, calibrated: bool = True
+        start: type[PriorStart] = PriorStart,
+        projected: bool = True,
+        calibrated: bool = True,
+        density: str | None = None,
     ) -> Evaluation:
         """CEM by step counts over the latents, its first population from ``start`` (with
         the VAE's prior); ``projected=False`` is the paper's ablation (no projection, no
-        sub-goal check); ``calibrated``: see :func:`with_tolerances`."""
+        sub-goal check); ``density="fit"`` searches a flow of the replay buffer's latents
+        instead; ``calibrated``: see :func:`with_tolerances`."""
         evaluate = with_tolerances(calibrated)
         return lambda model, env, n, seed: evaluate(
-            model, env, n, seed, **latent_planner_kwargs(vae, "cem", start, projected)
+            model, env, n, seed, **latent_planner_kwargs(vae, "cem", start, projected, density)
         )
 
     def graph(calibrated: bool) -> Evaluation:
@@ -167,6 +171,8 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         "ptp_graph_calibrated": step_cem(GraphStart),
         # the same without projection (the paper's ablation on the start that works)
         "graph_start_no_projection_calibrated": step_cem(GraphStart, projected=False),
+        # CEM from a flow of the replay buffer's latents in place of prior and projection
+        "ptp_flow_calibrated": step_cem(density="fit"),
     }
     planners = ("ptp", "no_projection", "graph")
     learners = {
@@ -182,6 +188,7 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
                 "ptp_seen_calibrated",
                 "ptp_graph_calibrated",
                 "graph_start_no_projection_calibrated",
+                "ptp_flow_calibrated",
             ),
         ),
         # one scalar reward per transition (Eq. 4 or Eq. 2 as a distance, not per dimension)

@@ -21,7 +21,15 @@ from stable_baselines3.her import HerReplayBuffer
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp import geometry
 from gym_ptp.envs.pointmass import PointmassUWallImageEnv
-from sb3_ptp.planning import HerValue, PaperCEM, PriorStart, SeenStart, StepCEM, SubgoalSpace
+from sb3_ptp.planning import (
+    HerValue,
+    PaperCEM,
+    PriorStart,
+    SeenStart,
+    StepCEM,
+    SubgoalDensity,
+    SubgoalSpace,
+)
 from sb3_ptp.tdm import TDM
 from sb3_ptp.vae import ConvVAE, VAEConfig, latent_planner_kwargs
 from sb3_ptp.vae.wrapper import (
@@ -636,3 +644,7 @@ def test_latent_planner_kwargs_build_ptp_and_its_ablation(vae: ConvVAE) -> None:
     by_steps = latent_planner_kwargs(vae, {"name": "cem", "cem_kwargs": {"n_iterations": 2}})
     assert isinstance(by_steps["planner"], StepCEM)
     assert by_steps["planner"].cem_kwargs["n_iterations"] == 2
+    # a flow of the seen latents in place of prior and projection (fit when it binds)
+    flow = latent_planner_kwargs(vae, "cem", density="fit")
+    assert flow["space"].project is None and isinstance(flow["space"].density, SubgoalDensity)
+    assert not flow["space"].density.fitted

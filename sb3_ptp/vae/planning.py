@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from sb3_ptp.planning.density import SubgoalDensity
 from sb3_ptp.planning.planners import make_planner
 from sb3_ptp.planning.space import SubgoalSpace
 from sb3_ptp.planning.starts import PriorStart
@@ -25,6 +26,7 @@ def latent_planner_kwargs(
     planner: str | Mapping[str, Any] = "paper",
     start: type[PriorStart] = PriorStart,
     projected: bool = True,
+    density: SubgoalDensity | str | None = None,
 ) -> dict[str, Any]:
     """``PlanningWrapper``'s ``planner`` and ``space`` for CEM over ``vae``'s latents.
 
@@ -33,7 +35,12 @@ def latent_planner_kwargs(
     :param start: where CEM's first population comes from, with the VAE's latent prior as
         its centre and spread (:class:`PriorStart`, ``SeenStart`` or ``GraphStart``)
     :param projected: project every candidate (:func:`latent_space`)
+    :param density: in place of the projection, a density of the seen latents (a fitted
+        :class:`~sb3_ptp.planning.density.SubgoalDensity`, or ``"fit"``: fit on the
+        replay buffer's latents), whose base space CEM searches (the paper's Section 6
+        future work); the start then comes from the density, not the latent prior
     """
     spec = {"name": planner} if isinstance(planner, str) else dict(planner)
     spec["start"] = start(mean=vae.prior_mean, std=vae.prior_std)
-    return dict(planner=make_planner(spec), space=latent_space(vae, projected))
+    space = latent_space(vae, projected) if density is None else SubgoalSpace(density=density)
+    return dict(planner=make_planner(spec), space=space)
