@@ -224,18 +224,25 @@ def test_tdm_adapter_steps_on_a_coarse_grid(seen) -> None:
         TDMValue(model, reach=0.0)
 
 
+def small_her(algo, reward_type: str, wrapper_class=None):
+    """A small untrained ``algo`` with HER on the pointmass of ``reward_type``."""
+    env = make_vec_env(
+        TRAIN_ID, n_envs=1, env_kwargs=dict(reward_type=reward_type), wrapper_class=wrapper_class
+    )
+    return algo(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        policy_kwargs=dict(SMALL_NET),
+        learning_starts=100,
+        seed=0,
+    )
+
+
 @pytest.mark.parametrize("algo", [TD3, SAC])
 def test_her_adapter_counts_steps_only_for_a_sparse_reward(algo) -> None:
     def build(reward_type: str):
-        env = make_vec_env(TRAIN_ID, n_envs=1, env_kwargs=dict(reward_type=reward_type))
-        return algo(
-            "MultiInputPolicy",
-            env,
-            replay_buffer_class=HerReplayBuffer,
-            policy_kwargs=dict(SMALL_NET),
-            learning_starts=100,
-            seed=0,
-        )
+        return small_her(algo, reward_type)
 
     sparse = HerValue(build("sparse"))
     assert sparse.reward == "sparse" and sparse.steps_unavailable is None
@@ -286,18 +293,7 @@ def test_her_adapter_reads_the_levels_of_a_zero_one_sparse_reward() -> None:
     env and reads a value of ``gamma^(d - 1) / (1 - gamma)`` (reaching the goal with the
     ``d``-th action, then staying) as ``d`` steps, as the -1 / 0 reward's value of the
     same path; the success radius is where the reward turns from 1."""
-    env = make_vec_env(
-        TRAIN_ID, n_envs=1, env_kwargs=dict(reward_type="sparse"), wrapper_class=PlusOneReward
-    )
-    model = SAC(
-        "MultiInputPolicy",
-        env,
-        replay_buffer_class=HerReplayBuffer,
-        policy_kwargs=dict(SMALL_NET),
-        learning_starts=100,
-        seed=0,
-    )
-    value = HerValue(model)
+    value = HerValue(small_her(SAC, "sparse", wrapper_class=PlusOneReward))
     assert value.reward == "sparse" and value.reward_levels == (0.0, 1.0)
     assert value.success_radius == pytest.approx(SUCCESS_DISTANCE)
     gamma, d = value.gamma, np.array([1.0, 5.0, 30.0])

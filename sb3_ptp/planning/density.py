@@ -16,10 +16,8 @@ from __future__ import annotations
 
 import copy
 import importlib
-import json
 import math
-import pickle
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +25,7 @@ import numpy as np
 import torch as th
 
 from sb3_ptp.common.validation import is_whole_number
+from sb3_ptp.common.weights import load_weights, read_config, save_weights
 
 #: the install command named when zuko is missing
 INSTALL_HINT = 'pip install "gym_ptp[flow]"'
@@ -341,12 +340,7 @@ class SubgoalDensity:
     # ------------------------------------------------------------------ save / load
     def save(self, path: str | Path) -> Path:
         """Write ``<path>.pt`` (state dict) and ``<path>.json`` (config); returns the .pt."""
-        flow = self._require_fitted()
-        path = Path(path).with_suffix(".pt")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        th.save(flow.state_dict(), path)
-        path.with_suffix(".json").write_text(json.dumps(asdict(self.config), indent=2))
-        return path
+        return save_weights(self._require_fitted(), self.config, path)
 
     @classmethod
     def load(cls, path: str | Path) -> SubgoalDensity:
@@ -355,27 +349,12 @@ class SubgoalDensity:
         :raises ValueError: if the config or weights are missing, unreadable, or do not
             match each other
         """
-        path = Path(path).with_suffix(".pt")
-        config_path = path.with_suffix(".json")
-        try:
-            config = DensityConfig(**json.loads(config_path.read_text()))
-        except (OSError, ValueError, TypeError) as error:
-            raise ValueError(f"cannot read the density config {config_path}: {error}") from error
+        config = read_config(path, DensityConfig, "density")
         if config.dim is None or config.mean is None or config.scale is None:
-            raise ValueError(f"the density config {config_path} is not of a fitted density")
+            raise ValueError(
+                f"the density config {Path(path).with_suffix('.json')} is not of a fitted density"
+            )
         density = cls()
         density.config = config
-        flow = density._build()
-        try:
-            state = th.load(path, map_location="cpu", weights_only=True)
-        except (OSError, RuntimeError, EOFError, ValueError, pickle.UnpicklingError) as error:
-            raise ValueError(f"cannot read the density weights {path}: {error}") from error
-        try:
-            flow.load_state_dict(state)
-        except (RuntimeError, TypeError) as error:
-            raise ValueError(
-                f"the density weights {path} do not match its config {config_path}: {error}"
-            ) from error
-        flow.eval()
-        density.flow = flow
+        density.flow = load_weights(density._build(), path, "density")
         return density

@@ -10,10 +10,8 @@ pixels), weighted against beta times the KL divergence to N(0, I).
 
 from __future__ import annotations
 
-import json
 import math
-import pickle
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from gym_ptp.envs.state_stamp import clear_stamp
+from sb3_ptp.common.weights import load_weights, read_config, save_weights
 
 #: the smallest variance of the encoder's Gaussian
 MIN_VARIANCE = 1e-4
@@ -240,11 +239,7 @@ class ConvVAE(nn.Module):
     # ------------------------------------------------------------------ save / load
     def save(self, path: str | Path) -> Path:
         """Write ``<path>.pt`` (state dict) and ``<path>.json`` (config); returns the .pt."""
-        path = Path(path).with_suffix(".pt")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        th.save(self.state_dict(), path)
-        path.with_suffix(".json").write_text(json.dumps(asdict(self.config), indent=2))
-        return path
+        return save_weights(self, self.config, path)
 
     @classmethod
     def load(cls, path: str | Path) -> ConvVAE:
@@ -253,22 +248,4 @@ class ConvVAE(nn.Module):
         :raises ValueError: if the config or weights are missing, unreadable, or do not
             match each other
         """
-        path = Path(path).with_suffix(".pt")
-        config_path = path.with_suffix(".json")
-        try:
-            config = VAEConfig(**json.loads(config_path.read_text()))
-        except (OSError, ValueError, TypeError) as error:
-            raise ValueError(f"cannot read the VAE config {config_path}: {error}") from error
-        model = cls(config)
-        try:
-            state = th.load(path, map_location="cpu", weights_only=True)
-        except (OSError, RuntimeError, EOFError, ValueError, pickle.UnpicklingError) as error:
-            raise ValueError(f"cannot read the VAE weights {path}: {error}") from error
-        try:
-            model.load_state_dict(state)
-        except (RuntimeError, TypeError) as error:
-            raise ValueError(
-                f"the VAE weights {path} do not match its config {config_path}: {error}"
-            ) from error
-        model.eval()
-        return model
+        return load_weights(cls(read_config(path, VAEConfig, "VAE")), path, "VAE")
