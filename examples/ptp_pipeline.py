@@ -9,8 +9,9 @@
    tolerances calibrated to the latent TDM's error floor): the TDM alone, PTP as the
    paper runs it (every CEM candidate projected through decode-then-encode, CEM started
    from the VAE's latent prior), PTP with CEM started from the shortest path over the
-   replay buffer's latents (the variant that solves the task in the benchmarks), and
-   that CEM without projection (the paper's ablation).
+   replay buffer's latents (the variant that solves the task in the benchmarks), that
+   CEM without projection (the paper's ablation), and CEM over a flow fit on the replay
+   buffer's latents in place of prior and projection (the paper's Section 6 future work).
 5. Pictures: reconstructions, latents coloured by true position, and a test episode of
    the graph-started PTP with its decoded sub-goals.
 
@@ -136,6 +137,10 @@ def main() -> None:
             model,
             seed=args.seed,
             **latent_planner_kwargs(vae, "cem", GraphStart, projected=False),
+        ),
+        # a flow of the replay buffer's latents, fit when the wrapper binds its space
+        "PTP from a flow of the seen latents": PlanningWrapper(
+            model, seed=args.seed, **latent_planner_kwargs(vae, "cem", density="fit")
         ),
     }
     for name, planner in planners.items():

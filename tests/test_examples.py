@@ -51,6 +51,7 @@ def test_ptp_pipeline_runs_end_to_end_and_writes_its_outputs(tmp_path: Path) -> 
         "PTP from the latent prior",
         "PTP from the graph's path",
         "the same CEM without projection",
+        "PTP from a flow of the seen latents",
     ):
         assert f"  {method}" in result.stdout
 
