@@ -25,6 +25,7 @@ TABLE_MODULES = (
     "tolerance_calibration",
     "pointmaze_tolerances",
     "evaluation_set",
+    "flow_planning",
     "benchmark_tables",
     "results_tables",
 )
