@@ -64,8 +64,8 @@ ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 #: a preset with a part the defaults do not use: ``name -> (preset, what changes)``
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    # CEM's candidates drawn through a flow fit on the seen states (issue "a learned
-    # density"), against the seen-state check of the defaults
+    # CEM's candidates drawn through a flow fit on the seen states, with its check in place
+    # of the defaults' seen-state check
     "cem_flow": ("cem", {"density": "fit", "keep_near_seen": False}),
 }
 EVALUATIONS = PRESETS + tuple(ABLATIONS) + tuple(VARIANTS)

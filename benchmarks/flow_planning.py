@@ -71,7 +71,11 @@ def planned_row(
     """One planner of :data:`PLANNERS` on ``episodes`` test episodes: success and the
     seconds per plan."""
     preset, through_flow = PLANNERS[name]
-    space = SubgoalSpace(seen_states=seen, density=density if through_flow else None)
+    space = SubgoalSpace(
+        seen_states=seen,
+        density=density if through_flow else None,
+        keep_near_seen=False if through_flow else None,  # the flow's check in its place
+    )
     planner = PlanningWrapper(model, planner=preset, space=space, seed=seed)
     started = time.perf_counter()
     scores = evaluate_goal_policy(planner, env, episodes, seed=1000)

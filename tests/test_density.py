@@ -121,6 +121,21 @@ def test_fit_stops_when_the_validation_likelihood_stops_improving(ring) -> None:
     assert report.validation_log_prob[-1] > report.validation_log_prob[0]
 
 
+def test_a_failed_fit_leaves_the_density_as_it_was(ring) -> None:
+    """A fit that fails once it has started (here the optimizer refuses a negative step
+    size, after the new data's scaling was taken) raises and leaves a fitted density's
+    flow and scaling as they were; bad fit settings are refused."""
+    density = SubgoalDensity(**TINY)
+    density.fit(ring[:300], seed=0, max_steps=20, check_every=10)
+    before = density.to_subgoals(np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="learning rate"):
+        density.fit(ring[300:] * 5.0, seed=1, max_steps=20, check_every=10, learning_rate=-1.0)
+    np.testing.assert_array_equal(density.to_subgoals(np.zeros((5, 2))), before)
+    for bad in ({"check_every": 0}, {"patience": 0}):
+        with pytest.raises(ValueError, match="integer >= 1"):
+            density.fit(ring[:300], **bad)
+
+
 def test_save_and_load_give_identical_outputs(density, tmp_path) -> None:
     path = density.save(tmp_path / "flow")
     assert path.suffix == ".pt" and path.with_suffix(".json").exists()

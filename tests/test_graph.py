@@ -109,12 +109,15 @@ def test_centred_nodes_leave_the_edge_of_what_was_seen_and_keep_covering_it() ->
     def wall_clearance(nodes: np.ndarray) -> float:
         return float(np.minimum(nodes[:, 1], 1.0 - nodes[:, 1]).mean())
 
-    assert wall_clearance(points[farthest]) < 0.1 < 0.2 < wall_clearance(points[centred])
+    assert wall_clearance(points[farthest]) < 0.1
+    assert wall_clearance(points[centred]) > 0.2
     assert len(np.unique(centred)) == len(farthest) == 20
     along = np.linspace(0.0, 10.0, 101)[:, None]
     assert np.abs(along - points[centred][None, :, 0]).min(axis=1).max() < 1.5
     one = centred_points(points, farthest[:1])  # one node stands for all: the middle
     np.testing.assert_allclose(points[one[0]], points.mean(axis=0), atol=0.05)
+    with pytest.raises(ValueError, match="distinct places"):
+        centred_points(points, np.array([0, 3, 3]))
 
 
 @pytest.mark.parametrize("nodes", ["centred", "spread", "uniform"])

@@ -129,7 +129,12 @@ class DensityCoordinates(SubgoalCoordinates):
         return np.array([self._images[key] for key in keys]).reshape(points.shape)
 
     def cem_settings(self) -> dict[str, Any]:
-        return dict(low=None, high=None, prior_mean=self.tile(0.0), prior_std=self.tile(1.0))
+        return dict(
+            low=None,
+            high=None,
+            prior_mean=self.tile(self.prior_mean),
+            prior_std=self.tile(self.prior_std),
+        )
 
     @property
     def transform(self) -> Transform | None:

@@ -235,10 +235,40 @@ class SubgoalDensity:
                 raise ValueError(f"{name} must be an integer >= 1, got {value}")
         if not 0.0 < validation_fraction < 1.0:
             raise ValueError(f"validation_fraction must be in (0, 1), got {validation_fraction}")
+        for name, value in (("check_every", check_every), ("patience", patience)):
+            if not (is_whole_number(value) and value >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {value}")
+        previous = copy.deepcopy(self.config)
+        try:
+            return self._fit(
+                points,
+                max_steps,
+                batch_size,
+                learning_rate,
+                validation_fraction,
+                check_every,
+                patience,
+                seed,
+            )
+        except BaseException:
+            self.config = previous  # a failed fit leaves the density as it was
+            raise
+
+    def _fit(
+        self,
+        points: np.ndarray,
+        max_steps: int,
+        batch_size: int,
+        learning_rate: float,
+        validation_fraction: float,
+        check_every: int,
+        patience: int,
+        seed: int,
+    ) -> FitReport:
         self.config.dim = points.shape[1]
         rng = np.random.default_rng(seed)
         order = rng.permutation(len(points))
-        n_validation = max(1, round(validation_fraction * len(points)))
+        n_validation = min(len(points) - 1, max(1, round(validation_fraction * len(points))))
         validation, train = points[order[:n_validation]], points[order[n_validation:]]
         mean, scale = train.mean(axis=0), np.maximum(train.std(axis=0), MIN_SCALE)
         self.config.mean, self.config.scale = mean.tolist(), scale.tolist()
@@ -321,7 +351,7 @@ class SubgoalDensity:
         floor = self.config.log_prob_floor
         if floor is None:
             self._require_fitted()
-            return np.ones(np.shape(points)[:-1], dtype=bool)
+            return np.ones(self._checked(points, "the points").shape[:-1], dtype=bool)
         return self.log_prob(points) >= floor
 
     def sample(self, n: int, seed: int | None = None) -> np.ndarray:

@@ -69,7 +69,7 @@ class DensityCheckpointCallback(BaseCallback):
         report = density.fit(goals, **self.fit_kwargs)
         path = density.save(self.density_path())
         self.density = density
-        self.logger.record("density/validation_log_prob", report.validation_log_prob[-1])
+        self.logger.record("density/validation_log_prob", max(report.validation_log_prob))
         if self.verbose >= 1:
             print(f"Saving density to {path}")
         return True

@@ -62,8 +62,12 @@ def centred_points(points: np.ndarray, chosen: np.ndarray) -> np.ndarray:
     Farthest points lie on the edge of the data (against a maze's walls); the centre of
     the points a node stands for lies inside it, and is still a point of the data. The
     returned indices are distinct (the cells are disjoint) and as many as ``chosen``.
+
+    :raises ValueError: if two chosen points coincide (one of them would stand for none)
     """
     centres = points[chosen]
+    if len(np.unique(centres, axis=0)) < len(chosen):
+        raise ValueError("centred_points needs chosen points at distinct places")
     owner = np.empty(len(points), dtype=int)
     rows = max(1, CHUNK_ROWS // len(chosen))
     for lo in range(0, len(points), rows):
@@ -346,10 +350,10 @@ def default_waypoint_steps(problem: PlanningProblem) -> float:
         return REACH_STEPS
     if problem.value.arrival_steps is None:
         warnings.warn(
-            "graph: the seen states have no next_achieved_goal, so the agent's speed is "
-            "unknown and waypoints cost nothing beyond the step counts: give the replay "
-            "buffer's states (sb3_ptp.planning.replay_buffer_states) as seen_states, or "
-            "GraphPlanner(waypoint_steps=...)",
+            "graph: the agent's speed is unknown (no seen states with next_achieved_goal, "
+            "or none of them moved), so waypoints cost nothing beyond the step counts: give "
+            "the replay buffer's states (sb3_ptp.planning.replay_buffer_states) as "
+            "seen_states, or GraphPlanner(waypoint_steps=...)",
             stacklevel=4,
         )
         return 0.0

@@ -11,8 +11,9 @@ to pursue a sub-goal with a given number of steps left.
   needs are the smallest horizon whose value is within a tolerance of the full one
   (:func:`tdm_steps`).
 - TD3 / DDPG / SAC trained with HER: ``V(s, g) = min_k Q_k(s, pi(s, g), g)``;
-  these values have no horizon, so ``T`` is ignored; with a sparse ``-1 / 0`` reward the
-  steps invert the discounted sum of ``-1`` rewards (:func:`sparse_reward_steps`).
+  these values have no horizon, so ``T`` is ignored; with a sparse reward of two levels
+  (read as ``-1 / 0``) the steps invert the discounted sum of ``-1`` rewards
+  (:func:`sparse_reward_steps`).
 - Any callable ``fn(observation, achieved_goal, desired_goal, horizon) -> values``
   (e.g. an oracle) through ``FunctionValue``, with an optional ``steps_fn``.
 """
@@ -270,12 +271,20 @@ class HerValue(_TorchValue):
         self._is_sac = isinstance(model, SAC)
         self.gamma = float(model.gamma)
         self._scale = float(model.replay_buffer_kwargs.get("reward_scale", 1.0))
-        detected, levels = _detect_reward(model)
+        detected, levels = _detect_reward(model) if reward != "dense" else ("dense", None)
         self.reward = detected if reward == "auto" else reward
         #: the sparse reward's ``(far, at the goal)`` levels (None for another reward)
         self.reward_levels = None
         if self.reward == "sparse":
             self.reward_levels = levels if detected == "sparse" else DEFAULT_SPARSE_LEVELS
+            if detected != "sparse":
+                warnings.warn(
+                    f"HerValue: the env does not show its sparse reward's levels ({detected}), "
+                    f"so they are taken as {DEFAULT_SPARSE_LEVELS} (far, at the goal); step "
+                    "counts are wrong for other levels (e.g. 0 / 1): load the model with its "
+                    "env",
+                    stacklevel=2,
+                )
         if self.reward != "sparse":
             self.steps_unavailable = (
                 f"{type(model).__name__}'s reward is {self.reward}: step counts are read from "
@@ -305,6 +314,8 @@ class HerValue(_TorchValue):
         reward: each reward ``r`` is ``(r - goal) / (goal - far)`` there, so each value
         ``Q`` is ``(Q - goal / (1 - gamma)) / (goal - far)`` (the task goes on after
         the goal is reached, as SB3's HER tasks and PointMaze do, collecting ``goal``)."""
+        if self.reward_levels is None:
+            raise ValueError(f"as_minus_one_zero needs a sparse reward, this one is {self.reward}")
         far, goal = self.reward_levels
         return (q_values - goal / (1.0 - self.gamma)) / (goal - far)
 
@@ -612,7 +623,7 @@ def top_speed(value: TDMValue, seen_states: dict[str, np.ndarray]) -> float | No
     return float(np.percentile(lengths, MOVE_QUANTILE)) if len(lengths) else None
 
 
-def arrival_steps(value: TDMValue, seen_states: dict[str, np.ndarray] | None) -> float:
+def arrival_steps(value: TDMValue, seen_states: dict[str, np.ndarray] | None) -> float | None:
     """Steps a TDM's count leaves out of arriving at a point: :func:`tdm_steps` stops
     where the value comes within ``tolerance`` of its last, a stretch the agent covers
     in ``tolerance / top_speed`` steps (:func:`top_speed`). A chain of sub-goals pays it

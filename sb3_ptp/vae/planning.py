@@ -38,9 +38,13 @@ def latent_planner_kwargs(
     :param density: in place of the projection, a density of the seen latents (a fitted
         :class:`~sb3_ptp.planning.density.SubgoalDensity`, or ``"fit"``: fit on the
         replay buffer's latents), whose base space CEM searches (the paper's Section 6
-        future work); the start then comes from the density, not the latent prior
+        future work, with the density's check alone; ``projected`` is then unused); the
+        start then comes from the density, not the latent prior
     """
     spec = {"name": planner} if isinstance(planner, str) else dict(planner)
     spec["start"] = start(mean=vae.prior_mean, std=vae.prior_std)
-    space = latent_space(vae, projected) if density is None else SubgoalSpace(density=density)
+    if density is not None:  # the density's own check in place of projection and seen latents
+        space = SubgoalSpace(density=density, keep_near_seen=False)
+    else:
+        space = latent_space(vae, projected)
     return dict(planner=make_planner(spec), space=space)
