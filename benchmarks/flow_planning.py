@@ -23,6 +23,7 @@ import numpy as np
 import torch as th
 from doc_tables import DocTable
 from stable_baselines3.common.env_util import make_vec_env
+from tolerance_calibration import EVAL_SEED, TEST_ID, load_fixture
 
 import gym_ptp  # noqa: F401  (registers the envs)
 from sb3_ptp import TDM, PlanningWrapper
@@ -31,7 +32,6 @@ from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import SubgoalDensity, SubgoalSpace
 from sb3_ptp.planning.density import fit_points
 
-TEST_ID = "ptp/PointmassUWall-Test-v0"
 RESULT = Path(__file__).parent / "results" / "flow_planning.json"
 #: ``name -> (preset, planned through the flow)``
 PLANNERS = {
@@ -78,7 +78,7 @@ def planned_row(
     )
     planner = PlanningWrapper(model, planner=preset, space=space, seed=seed)
     started = time.perf_counter()
-    scores = evaluate_goal_policy(planner, env, episodes, seed=1000)
+    scores = evaluate_goal_policy(planner, env, episodes, seed=EVAL_SEED)
     stats = planner.stats
     row = {
         "planner": name,
@@ -132,11 +132,10 @@ def main() -> None:
     th.set_num_threads(1)
     models = []
     for folder in map(Path, args.model):
-        model = TDM.load(folder / "planner_tdm.zip", device="cpu")
-        seen = dict(np.load(folder / "planner_tdm_seen.npz"))
+        model, seen = load_fixture(folder)
         density, fit = fitted_density(seen, args.seed)
         print(json.dumps({"model": str(folder), **fit}), flush=True)
-        env = make_vec_env(TEST_ID, n_envs=1, seed=1000)
+        env = make_vec_env(TEST_ID, n_envs=1, seed=EVAL_SEED)
         rows = [
             planned_row(model, name, seen, density, env, args.episodes, args.seed)
             for name in args.planners

@@ -39,10 +39,18 @@ from sb3_ptp.planning import (
 from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
 
 TEST_ID = "ptp/PointmassUWall-Test-v0"
+#: the seed of the test task's episodes (and of their env)
+EVAL_SEED = 1000
 CALIBRATIONS = ("spread", "moves", "floor", "fixed_pointmass")
 RESULT = Path(__file__).parent / "results" / "tolerance_calibration.json"
 #: the table's name in docs/planning.md (:mod:`doc_tables`)
 TABLE = "tolerance_calibration"
+
+
+def load_fixture(folder: Path) -> tuple[TDM, dict[str, np.ndarray]]:
+    """The TDM and the seen states of a folder made by ``scripts/make_planner_fixture.py``."""
+    model = TDM.load(folder / "planner_tdm.zip", device="cpu")
+    return model, dict(np.load(folder / "planner_tdm_seen.npz"))
 
 
 def tolerances(name: str, model: TDM, seen: dict[str, np.ndarray]) -> tuple[float, float]:
@@ -166,10 +174,11 @@ def main() -> None:
     th.set_num_threads(1)
     rows = []
     for folder in map(Path, args.model):
-        model = TDM.load(folder / "planner_tdm.zip", device="cpu")
-        seen = dict(np.load(folder / "planner_tdm_seen.npz"))
-        env = make_vec_env(TEST_ID, n_envs=1, seed=1000)
-        alone = evaluate_goal_policy(model, env, args.episodes, tau_mode="fixed", tau=25, seed=1000)
+        model, seen = load_fixture(folder)
+        env = make_vec_env(TEST_ID, n_envs=1, seed=EVAL_SEED)
+        alone = evaluate_goal_policy(
+            model, env, args.episodes, tau_mode="fixed", tau=25, seed=EVAL_SEED
+        )
         rows.append({"model": str(folder), "preset": "alone", "success": alone["success_rate"]})
         for calibration in args.calibrations:
             tolerance, reach = tolerances(calibration, model, seen)
@@ -177,7 +186,14 @@ def main() -> None:
                 for seed in args.seeds:
                     parts = dict(planner=preset, space=SubgoalSpace(seen_states=seen))
                     row = planned_row(
-                        model, preset, parts, env, args.episodes, 1000, (tolerance, reach), seed
+                        model,
+                        preset,
+                        parts,
+                        env,
+                        args.episodes,
+                        EVAL_SEED,
+                        (tolerance, reach),
+                        seed,
                     )
                     rows.append({"model": str(folder), "calibration": calibration, **row})
     out = Path(args.out)

@@ -230,14 +230,14 @@ class SubgoalDensity:
         points = self._checked(points, "the points to fit")
         if points.ndim != 2 or len(points) < 2:
             raise ValueError(f"fit needs points of shape (n >= 2, dim), got {points.shape}")
-        for name, value in (("max_steps", max_steps), ("batch_size", batch_size)):
+        counts = dict(
+            max_steps=max_steps, batch_size=batch_size, check_every=check_every, patience=patience
+        )
+        for name, value in counts.items():
             if not (is_whole_number(value) and value >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {value}")
         if not 0.0 < validation_fraction < 1.0:
             raise ValueError(f"validation_fraction must be in (0, 1), got {validation_fraction}")
-        for name, value in (("check_every", check_every), ("patience", patience)):
-            if not (is_whole_number(value) and value >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {value}")
         previous = copy.deepcopy(self.config)
         try:
             return self._fit(
