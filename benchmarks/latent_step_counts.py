@@ -6,7 +6,10 @@ as the benchmarks plan). On random pairs of valid pointmass states, rendered and
 encoded by the VAE, this compares those counts with the true fewest steps (the
 geodesic distance round the U's walls over the largest step), for each TDM given, and
 also compares the latent L1 distance (what Eq. 4's reward is made of) with the geodesic
-and with the straight-line distance. It reports the rank correlations with the true
+and with the straight-line distance; with ``--flow-states``, also the L2 distance in the base
+space of a flow (:class:`~sb3_ptp.planning.SubgoalDensity`) fit on the latents of that
+many other valid states (issue 50: does the flow's base space rank pairs better than
+the latents do?). It reports the rank correlations with the true
 steps (of the counts, and of the value at the largest horizon, which no tolerance
 touches), and for the pairs within one planning segment (true steps <= ``--segment``)
 and beyond it, how many the TDM counts as within a segment. Prints and writes JSON.
@@ -15,6 +18,8 @@ and beyond it, how many the TDM counts as within a segment. Prints and writes JS
         --model latent_s0=outputs/ptp26/latent/tdm_short_seed0_100000.zip \\
         --model state_s0=outputs/ptp27/dyn1/tdm_short_seed0_100000.zip \\
         --out benchmarks/results/latent_step_counts.json
+    .venv/bin/python benchmarks/latent_step_counts.py --vae outputs/ptp_flow/vae_dyn1 \\
+        --flow-states 20000 --flow-steps 10000 --out benchmarks/results/flow_base_ranking.json
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ import numpy as np
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp.geometry import MAX_STEP, geodesic_distance
+from sb3_ptp.common.provenance import provenance
+from sb3_ptp.planning.density import SubgoalDensity
 from sb3_ptp.planning.values import TDMValue, calibrated_tolerances
 from sb3_ptp.tdm import TDM
 from sb3_ptp.vae import ConvVAE, collect_dataset
@@ -108,12 +115,41 @@ def pair_latent_l1(latents: np.ndarray, pairs: StatePairs) -> np.ndarray:
     return np.abs(latents[pairs.first] - latents[pairs.second]).sum(1)
 
 
-def latent_distance_report(latent_l1: np.ndarray, pairs: StatePairs) -> dict:
-    """How the pairs' latent L1 distances (:func:`pair_latent_l1`) track their true steps."""
+def latent_distance_report(distances: np.ndarray, pairs: StatePairs) -> dict:
+    """How a distance between each pair's two states (such as :func:`pair_latent_l1`)
+    tracks their true steps."""
     return {
-        "spearman_vs_true_steps": spearman(latent_l1, pairs.true_steps),
-        "spearman_vs_straight_line": spearman(latent_l1, pairs.straight),
-        "median_by_true_steps": by_bin(latent_l1, pairs.true_steps),
+        "spearman_vs_true_steps": spearman(distances, pairs.true_steps),
+        "spearman_vs_straight_line": spearman(distances, pairs.straight),
+        "median_by_true_steps": by_bin(distances, pairs.true_steps),
+    }
+
+
+def flow_base_report(
+    vae: ConvVAE,
+    latents: np.ndarray,
+    pairs: StatePairs,
+    env_id: str,
+    n_states: int,
+    max_steps: int,
+    seed: int,
+) -> dict:
+    """A flow fit on the latents of ``n_states`` other valid states (seed ``seed + 1``),
+    and how the L2 distance between the base points of each pair's two latents tracks
+    their true steps."""
+    env = gym.make(env_id)
+    images = collect_dataset(env, n_states, seed=seed + 1, progress_bar=False).samples["image"]
+    env.close()
+    density = SubgoalDensity()
+    fit = density.fit(vae.embed(images), max_steps=max_steps, seed=seed)
+    base = density.to_base(latents)
+    distances = np.linalg.norm(base[pairs.first] - base[pairs.second], axis=1)
+    return {
+        "fit_states": n_states,
+        "fit_steps": fit.steps,
+        "stopped_early": fit.stopped_early,
+        "validation_log_prob": fit.validation_log_prob[-1],
+        **latent_distance_report(distances, pairs),
     }
 
 
@@ -128,6 +164,10 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=4000)
     parser.add_argument("--segment", type=int, default=25, help="steps of one planning segment")
     parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument(
+        "--flow-states", type=int, default=0, help="fit a flow on this many other states' latents"
+    )
+    parser.add_argument("--flow-steps", type=int, default=2000, help="the flow fit's step budget")
     parser.add_argument("--out", default="benchmarks/results/latent_step_counts.json")
     args = parser.parse_args()
 
@@ -146,6 +186,15 @@ def main() -> None:
         f"{results['latent_l1']['spearman_vs_true_steps']:.2f}, vs straight line "
         f"{results['latent_l1']['spearman_vs_straight_line']:.2f}"
     )
+    if args.flow_states:
+        results["flow_base_l2"] = flow_base_report(
+            vae, latents, pairs, args.env_id, args.flow_states, args.flow_steps, args.seed
+        )
+        print(
+            f"flow base-space L2 vs true steps: rank corr "
+            f"{results['flow_base_l2']['spearman_vs_true_steps']:.2f}, vs straight line "
+            f"{results['flow_base_l2']['spearman_vs_straight_line']:.2f}"
+        )
     for spec in args.model:
         name, _, path = spec.partition("=")
         model = TDM.load(path, device="cpu")
@@ -177,6 +226,7 @@ def main() -> None:
             f"{row['recall']:.2f}, false reach {row['false_reach']:.2f}; median counts "
             f"{row['median_count_by_true_steps']}"
         )
+    results["provenance"] = provenance()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=2))
 

@@ -696,6 +696,33 @@ def distance_by_steps_rows(root: Path = RESULTS) -> list[str]:
     return markdown(header, body)
 
 
+def flow_ranking_rows(root: Path = RESULTS) -> list[str]:
+    """How the latent L1 distance and the L2 distance in a flow's base space rank pairs of
+    states by their true steps (``flow_base_ranking.json``)."""
+    result = load(root / "flow_base_ranking.json")
+    distances = (
+        ("latent L1 distance (Eq. 4's reward)", result["latent_l1"]),
+        ("L2 distance in the flow's base space", result["flow_base_l2"]),
+    )
+    body = [
+        [
+            label,
+            f"{report['spearman_vs_true_steps']:.2f}",
+            f"{report['spearman_vs_straight_line']:.2f}",
+            *(f"{report['median_by_true_steps'][b]:.1f}" for b in STEP_BINS),
+        ]
+        for label, report in distances
+    ]
+    header = [
+        "distance between the two latents",
+        "rank correlation with true steps",
+        "with the straight line",
+        *(f"median, {b} steps" for b in STEP_BINS[:-1]),
+        "median, 51+ steps",
+    ]
+    return markdown(header, body)
+
+
 def latent_grid_rows(root: Path = RESULTS) -> list[str]:
     """The runner's ``pointmass_fig2_latent_reward`` grid: mean and seeds."""
     return runner_grid_rows(
@@ -901,6 +928,7 @@ DOC_TABLES: list[DocTable] = [
     DocTable("results-claim6-step-counts", "docs/results.md", step_count_rows),
     DocTable("results-claim6-distance-by-steps", "docs/results.md", distance_by_steps_rows),
     DocTable("results-claim6-grid", "docs/results.md", latent_grid_rows),
+    DocTable("vae-flow-ranking", "docs/vae.md", flow_ranking_rows),
     DocTable("results-tuning-pointmass", "docs/results.md", pointmass_tuning_rows),
     DocTable("results-tuning-sawyer", "docs/results.md", sawyer_tuning_rows),
     DocTable("results-tuning-image", "docs/results.md", image_tuning_rows),
