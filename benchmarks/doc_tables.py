@@ -26,6 +26,7 @@ TABLE_MODULES = (
     "pointmaze_tolerances",
     "evaluation_set",
     "flow_planning",
+    "cem_seen_radius",
     "benchmark_tables",
     "results_tables",
 )

@@ -298,6 +298,7 @@ def evaluate_cell(
         stats = policy.stats
         row["planner"] = type(policy.planner).__name__
         row["plan_ms"] = 1000 * stats.seconds / max(stats.plans, 1)
+        row["direct_plan_share"] = stats.direct / max(stats.plans, 1)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(row, indent=2))
     print(json.dumps({k: v for k, v in row.items() if k != "provenance"}), flush=True)

@@ -101,7 +101,12 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
     """Learners and evaluations on the latents of ``vae``."""
 
     def planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **parts: Any) -> dict:
-        return evaluate_goal_policy(PlanningWrapper(model, seed=seed, **parts), env, n, seed=seed)
+        """The planner's scores, with its mean milliseconds a plan (the cost of a sub-goal
+        space: projection, a flow)."""
+        planner = PlanningWrapper(model, seed=seed, **parts)
+        scores = evaluate_goal_policy(planner, env, n, seed=seed)
+        stats = planner.stats
+        return {**scores, "plan_ms": 1000 * stats.seconds / max(stats.plans, 1)}
 
     def with_tolerances(calibrated: bool) -> Callable[..., dict]:
         """:func:`planned` with a TDM's step-count tolerances scaled to its own error floor
