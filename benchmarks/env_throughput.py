@@ -24,6 +24,7 @@ import numpy as np  # noqa: E402
 
 import gym_ptp  # noqa: E402
 from gym_ptp.envs.rendering import OffscreenRenderer  # noqa: E402
+from sb3_ptp.common.provenance import provenance
 
 
 def _timed_rate(step, seconds: float) -> float:
@@ -168,6 +169,7 @@ def main() -> None:
             json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in entry.items()}),
         )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    results["provenance"] = provenance()
     Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
 

@@ -38,6 +38,8 @@ from pointmass_learning import (
 from sawyer_learning import SAWYER
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_ptp.common.provenance import provenance
+
 SUITES = {"pointmass": POINTMASS, "sawyer": SAWYER}
 
 
@@ -120,7 +122,7 @@ def main(
     settings = {**recorded, **vars(args), **(settings or {})}
     if why := mismatched_settings(recorded, settings, checked, " ".join(args.runs)):
         parser.error(why)
-    results: dict[str, Any] = {"settings": settings, "runs": []}
+    results: dict[str, Any] = {"settings": settings, "runs": [], "provenance": provenance()}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     for record in records:

@@ -29,6 +29,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from gym_ptp import geometry
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.experiments.latent import make_env
 from sb3_ptp.experiments.registry import ENVS, EVALUATIONS
 from sb3_ptp.experiments.runner import TEST_SEED_OFFSET, load_checkpoint
@@ -145,7 +146,9 @@ def main() -> None:
     rows += true_dynamics_rows(args.true_dynamics_horizons, 10, args.n_sequences)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"root": str(args.root), "rows": rows}, indent=1))
+        args.out.write_text(
+            json.dumps({"root": str(args.root), "rows": rows, "provenance": provenance()}, indent=1)
+        )
 
 
 if __name__ == "__main__":

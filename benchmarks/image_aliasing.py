@@ -22,6 +22,7 @@ import numpy as np
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp.envs.state_stamp import clear_stamp
+from sb3_ptp.common.provenance import provenance
 
 
 def aliasing(env_id: str, steps: int, seed: int) -> dict[str, float | int | str]:
@@ -70,6 +71,7 @@ def main() -> None:
         print(json.dumps(result), flush=True)
         results["envs"].append(result)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    results["provenance"] = provenance()
     Path(args.out).write_text(json.dumps(results, indent=2))
 
 

@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp import TDM, PlanningWrapper
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import PriorStart, StepCEM, SubgoalSpace
 from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
 from sb3_ptp.vae.wrapper import LatentGoalWrapper, VecLatentGoalWrapper
@@ -233,6 +234,7 @@ def main() -> None:
     }
     print(json.dumps({**result, **short}, indent=2))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    result["provenance"] = provenance()
     Path(args.out).write_text(json.dumps(result, indent=2))
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import torch as th
 
 import gym_ptp  # noqa: F401  (registers the ids)
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.vae import ConvVAE, collect_dataset
 from sb3_ptp.vae.model import linear_dynamics_loss
 
@@ -69,7 +70,9 @@ def main() -> None:
         }
         print(path, json.dumps(results[path]))
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"settings": vars(args), "vaes": results}, indent=2))
+    Path(args.out).write_text(
+        json.dumps({"settings": vars(args), "vaes": results, "provenance": provenance()}, indent=2)
+    )
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.mpc import DynamicsConfig, DynamicsEnsemble, RandomShootingMPC
 from sb3_ptp.mpc.mpc import PROPAGATIONS
 
@@ -79,6 +80,7 @@ def main() -> None:
         print(f"| {name} | {np.median(values):.1f} | {' / '.join(f'{v:.1f}' for v in values)} |")
     print(f"mean / sampled: {np.median(ratios):.2f}x (rounds {min(ratios):.2f}-{max(ratios):.2f})")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    result["provenance"] = provenance()
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
 
 

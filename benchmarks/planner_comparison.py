@@ -43,6 +43,7 @@ from gym_ptp import geometry
 from gym_ptp.envs.pointmass import PointmassUWallEnv
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import GraphPlanner
 
 TASKS = {"test": "ptp/PointmassUWall-Test-v0", "long": "ptp/PointmassUWall-Long-v0"}
@@ -156,7 +157,16 @@ def write_points(
     for (seed, _), point in sorted(points.items()):
         runs.setdefault(seed, {"learner": learner, "seed": seed, "checkpoints": []})
         runs[seed]["checkpoints"].append(point)
-    out.write_text(json.dumps({"settings": settings, "runs": list(runs.values())}, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "settings": settings,
+                "runs": list(runs.values()),
+                "provenance": provenance(),
+            },
+            indent=2,
+        )
+    )
 
 
 def main() -> None:

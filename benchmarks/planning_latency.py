@@ -26,6 +26,7 @@ import stable_baselines3
 import torch as th
 
 import gym_ptp  # noqa: F401  (registers the ids)
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import PaperCEM, PlanningWrapper, TDMValue
 from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
 from sb3_ptp.tdm import TDM
@@ -114,6 +115,7 @@ def main() -> None:
     )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    result["provenance"] = provenance()
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {out}")
 

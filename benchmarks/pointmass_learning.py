@@ -37,6 +37,7 @@ from gym_ptp import geometry
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.baselines import make_sac_her, make_td3_her
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.experiments.metrics import pointmass_oracle_steps, steps_over_oracle
 from sb3_ptp.planning import (
     Follower,
@@ -443,7 +444,7 @@ def main(
     chosen = {(learner, seed) for seed in args.seeds for learner in args.learners}
     # the earlier runs this invocation does not redo are kept as they are
     kept = [r for r in earlier if r and (r["learner"], r["seed"]) not in chosen]
-    results: dict[str, Any] = {"settings": settings, "runs": kept}
+    results: dict[str, Any] = {"settings": settings, "runs": kept, "provenance": provenance()}
     out.parent.mkdir(parents=True, exist_ok=True)
     previous_runs = {
         (learner, seed): next(

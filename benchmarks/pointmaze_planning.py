@@ -27,6 +27,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_ptp import TDM, PlanningWrapper
 from sb3_ptp.common.evaluation import evaluate_goal_policy
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import GraphPlanner, StepCEM, SubgoalSpace
 
 ENV_ID = "PointMaze_UMaze-v3"
@@ -144,6 +145,7 @@ def main() -> None:
                 row["mean_subgoals"] = policy.stats.subgoals / max(policy.stats.plans, 1)
             results[f"{task}/{name}"] = row
             print(json.dumps({"task": task, "evaluation": name, **row}), flush=True)
+            results["provenance"] = provenance()
             out.write_text(json.dumps(results, indent=2))
 
 

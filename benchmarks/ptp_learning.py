@@ -3,7 +3,10 @@ planning without projection, graph search, MF TDM and TD3+HER, all on VAE latent
 image test task, against env steps.
 
 Every learner sees latents (``VecLatentGoalWrapper``); the reward is the true-state
-distance (``--latent-reward state``, Eq. 2) or the latent distance (``latent``, Eq. 4).
+distance (``--latent-reward state``, Eq. 2), the latent distance (``latent``, Eq. 4) or the
+distance in the base space of a flow fit on the latents of ``--flow-states`` other valid
+states (``flow``; the flow is saved beside the VAE as ``<vae>_flow`` and read from there
+after).
 The VAE is read from ``--vae`` (a path given to ``ConvVAE.save``), or, when it is not
 there, trained first on ``--samples`` new image triples with ``--dynamics-weight`` (Eq. 5)
 and saved there, so the grid's cells with and without the dynamics term are two VAEs.
@@ -48,6 +51,7 @@ from sb3_ptp.planning import (
     GraphStart,
     PriorStart,
     SeenStart,
+    SubgoalDensity,
     TDMValue,
     calibrated_tolerances,
     replay_buffer_states,
@@ -81,23 +85,47 @@ def trained_vae(path: Path, samples: int, epochs: int, dynamics_weight: float) -
 
 
 #: what a latent run's JSON must agree on to be resumed or evaluated again
-CHECKED = ("vae_sha256", "latent_reward")
+CHECKED = ("vae_sha256", "latent_reward", "reward_flow_sha256")
+
+
+def reward_flow_path(vae_path: Path) -> Path:
+    """Where the flow reward's density is saved: beside the VAE."""
+    return vae_path.with_name(vae_path.name + "_flow")
+
+
+def reward_flow(vae_path: Path, vae: ConvVAE, n_states: int) -> SubgoalDensity:
+    """The flow reward's density: read from beside the VAE, or fit there first on the
+    latents of ``n_states`` valid states of the training env (seed 1, not the VAE's data)."""
+    path = reward_flow_path(vae_path)
+    if path.with_suffix(".pt").exists():
+        return SubgoalDensity.load(path)
+    env = gym.make(TRAIN_ID)
+    images = collect_dataset(env, n_states, seed=1, progress_bar=False).samples["image"]
+    env.close()
+    density = SubgoalDensity()
+    density.fit(vae.embed(images), max_steps=10_000, seed=0)
+    density.save(path)
+    return density
 
 
 def vae_settings(path: Path, reward: str) -> dict[str, Any]:
     """What a run's JSON records of its latents: the VAE (path, config, a hash of its
-    weights) and the reward, so that a checkpoint is never scored on another VAE's
-    latents by mistake."""
+    weights), the reward and the flow reward's density (a hash of its weights), so that a
+    checkpoint is never scored on another VAE's latents by mistake."""
     weights = path.with_suffix(".pt")
-    return {
+    settings = {
         "vae": str(path),
         "vae_sha256": hashlib.sha256(weights.read_bytes()).hexdigest(),
         "vae_config": json.loads(path.with_suffix(".json").read_text()),
         "latent_reward": reward,
     }
+    if reward == "flow":
+        flow_weights = reward_flow_path(path).with_suffix(".pt")
+        settings["reward_flow_sha256"] = hashlib.sha256(flow_weights.read_bytes()).hexdigest()
+    return settings
 
 
-def latent_suite(vae: ConvVAE, reward: str) -> Suite:
+def latent_suite(vae: ConvVAE, reward: str, density: SubgoalDensity | None = None) -> Suite:
     """Learners and evaluations on the latents of ``vae``."""
 
     def planned(model: BaseAlgorithm, env: VecEnv, n: int, seed: int, **parts: Any) -> dict:
@@ -214,7 +242,7 @@ def latent_suite(vae: ConvVAE, reward: str) -> Suite:
         TEST_ID,
         learners,
         evaluations,
-        wrap=lambda venv: VecLatentGoalWrapper(venv, vae, reward=reward),
+        wrap=lambda venv: VecLatentGoalWrapper(venv, vae, reward=reward, density=density),
     )
 
 
@@ -224,7 +252,10 @@ def run() -> None:
         "(--steps, --seeds, --learners, --evaluations, --episodes, --save-dir, --resume, ...)"
     )
     parser.add_argument("--vae", required=True, help="VAE path (trained there if missing)")
-    parser.add_argument("--latent-reward", default="state", choices=["state", "latent"])
+    parser.add_argument("--latent-reward", default="state", choices=["state", "latent", "flow"])
+    parser.add_argument(
+        "--flow-states", type=int, default=20_000, help="states the flow reward is fit on"
+    )
     parser.add_argument("--samples", type=int, default=10_000, help="VAE data (if trained)")
     parser.add_argument("--vae-epochs", type=int, default=15)
     parser.add_argument("--dynamics-weight", type=float, default=1.0)
@@ -238,7 +269,10 @@ def run() -> None:
     if known.reevaluate and not path.with_suffix(".pt").exists():
         parser.error(f"--reevaluate needs the VAE the runs were trained on: no {path}.pt")
     vae = trained_vae(path, known.samples, known.vae_epochs, known.dynamics_weight)
-    suite = latent_suite(vae, known.latent_reward)
+    density = None
+    if known.latent_reward == "flow":
+        density = reward_flow(path, vae, known.flow_states)
+    suite = latent_suite(vae, known.latent_reward, density)
     settings = vae_settings(path, known.latent_reward)
     if known.reevaluate:
         evaluate_checkpoints({"latent": suite}, argv=rest, settings=settings, checked=CHECKED)

@@ -28,6 +28,7 @@ from ptp_learning import latent_suite
 from vae_projection import manifold_latents, nearest
 
 from sb3_ptp import PlanningWrapper
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.planning import PRESETS, calibrated_tolerances, replay_buffer_states
 from sb3_ptp.planning.values import UNCALIBRATED_TOLERANCES
 from sb3_ptp.vae import ConvVAE
@@ -142,7 +143,17 @@ def main() -> None:
     print(json.dumps(summary))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"settings": vars(args), **summary, "episodes": episodes}, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "settings": vars(args),
+                **summary,
+                "episodes": episodes,
+                "provenance": provenance(),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

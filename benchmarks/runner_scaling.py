@@ -35,6 +35,7 @@ from typing import Any
 
 import yaml
 
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.experiments.config import CONFIG_DIR
 
 #: (name, backend, workers, seeds) of each configuration.
@@ -156,6 +157,7 @@ def main() -> None:
                 "configurations": rows,
                 "ray_extra_wall_s": round(ray_extra, 2),
                 "ray_extra_wall_s_per_run": round(ray_extra / ray["runs"], 2),
+                "provenance": provenance(),
             },
             indent=2,
         )

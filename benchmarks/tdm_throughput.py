@@ -30,6 +30,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from sb3_ptp.common.baselines import make_td3_her
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.tdm import TDM
 
 ENV_ID = "ptp/PointmassUWall-v0"
@@ -162,6 +163,7 @@ def main() -> None:
         td3_her_torch_threads=th.get_num_threads(),
     )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    result["provenance"] = provenance()
     Path(args.out).write_text(json.dumps(result, indent=2))
 
 

@@ -22,6 +22,7 @@ import torch as th
 from latent_step_counts import latent_distance_report, pair_latent_l1, state_pairs
 
 import gym_ptp  # noqa: F401  (registers the ids)
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.vae import ConvVAE, VAEConfig, collect_dataset, train_vae
 
 
@@ -66,7 +67,11 @@ def main() -> None:
             f"{row['latent_l1']['median_by_true_steps']}"
         )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"settings": vars(args), "weights": results}, indent=2))
+    Path(args.out).write_text(
+        json.dumps(
+            {"settings": vars(args), "weights": results, "provenance": provenance()}, indent=2
+        )
+    )
 
 
 if __name__ == "__main__":

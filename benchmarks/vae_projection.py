@@ -29,6 +29,7 @@ import numpy as np
 
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp import geometry
+from sb3_ptp.common.provenance import provenance
 from sb3_ptp.vae import ConvVAE
 
 ENV_ID = "ptp/PointmassUWall-Image-v0"
@@ -101,6 +102,7 @@ def main() -> None:
         result = measure(ConvVAE.load(path), args.spacing, args.samples, args.rounds, args.seed)
         results["vaes"][path] = result
         print(json.dumps({"vae": path, **result}), flush=True)
+    results["provenance"] = provenance()
     Path(args.out).write_text(json.dumps(results, indent=2))
 
 

@@ -1,4 +1,4 @@
-"""The latent goal wrappers: env checkers, both rewards by hand (also for goals that
+"""The latent goal wrappers: env checkers, the rewards by hand (also for goals that
 TDM's buffer and SB3's HerReplayBuffer relabel, with one env and several), no true state
 in the policy's inputs, one encoding per image, and bad input."""
 
@@ -50,6 +50,16 @@ ALL_GOALS = dict(rollout=0.2, env=0.2, buffer=0.2, future=0.4)  # "env": the wra
 def vae() -> ConvVAE:
     th.manual_seed(0)
     return ConvVAE(VAEConfig(latent_dim=LATENT)).eval()
+
+
+@pytest.fixture(scope="module")
+def density() -> SubgoalDensity:
+    """A flow over points of the latents' size (what it was fit on does not matter to the
+    reward's arithmetic, which the tests check)."""
+    points = np.random.default_rng(0).normal(size=(400, LATENT))
+    fitted = SubgoalDensity(floor_quantile=0.0)
+    fitted.fit(points, max_steps=20, seed=0)
+    return fitted
 
 
 class StateRecorder(BaseCallback):
@@ -493,6 +503,52 @@ def test_her_value_detects_the_true_state_reward_on_latents(vae: ConvVAE, reward
     assert HerValue(model).reward == "unknown"
     model.learn(120)
     assert HerValue(model).reward == reward_type
+
+
+@pytest.mark.parametrize("vec_wrapper", [False, True])
+def test_flow_rewards_are_base_space_distances(
+    vae: ConvVAE, density: SubgoalDensity, vec_wrapper: bool
+) -> None:
+    """A step's reward and a relabelled goal's, one by one and per dimension for TDM, are
+    minus the distance between the two latents' base points of the flow."""
+    if vec_wrapper:
+        env = VecLatentGoalWrapper(
+            make_vec_env(POINTMASS, n_envs=2, seed=0), vae, reward="flow", density=density
+        )
+    else:
+        env = wrapped_envs(vae, reward="flow", density=density)
+    obs = env.reset()
+    obs, rewards, _, _ = env.step(np.ones((env.num_envs, 2), np.float32))
+    apart = density.to_base(obs["achieved_goal"]) - density.to_base(obs["desired_goal"])
+    np.testing.assert_allclose(rewards, -np.linalg.norm(apart, axis=1), rtol=1e-5)
+    data, from_pool = tdm_samples(env, True, StateRecorder())
+    assert from_pool.any()
+    tau = data.observations["tau"].numpy()[:, 0]
+    apart = density.to_base(data.next_observations["achieved_goal"].numpy()) - density.to_base(
+        data.observations["desired_goal"].numpy()
+    )
+    assert data.rewards.shape[1] == LATENT and (tau == 0).sum() > 50
+    expected = -np.abs(apart) * (tau == 0)[:, None]
+    # the flow runs in float32, on batches of other sizes than here
+    np.testing.assert_allclose(data.rewards.numpy(), expected, rtol=1e-4, atol=1e-5)
+
+
+def test_a_flow_reward_needs_a_fitted_density_of_the_latents(
+    vae: ConvVAE, density: SubgoalDensity
+) -> None:
+    with pytest.raises(ValueError, match="needs a SubgoalDensity fitted"):
+        LatentGoalWrapper(gym.make(POINTMASS), vae, reward="flow")
+    with pytest.raises(ValueError, match="needs a SubgoalDensity fitted"):
+        LatentGoalWrapper(gym.make(POINTMASS), vae, reward="flow", density=SubgoalDensity())
+    other = SubgoalDensity()
+    other.fit(np.random.default_rng(0).normal(size=(50, LATENT + 1)), max_steps=2)
+    with pytest.raises(ValueError, match="latents have 6"):
+        LatentGoalWrapper(gym.make(POINTMASS), vae, reward="flow", density=other)
+    with pytest.raises(ValueError, match="takes none"):
+        VecLatentGoalWrapper(make_vec_env(POINTMASS, n_envs=1), vae, density=density)
+    env = LatentGoalWrapper(gym.make(POINTMASS), vae, reward="latent")
+    with pytest.raises(ValueError, match="true-state or the flow reward"):
+        env.vector_reward(np.zeros((1, LATENT)), np.zeros((1, LATENT)))
 
 
 def test_bad_input_is_refused(vae: ConvVAE, tmp_path: Any) -> None:

@@ -7,6 +7,10 @@ Rewards, by ``reward``:
 
 - ``"latent"``: paper Eq. 4, minus the distance between latents (``compute_reward``);
   vectorized TDM takes the per-dimension distances of the latents themselves;
+- ``"flow"``: minus the distance between the latents' points in the base space of a flow
+  fit on the latents (:class:`~sb3_ptp.planning.density.SubgoalDensity`; issue 50's test
+  of whether that space measures distance better than the latents do, docs/vae.md);
+  ``vector_reward`` gives the per-dimension base-space distances for vectorized TDM;
 - ``"state"``: paper Eq. 2, the env's own reward of the true states behind the two
   latents. Every latent the wrapper hands out is remembered with the true state of its
   image (read from the state stamp, :class:`LatentStates`), so goals a replay buffer
@@ -34,9 +38,10 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from sb3_ptp.common.validation import is_whole_number
+from sb3_ptp.planning.density import SubgoalDensity
 from sb3_ptp.vae.model import ConvVAE
 
-REWARDS = ("state", "latent")
+REWARDS = ("state", "latent", "flow")
 #: goals rendered and encoded once for relabelling (:class:`LatentGoals`)
 GOAL_POOL_SIZE = 2000
 
@@ -111,6 +116,25 @@ def latent_goal_space(latent_dim: int) -> spaces.Dict:
     return spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
 
 
+def _check_density(density: SubgoalDensity | None, reward: str, latent_dim: int) -> None:
+    """A flow reward needs a fitted density of latents of the VAE's size; no other reward
+    takes one."""
+    if reward != "flow":
+        if density is not None:
+            raise ValueError(f"a density is the flow reward's: reward={reward!r} takes none")
+        return
+    if density is None or not density.fitted:
+        raise ValueError(
+            "reward='flow' needs a SubgoalDensity fitted on the VAE's latents: "
+            "density = SubgoalDensity(); density.fit(vae.embed(images))"
+        )
+    if density.dim != latent_dim:
+        raise ValueError(
+            f"the density models points of {density.dim} dimensions, the VAE's latents have "
+            f"{latent_dim}: fit it on this VAE's latents"
+        )
+
+
 def _check_image_env(space: spaces.Space, vae: ConvVAE) -> None:
     size = vae.config.image_size
     image = getattr(space, "spaces", {}).get("observation")
@@ -124,17 +148,19 @@ def _check_image_env(space: spaces.Space, vae: ConvVAE) -> None:
 
 
 class LatentGoals:
-    """What both wrappers share: encoding, the state table and the two rewards.
+    """What both wrappers share: encoding, the state table and the rewards.
 
     :param vae: the trained VAE
     :param task: the unwrapped image env (its ``goal_positions`` reads the stamped state
         of images, its ``state_reward`` rewards true states)
-    :param reward: ``"state"`` (Eq. 2) or ``"latent"`` (Eq. 4)
+    :param reward: ``"state"`` (Eq. 2), ``"latent"`` (Eq. 4) or ``"flow"`` (the base space
+        of ``density``)
     :param states: the table to fill (share one among envs of one process)
     :param goal_pool_size: goals of the env's distribution rendered and encoded once, on
         the first ``sample_goals``, which then draws from them (as the authors' presampled
         goals): a relabelled minibatch would otherwise render and encode a goal image per
         relabelled row, several times an env step's cost
+    :param density: for ``reward="flow"``, a density fitted on latents of this VAE
     """
 
     def __init__(
@@ -144,11 +170,16 @@ class LatentGoals:
         reward: str,
         states: LatentStates | None = None,
         goal_pool_size: int = GOAL_POOL_SIZE,
+        density: SubgoalDensity | None = None,
     ) -> None:
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
         if reward == "state" and not hasattr(task, "state_reward"):
             raise ValueError(f"{type(task).__name__} has no state_reward: use reward='latent'")
+        _check_density(density, reward, vae.config.latent_dim)
+        self.density = density
+        #: each latent's base point, computed once (a relabelled goal is a latent seen before)
+        self._base_points: dict[bytes, np.ndarray] = {}
         self.vae = vae
         self.task = task
         self.reward = reward
@@ -157,9 +188,9 @@ class LatentGoals:
         self.state_dim = int(
             np.shape(task.goal_positions(task.observation_space["desired_goal"].sample()[None]))[-1]
         )
-        #: per-dimension rewards for vectorized TDM: the state's dimensions, or None
-        #: (latent reward: TDM takes the latents' own dimensions)
-        self.vector_reward_dim = self.state_dim if reward == "state" else None
+        #: per-dimension rewards for vectorized TDM: the state's or the base space's
+        #: dimensions, or None (latent reward: TDM takes the latents' own dimensions)
+        self.vector_reward_dim = {"state": self.state_dim, "flow": self.latent_dim}.get(reward)
         if not (is_whole_number(goal_pool_size) and goal_pool_size >= 1):
             raise ValueError(f"goal_pool_size must be an integer >= 1, got {goal_pool_size}")
         self.goal_pool_size = int(goal_pool_size)
@@ -172,15 +203,35 @@ class LatentGoals:
             self.states.add(latents, self.task.goal_positions(images))
         return latents
 
+    def base_points(self, latents: np.ndarray) -> np.ndarray:
+        """The flow's base points ``(*batch, latent_dim)`` of ``latents``, each computed once."""
+        assert self.density is not None, "base points are the flow reward's"
+        latents = np.asarray(latents, np.float32)
+        flat = latents.reshape(-1, latents.shape[-1])
+        keys = [latent.tobytes() for latent in flat]
+        missing = [i for i, key in enumerate(keys) if key not in self._base_points]
+        if missing:
+            base = self.density.to_base(flat[missing])
+            self._base_points.update((keys[i], point) for i, point in zip(missing, base))
+        return np.stack([self._base_points[key] for key in keys]).reshape(latents.shape)
+
     def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> np.ndarray:
         if self.reward == "latent":
             return -np.linalg.norm(np.asarray(achieved) - np.asarray(desired), axis=-1)
+        if self.reward == "flow":
+            apart = self.base_points(achieved) - self.base_points(desired)
+            return -np.linalg.norm(apart, axis=-1)
         return self.task.state_reward(self.states.lookup(achieved), self.states.lookup(desired))
 
     def vector_reward(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
-        """Per-dimension true-state rewards ``-|s_a - s_d|`` (vectorized TDM, Eq. 2)."""
+        """Per-dimension rewards for vectorized TDM: the true states' ``-|s_a - s_d|``
+        (Eq. 2), or the base points' ``-|b_a - b_d|`` (the flow reward)."""
+        if self.reward == "flow":
+            return -np.abs(self.base_points(achieved) - self.base_points(desired))
         if self.reward != "state":
-            raise ValueError("vector_reward is the true-state reward: use reward='state'")
+            raise ValueError(
+                "vector_reward is the true-state or the flow reward: use reward='state' or 'flow'"
+            )
         return -np.abs(self.states.lookup(achieved) - self.states.lookup(desired))
 
     def sample_goals(self, n: int) -> np.ndarray:
@@ -199,9 +250,10 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     :param env: a ``ptp/...-Image`` env
     :param vae: the trained VAE (its image size must match the env's)
-    :param reward: ``"state"`` (Eq. 2) or ``"latent"`` (Eq. 4)
+    :param reward: ``"state"`` (Eq. 2), ``"latent"`` (Eq. 4) or ``"flow"``
     :param states: the latent-to-state table, to share among the envs of a ``DummyVecEnv``
     :param goal_pool_size: goals encoded once for ``sample_goals`` (:class:`LatentGoals`)
+    :param density: the flow of ``reward="flow"``, fitted on this VAE's latents
     """
 
     def __init__(
@@ -211,13 +263,19 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         reward: str = "state",
         states: LatentStates | None = None,
         goal_pool_size: int = GOAL_POOL_SIZE,
+        density: SubgoalDensity | None = None,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
-            self, vae=vae, reward=reward, states=states, goal_pool_size=goal_pool_size
+            self,
+            vae=vae,
+            reward=reward,
+            states=states,
+            goal_pool_size=goal_pool_size,
+            density=density,
         )
         gym.Wrapper.__init__(self, env)
         _check_image_env(env.observation_space, vae)
-        self.goals = LatentGoals(vae, env.unwrapped, reward, states, goal_pool_size)
+        self.goals = LatentGoals(vae, env.unwrapped, reward, states, goal_pool_size, density)
         self.observation_space = latent_goal_space(vae.config.latent_dim)
         self.vector_reward_dim = self.goals.vector_reward_dim
         self._goal_latent: np.ndarray | None = None
@@ -243,7 +301,7 @@ class LatentGoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         latent = self._latent_observation(obs, new_goal=False)
-        if self.goals.reward == "latent":
+        if self.goals.reward != "state":  # rewards of the latents, not the env's
             reward = float(
                 self.goals.compute_reward(latent["achieved_goal"], latent["desired_goal"], info)
             )
@@ -269,8 +327,9 @@ class VecLatentGoalWrapper(VecEnvWrapper):
 
     :param venv: a VecEnv of ``ptp/...-Image`` envs (not image-transposed)
     :param vae: the trained VAE
-    :param reward: ``"state"`` (Eq. 2) or ``"latent"`` (Eq. 4)
+    :param reward: ``"state"`` (Eq. 2), ``"latent"`` (Eq. 4) or ``"flow"``
     :param goal_pool_size: goals encoded once for ``sample_goals`` (:class:`LatentGoals`)
+    :param density: the flow of ``reward="flow"``, fitted on this VAE's latents
     """
 
     HANDLED = ("compute_reward", "vector_reward", "sample_goals")
@@ -281,11 +340,18 @@ class VecLatentGoalWrapper(VecEnvWrapper):
         vae: ConvVAE,
         reward: str = "state",
         goal_pool_size: int = GOAL_POOL_SIZE,
+        density: SubgoalDensity | None = None,
     ) -> None:
         _check_image_env(venv.observation_space, vae)
         task = _LocalTask(venv)
         super().__init__(venv, observation_space=latent_goal_space(vae.config.latent_dim))
-        self.goals = LatentGoals(vae, task, reward, goal_pool_size=goal_pool_size)  # type: ignore[arg-type]
+        self.goals = LatentGoals(
+            vae,
+            task,  # type: ignore[arg-type]
+            reward,
+            goal_pool_size=goal_pool_size,
+            density=density,
+        )
         self.vector_reward_dim = self.goals.vector_reward_dim
         self._goal_latents = np.zeros((venv.num_envs, vae.config.latent_dim), np.float32)
 
@@ -330,7 +396,7 @@ class VecLatentGoalWrapper(VecEnvWrapper):
                 "achieved_goal": terminal_latent.copy(),
                 "desired_goal": finished_goals[index].copy(),
             }
-        if self.goals.reward == "latent":
+        if self.goals.reward != "state":  # rewards of the latents, not the env's
             rewards = self.goals.compute_reward(
                 latent["achieved_goal"], latent["desired_goal"], infos
             )
