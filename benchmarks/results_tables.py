@@ -501,6 +501,63 @@ IMAGE: list[Row] = [
 ]
 
 
+#: the flow measurements: one TDM a seed on the flow measurements' VAE, each planner on
+#: it; ``(label, file of seed {seed}, evaluation)``
+FLOW_IMAGE = "ptp_dyn1_state_tdm_short_s{seed}_flow"
+FLOW_PLANNERS = (
+    (
+        "PTP: CEM through a flow of the buffer's latents (the flow's check)",
+        FLOW_IMAGE,
+        "ptp_flow_calibrated",
+    ),
+    ("PTP: CEM from the latent prior, projected", FLOW_IMAGE, "ptp_calibrated"),
+    (
+        "PTP: CEM from the graph's path, projected, spread by the graph nodes' spacing "
+        "(commit f0dcc2e)",
+        FLOW_IMAGE,
+        "ptp_graph_calibrated",
+    ),
+    (
+        "the same, spread by the seen states' spacing",
+        FLOW_IMAGE + "_ptp_graph",
+        "ptp_graph_calibrated",
+    ),
+    (
+        "graph search over the buffer's latents, projected",
+        FLOW_IMAGE + "_graph",
+        "graph_calibrated",
+    ),
+)
+
+
+def image_flow_rows(root: Path = RESULTS) -> list[str]:
+    """Flow-prior PTP against prior PTP, graph-started PTP and graph search on the same
+    TDMs and episodes (each row from its own files: a re-evaluation of a cell is a row of
+    its own), with each seed's mean milliseconds a plan where recorded."""
+    body, measured = [], set()
+    for label, family, evaluation in FLOW_PLANNERS:
+        paths = [root / f"{family.format(seed=seed)}.json" for seed in range(3)]
+        cells = seeds_of(checkpoint_scores([p for p in paths if p.exists()]), evaluation, 100_000)
+        seeds = sorted(cells)
+        measured.update(seeds)
+        plan_ms = [cells[seed].get("plan_ms") for seed in seeds]
+        body.append(
+            [
+                label,
+                " / ".join(str(seed) for seed in seeds),
+                rates([cells[seed]["success_rate"] for seed in seeds]),
+                numbers(plan_ms) if any(ms is not None for ms in plan_ms) else "not recorded",
+            ]
+        )
+    header = [
+        "100k env steps, 100 test episodes (tuning set)",
+        "seeds",
+        "success",
+        "ms a plan (timed beside other jobs)",
+    ]
+    return markdown(header, body)
+
+
 def image_rows(root: Path = RESULTS) -> list[str]:
     """Each planner on the latent TDMs with and without Eq. 5, and the baselines."""
     header = [
@@ -929,6 +986,7 @@ DOC_TABLES: list[DocTable] = [
     DocTable("results-claim6-distance-by-steps", "docs/results.md", distance_by_steps_rows),
     DocTable("results-claim6-grid", "docs/results.md", latent_grid_rows),
     DocTable("vae-flow-ranking", "docs/vae.md", flow_ranking_rows),
+    DocTable("vae-flow-planning", "docs/vae.md", image_flow_rows),
     DocTable("results-tuning-pointmass", "docs/results.md", pointmass_tuning_rows),
     DocTable("results-tuning-sawyer", "docs/results.md", sawyer_tuning_rows),
     DocTable("results-tuning-image", "docs/results.md", image_tuning_rows),

@@ -43,6 +43,7 @@ from sb3_ptp.planning import (
 from sb3_ptp.planning.failures import FAILED_REGION_FRACTION
 from sb3_ptp.planning.follow import LEAD_FACTOR, STUCK_FRACTION
 from sb3_ptp.planning.problem import SEGMENT_STEPS_WITHOUT_HORIZON
+from sb3_ptp.planning.starts import seen_spacing
 from sb3_ptp.planning.support import CELL_INDEX_MAX_DIM
 from sb3_ptp.tdm import TDM
 
@@ -390,6 +391,11 @@ def test_cem_from_the_graphs_path_refines_it(test_env, seen) -> None:
     population = wrapper.planner.cem(n).population_size
     start = graph_start.start(problem, one, n, None, direct, None, population)
     assert start.std == graph_start.spacing
+    # the spread is the seen states' own spacing, not the nodes' (spread over the data,
+    # they lie farther apart than the data do)
+    another_draw = seen_spacing(problem, graph_start.n_nodes, seed=1)
+    assert graph_start.spacing == pytest.approx(another_draw, rel=0.25)
+    assert graph_start.spacing < 0.8 * graph_start.graph.node_spacing()
     mean = start.mean.reshape(n, 2)
     if len(path) <= n:
         np.testing.assert_array_equal(mean[: len(path)], path)

@@ -29,6 +29,18 @@ LATENT_INIT_STD = 1.5
 SEED_STATES = 5000
 
 
+def seen_spacing(problem: PlanningProblem, n_states: int, seed: int) -> float:
+    """The median distance from each of ``n_states`` distinct seen goals drawn at random
+    (projected as sub-goals are) to its nearest other: how far apart the data lie."""
+    seen = np.unique(np.asarray(problem.space.seen_states["achieved_goal"], dtype=float), axis=0)
+    rng = np.random.default_rng(seed)
+    goals = seen[rng.choice(len(seen), min(n_states, len(seen)), replace=False)]
+    goals = problem.space.project_points(goals)
+    distances = np.linalg.norm(goals[:, None] - goals[None, :], axis=-1)
+    np.fill_diagonal(distances, np.inf)
+    return float(np.median(distances.min(axis=1)))
+
+
 @dataclass
 class Start:
     """How one CEM run starts: its first mean (flat, or None: CEM's own first draw), the
@@ -136,9 +148,12 @@ class SeenStart(PriorStart):
 
 class GraphStart(PriorStart):
     """CEM centred on the shortest path of a graph over the seen states (SoRB), thinned to
-    the plan's sub-goal count, with the nodes' spacing as its spread, in place of the
-    previous plan's warm start; the path is itself scored, so CEM never keeps a plan its
-    objective scores worse than the graph's.
+    the plan's sub-goal count, in place of the previous plan's warm start; the path is
+    itself scored, so CEM never keeps a plan its objective scores worse than the graph's.
+    Its spread is the seen states' own local spacing (:func:`seen_spacing`), not the
+    nodes': nodes spread over the data lie farther apart than the data do, and a wider
+    search leaves the thin sheet of a VAE's latents, where a projection no longer brings
+    candidates back and the value's counts are too optimistic (docs/vae.md).
 
     :param n_nodes: nodes drawn from the seen states
     :param nodes: how: ``"centred"``, ``"spread"`` or ``"uniform"`` (:class:`GraphSearch`)
@@ -167,7 +182,7 @@ class GraphStart(PriorStart):
         self.graph = graph_over_seen_states(
             problem, self.n_nodes, self.nodes, self.waypoint_steps, seed
         )
-        self.spacing = self.graph.node_spacing()
+        self.spacing = seen_spacing(problem, self.n_nodes, seed)
 
     def start(
         self,
