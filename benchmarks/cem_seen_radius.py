@@ -106,7 +106,7 @@ def main() -> None:
                     "episodes": args.episodes,
                     "success_rate": scores["success_rate"],
                     "plans": stats.plans,
-                    "direct_plan_share": stats.direct / max(stats.plans, 1),
+                    "direct_plan_share": stats.direct_share,
                 }
             )
             print(json.dumps(rows[-1]), flush=True)

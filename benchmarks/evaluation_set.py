@@ -297,8 +297,8 @@ def evaluate_cell(
     if preset != "alone":
         stats = policy.stats
         row["planner"] = type(policy.planner).__name__
-        row["plan_ms"] = 1000 * stats.seconds / max(stats.plans, 1)
-        row["direct_plan_share"] = stats.direct / max(stats.plans, 1)
+        row["plan_ms"] = stats.ms_per_plan
+        row["direct_plan_share"] = stats.direct_share
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(row, indent=2))
     print(json.dumps({k: v for k, v in row.items() if k != "provenance"}), flush=True)

@@ -84,8 +84,8 @@ def planned_row(
         "planner": name,
         "success": scores["success_rate"],
         "plans": stats.plans,
-        "plan_ms": round(1000 * stats.seconds / max(stats.plans, 1), 2),
-        "value_ms": round(1000 * stats.value_seconds / max(stats.plans, 1), 2),
+        "plan_ms": round(stats.ms_per_plan, 2),
+        "value_ms": round(1000 * stats.per_plan(stats.value_seconds), 2),
         "wall_s": round(time.perf_counter() - started, 1),
     }
     print(json.dumps(row), flush=True)

@@ -35,7 +35,7 @@ import numpy as np
 import gym_ptp  # noqa: F401  (registers the ids)
 from gym_ptp.geometry import MAX_STEP, geodesic_distance
 from sb3_ptp.common.provenance import provenance
-from sb3_ptp.planning.density import SubgoalDensity
+from sb3_ptp.planning.density import FitReport, SubgoalDensity
 from sb3_ptp.planning.values import TDMValue, calibrated_tolerances
 from sb3_ptp.tdm import TDM
 from sb3_ptp.vae import ConvVAE, collect_dataset
@@ -125,6 +125,20 @@ def latent_distance_report(distances: np.ndarray, pairs: StatePairs) -> dict:
     }
 
 
+def latent_flow(
+    vae: ConvVAE, env_id: str, n_states: int, max_steps: int, seed: int
+) -> tuple[SubgoalDensity, FitReport]:
+    """A flow fit (seed ``seed``) on the latents of ``n_states`` valid states of ``env_id``
+    drawn with seed ``seed + 1`` (other states than those a VAE or a table was made of),
+    and how its fit went."""
+    env = gym.make(env_id)
+    images = collect_dataset(env, n_states, seed=seed + 1, progress_bar=False).samples["image"]
+    env.close()
+    density = SubgoalDensity()
+    fit = density.fit(vae.embed(images), max_steps=max_steps, seed=seed)
+    return density, fit
+
+
 def flow_base_report(
     vae: ConvVAE,
     latents: np.ndarray,
@@ -137,11 +151,7 @@ def flow_base_report(
     """A flow fit on the latents of ``n_states`` other valid states (seed ``seed + 1``),
     and how the L2 distance between the base points of each pair's two latents tracks
     their true steps."""
-    env = gym.make(env_id)
-    images = collect_dataset(env, n_states, seed=seed + 1, progress_bar=False).samples["image"]
-    env.close()
-    density = SubgoalDensity()
-    fit = density.fit(vae.embed(images), max_steps=max_steps, seed=seed)
+    density, fit = latent_flow(vae, env_id, n_states, max_steps, seed)
     base = density.to_base(latents)
     distances = np.linalg.norm(base[pairs.first] - base[pairs.second], axis=1)
     return {

@@ -141,8 +141,8 @@ def main() -> None:
                 **{key: value for key, value in scores.items() if not isinstance(value, list)},
             }
             if parts is not None:
-                row["plan_ms"] = 1000 * policy.stats.seconds / max(policy.stats.plans, 1)
-                row["mean_subgoals"] = policy.stats.subgoals / max(policy.stats.plans, 1)
+                row["plan_ms"] = policy.stats.ms_per_plan
+                row["mean_subgoals"] = policy.stats.per_plan(policy.stats.subgoals)
             results[f"{task}/{name}"] = row
             print(json.dumps({"task": task, "evaluation": name, **row}), flush=True)
             results["provenance"] = provenance()

@@ -30,6 +30,7 @@ from typing import Any
 
 import gymnasium as gym
 from evaluate_checkpoints import main as evaluate_checkpoints
+from latent_step_counts import latent_flow
 from pointmass_learning import (
     EVALUATIONS,
     LEARNERS,
@@ -99,11 +100,7 @@ def reward_flow(vae_path: Path, vae: ConvVAE, n_states: int) -> SubgoalDensity:
     path = reward_flow_path(vae_path)
     if path.with_suffix(".pt").exists():
         return SubgoalDensity.load(path)
-    env = gym.make(TRAIN_ID)
-    images = collect_dataset(env, n_states, seed=1, progress_bar=False).samples["image"]
-    env.close()
-    density = SubgoalDensity()
-    density.fit(vae.embed(images), max_steps=10_000, seed=0)
+    density, _ = latent_flow(vae, TRAIN_ID, n_states, max_steps=10_000, seed=0)
     density.save(path)
     return density
 
@@ -133,8 +130,7 @@ def latent_suite(vae: ConvVAE, reward: str, density: SubgoalDensity | None = Non
         space: projection, a flow)."""
         planner = PlanningWrapper(model, seed=seed, **parts)
         scores = evaluate_goal_policy(planner, env, n, seed=seed)
-        stats = planner.stats
-        return {**scores, "plan_ms": 1000 * stats.seconds / max(stats.plans, 1)}
+        return {**scores, "plan_ms": planner.stats.ms_per_plan}
 
     def with_tolerances(calibrated: bool) -> Callable[..., dict]:
         """:func:`planned` with a TDM's step-count tolerances scaled to its own error floor

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_ptp.common.row_cache import rows_once
 from sb3_ptp.planning.cem import Objective, Transform, Validity
 from sb3_ptp.planning.space import SubgoalSpace
 from sb3_ptp.planning.starts import Start
@@ -121,12 +122,7 @@ class DensityCoordinates(SubgoalCoordinates):
         if not self.cache:
             return self.density.to_subgoals(base_points)
         points = np.ascontiguousarray(base_points, dtype=float)
-        keys = [row.tobytes() for row in points]
-        missing = [i for i, key in enumerate(keys) if key not in self._images]
-        if missing:
-            images = self.density.to_subgoals(points[missing])
-            self._images.update((keys[i], image) for i, image in zip(missing, images))
-        return np.array([self._images[key] for key in keys]).reshape(points.shape)
+        return rows_once(self._images, points, self.density.to_subgoals)
 
     def cem_settings(self) -> dict[str, Any]:
         return dict(

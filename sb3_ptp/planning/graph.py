@@ -135,6 +135,14 @@ def shortest_paths_from(
     return distance, before
 
 
+def median_spacing(points: np.ndarray) -> float:
+    """The median distance from each of ``points`` ``(n, dim)`` to its nearest other (all
+    pairs compared: for a few hundred points)."""
+    distances = np.linalg.norm(points[:, None] - points[None, :], axis=-1)
+    np.fill_diagonal(distances, np.inf)
+    return float(np.median(distances.min(axis=1)))
+
+
 class GraphSearch:
     """Shortest paths through a graph of seen states, by the policy's own step counts.
 
@@ -237,10 +245,7 @@ class GraphSearch:
 
     def node_spacing(self) -> float:
         """The median distance from a node to its nearest other node."""
-        offsets = self.goals[:, None] - self.goals[None, :]
-        distances = np.linalg.norm(offsets, axis=-1)
-        np.fill_diagonal(distances, np.inf)
-        return float(np.median(distances.min(axis=1)))
+        return median_spacing(self.goals)
 
     def _cut(self, steps: np.ndarray) -> np.ndarray:
         return np.where(steps <= self.max_edge_steps, steps, np.inf)

@@ -53,3 +53,17 @@ class PlanStats:
         self.value_seconds += plan.value_seconds
         self.subgoals += len(plan.subgoals)
         self.direct += int(len(plan.subgoals) == 0)
+
+    def per_plan(self, total: float) -> float:
+        """``total`` (one of these totals) averaged over the plans; 0 before any plan."""
+        return total / max(self.plans, 1)
+
+    @property
+    def ms_per_plan(self) -> float:
+        """Mean milliseconds a plan took."""
+        return 1000 * self.per_plan(self.seconds)
+
+    @property
+    def direct_share(self) -> float:
+        """Share of the plans that went straight to the goal (no sub-goals)."""
+        return self.per_plan(self.direct)

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sb3_ptp.planning.failures import Failures
-from sb3_ptp.planning.graph import GraphSearch, graph_over_seen_states
+from sb3_ptp.planning.graph import GraphSearch, graph_over_seen_states, median_spacing
 
 if TYPE_CHECKING:
     from sb3_ptp.planning.problem import PlanningProblem
@@ -35,10 +35,7 @@ def seen_spacing(problem: PlanningProblem, n_states: int, seed: int) -> float:
     seen = np.unique(np.asarray(problem.space.seen_states["achieved_goal"], dtype=float), axis=0)
     rng = np.random.default_rng(seed)
     goals = seen[rng.choice(len(seen), min(n_states, len(seen)), replace=False)]
-    goals = problem.space.project_points(goals)
-    distances = np.linalg.norm(goals[:, None] - goals[None, :], axis=-1)
-    np.fill_diagonal(distances, np.inf)
-    return float(np.median(distances.min(axis=1)))
+    return median_spacing(problem.space.project_points(goals))
 
 
 @dataclass

@@ -37,6 +37,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
+from sb3_ptp.common.row_cache import rows_once
 from sb3_ptp.common.validation import is_whole_number
 from sb3_ptp.planning.density import SubgoalDensity
 from sb3_ptp.vae.model import ConvVAE
@@ -208,12 +209,8 @@ class LatentGoals:
         assert self.density is not None, "base points are the flow reward's"
         latents = np.asarray(latents, np.float32)
         flat = latents.reshape(-1, latents.shape[-1])
-        keys = [latent.tobytes() for latent in flat]
-        missing = [i for i, key in enumerate(keys) if key not in self._base_points]
-        if missing:
-            base = self.density.to_base(flat[missing])
-            self._base_points.update((keys[i], point) for i, point in zip(missing, base))
-        return np.stack([self._base_points[key] for key in keys]).reshape(latents.shape)
+        points = rows_once(self._base_points, flat, self.density.to_base)
+        return points.reshape(latents.shape)
 
     def compute_reward(self, achieved: np.ndarray, desired: np.ndarray, info: Any) -> np.ndarray:
         if self.reward == "latent":
